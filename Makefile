@@ -1,0 +1,31 @@
+# The README's two commands. Both work on a fresh machine with only python3.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: up test lint bench clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+# Every service plus the dashboard on localhost (Ctrl-C stops them all).
+up: $(STAMP)
+	$(VENV)/bin/wmm up
+
+# The whole suite, fast tests first, slow system tests after.
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard tests
+
+bench: $(STAMP)
+	$(VENV)/bin/wmm bench control --json
+	$(VENV)/bin/wmm bench scaling --json
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

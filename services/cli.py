@@ -1,0 +1,60 @@
+"""The `wmm` command: one entry point, sub-commands implemented next to their code.
+
+Each sub-command is a `module:function` that takes the remaining argv and returns an
+exit code, so every entry point is importable and testable (`main()` -> `run(cfg)`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module:function, one-line help). `bench` and `service` take a target name.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("vdc_core.demo:main", "single-process closed-loop VDC demo on the pinocchio model"),
+    "sim": ("plant_sim.cli:sim_main", "run the MuJoCo plant from a scenario file, print the real-time factor"),
+    "service": ("services.cli_services:service_main", "run one node: plant | platform | arm | admittance"),
+    "up": ("services.cli_services:up_main", "start every node (and the dashboard) as separate processes"),
+    "down": ("services.cli_services:down_main", "stop a running set started by `wmm up`"),
+    "status": ("services.cli_services:status_main", "list live nodes (zenoh liveliness) with their rates"),
+}
+BENCHES: dict[str, tuple[str, str]] = {
+    "control": ("vdc_core.bench:bench_control", "arm and platform VDC step cost beside pinocchio rnea"),
+    "scaling": ("vdc_core.bench:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
+    "plant": ("plant_sim.bench:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
+    "loop": ("services.bench_loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: wmm <command> [args]", "", "commands:"]
+    lines += [f"  {name:<9} {text}" for name, (_, text) in COMMANDS.items()]
+    lines += ["  bench     benchmarks printing JSON: " + ", ".join(BENCHES)]
+    lines += [f"    {name:<9} {text}" for name, (_, text) in BENCHES.items()]
+    return "\n".join(lines)
+
+
+def _call(target: str, argv: list[str]) -> int:
+    module, func = target.split(":")
+    return int(getattr(importlib.import_module(module), func)(argv) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name == "bench":
+        if not rest or rest[0] not in BENCHES:
+            print(f"wmm bench: choose one of {', '.join(BENCHES)}", file=sys.stderr)
+            return 2
+        return _call(BENCHES[rest[0]][0], rest[1:])
+    if name not in COMMANDS:
+        print(f"wmm: unknown command {name!r}; valid: {', '.join([*COMMANDS, 'bench'])}", file=sys.stderr)
+        return 2
+    return _call(COMMANDS[name][0], rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
