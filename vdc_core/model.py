@@ -103,9 +103,9 @@ def pin_chain(chain: ChainModel, root: pin.JointModel | None = None) -> pin.Mode
     """
     model, _ = _pin_chain(chain.R_parent_T, chain.p_parent_T, chain.theta_links,
                           chain.R_last_ee, chain.p_last_ee, root)
-    last = model.njoints - 1
-    ee_inertia = pin.Inertia.FromDynamicParameters(chain.theta_ee)
-    model.appendBodyToJoint(last, ee_inertia, pin.SE3(chain.R_last_ee, chain.p_last_ee))
+    if chain.theta_ee[0] > 0.0:  # a massless EE would give pinocchio a NaN COM
+        ee_inertia = pin.Inertia.FromDynamicParameters(chain.theta_ee)
+        model.appendBodyToJoint(model.njoints - 1, ee_inertia, pin.SE3(chain.R_last_ee, chain.p_last_ee))
     return model
 
 

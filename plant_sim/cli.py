@@ -1,0 +1,70 @@
+"""`wmm sim`: run the MuJoCo plant from a scenario file and print the real-time factor.
+
+    wmm sim --scenario plant_sim/scenarios/default.toml --duration 5 [--wheels rollers]
+            [--mode hold|open] [--no-noise]
+
+`hold` (default) runs the plant under the collocated joint PD of `plant_sim.control`
+with zero wheel velocities; `open` holds the reset's motor torques open loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from plant_sim.control import HoldController
+from plant_sim.plant import Plant, PlantCommand
+from plant_sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="wmm sim", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario file (.toml or .json)")
+    p.add_argument("--duration", type=float, default=None, help="sim time [s] (default: the scenario's)")
+    p.add_argument("--wheels", choices=("ideal", "rollers"), default=None, help="override the scenario's wheels")
+    p.add_argument("--mode", choices=("hold", "open"), default="hold")
+    p.add_argument("--no-noise", action="store_true", help="exact sensors")
+    return p
+
+
+def sim_main(argv: list[str] | None = None) -> int:
+    """Entry point of `wmm sim`; returns the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        sc = load_scenario(args.scenario)
+    except ScenarioError as e:
+        print(f"wmm sim: {e}", file=sys.stderr)
+        return 2
+    if args.wheels:
+        sc = replace(sc, wheels=args.wheels)
+    duration = sc.duration if args.duration is None else args.duration
+    if not duration > 0:
+        print("wmm sim: --duration must be > 0", file=sys.stderr)
+        return 2
+    plant = Plant(wheels=sc.wheels, noise=not args.no_noise, noise_from_scenario=not args.no_noise)
+    state = plant.reset(sc)
+    ctl = HoldController.at(plant.exact_state())
+    open_cmd = PlantCommand(tau_arm=state.tau_t.copy(), wheel_velocity=np.zeros(4))
+    n = round(duration * 1000)
+    print(f"wmm sim: {sc.name!r} ({sc.source}), wheels={sc.wheels}, mode={args.mode}, {n} ticks")
+    t0 = time.perf_counter()
+    last = t0
+    for k in range(n):
+        state = plant.step(open_cmd if args.mode == "open" else ctl(state))
+        now = time.perf_counter()
+        if now - last >= 1.0 or k == n - 1:
+            last = now
+            print(f"  t = {state.t:7.3f} s  ee = {np.array2string(state.ee_pose[:3], precision=4)}  "
+                  f"rt = {state.t / (now - t0):5.2f}x", flush=True)
+    wall = time.perf_counter() - t0
+    print(f"wmm sim: {duration:.3f} s simulated in {wall:.3f} s wall: real-time factor {duration / wall:.2f} "
+          "(sim time / wall time)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(sim_main())

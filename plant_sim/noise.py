@@ -1,0 +1,95 @@
+"""Sensor noise and quantisation: seeded Gaussian noise, then rounding to a quantum.
+
+Defaults are order-of-magnitude values for the real sensors. Kinova publishes neither
+the encoder resolution nor the torque-sensor noise of the Gen3 actuators, nor
+Clearpath the Ridgeback's encoder counts, so every default below is an assumption
+[D], chosen on the pessimistic side of typical parts, with the reasoning beside it.
+`NoiseConfig.off()` gives exact measurements (tests use it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+# Gen3 joint (link side) absolute position: an 18-bit absolute magnetic encoder class
+# resolution, 2 pi / 2^18 = 24 urad, plus 20 urad white noise [D].
+Q_QUANTUM = 2 * math.pi / 2**18
+Q_STD = 2e-5
+# Motor side: a 14-bit motor encoder behind the 100:1 gear (ROBOT_FACTS 1.4), 2 pi /
+# (2^14 * 100) = 3.8 urad in link-side units [D].
+PHI_QUANTUM = 2 * math.pi / (2**14 * 100)
+# Rates are differentiated positions on a real robot: 1 mrad/s white noise [D].
+DQ_STD = 1e-3
+# Joint torque sensor: 0.05 N m white noise, 0.01 N m quantum (about 0.05 % of the
+# 105 N m hard limit of ROBOT_FACTS 1.3) [D].
+TAU_STD = 0.05
+TAU_QUANTUM = 0.01
+# Wheel encoders: 4 x 1024-count encoder on the motor, 20:1 gear -> 2 pi / 81920 [D].
+WHEEL_QUANTUM = 2 * math.pi / (4 * 1024 * 20)
+WHEEL_RATE_STD = 0.01  # [rad/s] [D]
+# Platform pose and twist (e.g. motion capture / fused odometry) [D].
+POSE_STD = (1e-4, 1e-4, 2e-4)  # x [m], y [m], yaw [rad]
+TWIST_STD = (2e-3, 2e-3, 2e-3)  # vx, vy [m/s], wz [rad/s]
+# Base F/T sensor: resolution class of a mid-size 6-axis sensor (e.g. ATI Mini58:
+# 1/16 N, 1/376 N m resolution) with noise a few counts [D].
+FT_FORCE_STD = 0.2  # [N]
+FT_TORQUE_STD = 0.01  # [N m]
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Per-signal noise standard deviations and quantisation steps (0 = none).
+
+    Attributes mirror the PlantState fields: `<field>_std` is a Gaussian standard
+    deviation in the field's units, `<field>_quantum` a rounding step. The EE pose
+    (monitoring only) is always exact.
+    """
+
+    enabled: bool = True
+    q_std: float = Q_STD
+    q_quantum: float = Q_QUANTUM
+    dq_std: float = DQ_STD
+    phi_std: float = 0.0
+    phi_quantum: float = PHI_QUANTUM
+    dphi_std: float = DQ_STD
+    tau_t_std: float = TAU_STD
+    tau_t_quantum: float = TAU_QUANTUM
+    wheel_angle_quantum: float = WHEEL_QUANTUM
+    wheel_rate_std: float = WHEEL_RATE_STD
+    pose_std: tuple[float, float, float] = POSE_STD
+    twist_std: tuple[float, float, float] = TWIST_STD
+    ft_force_std: float = FT_FORCE_STD
+    ft_torque_std: float = FT_TORQUE_STD
+
+    @staticmethod
+    def off() -> NoiseConfig:
+        """Exact measurements."""
+        return NoiseConfig(enabled=False)
+
+    @staticmethod
+    def of(noise: bool | NoiseConfig) -> NoiseConfig:
+        """Normalise the `noise` argument of `Plant` (True = defaults, False = off)."""
+        if isinstance(noise, NoiseConfig):
+            return noise
+        return NoiseConfig() if noise else NoiseConfig.off()
+
+    def with_overrides(self, **kw: object) -> NoiseConfig:
+        """A copy with some fields replaced (names checked)."""
+        valid = {f.name for f in fields(self)}
+        bad = sorted(set(kw) - valid)
+        if bad:
+            raise KeyError(f"unknown noise keys {bad}; valid: {sorted(valid)}")
+        return replace(self, **kw)  # type: ignore[arg-type]
+
+
+def corrupt(rng: np.random.Generator, x: np.ndarray, std: float | tuple[float, ...] | np.ndarray,
+            quantum: float = 0.0) -> np.ndarray:
+    """x + N(0, std^2), then rounded to a multiple of `quantum` (if > 0). Returns a new array."""
+    std_a = np.broadcast_to(np.asarray(std, dtype=float), x.shape)
+    y = x + std_a * rng.standard_normal(x.shape) if np.any(std_a > 0) else x.copy()
+    if quantum > 0:
+        y = np.round(y / quantum) * quantum
+    return y

@@ -1,0 +1,345 @@
+"""The transport-free MuJoCo plant: one `step` = one 1 ms control tick = 4 substeps.
+
+    plant = Plant(wheels="ideal", noise=False)
+    state = plant.reset(load_scenario("plant_sim/scenarios/default.toml"))
+    state = plant.step(PlantCommand(tau_arm=state.tau_t, wheel_velocity=np.zeros(4)))
+
+Frames: world z up; Pc = platform centre at axle height (the free-joint body frame);
+P_p = arm base. Wheel order fl, fr, bl, br. Spatial vectors [v; w], wrenches [f; m].
+`PlantState` field names match `vdc_core.signals.ArmMeasurement` and
+`PlatformMeasurement`, so `ArmMeasurement(s.q, s.dq, s.phi, s.dphi)` works directly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import mujoco
+import numpy as np
+
+from plant_sim.mjcf import PlantIndex, Wheels, build_model, mat_to_quat
+from plant_sim.noise import NoiseConfig
+from plant_sim.physics import Physics
+from plant_sim.scenario import Scenario, ee_wrench
+from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM, Q_PAPER0
+
+SUBSTEPS = round(CONTROL_DT / PLANT_DT)  # 4 [ROBOT_FACTS 4]
+# Wheel velocity command bound: Ridgeback top speed 1.1 m/s [R] is 14.5 rad/s on a
+# 0.0759 m wheel; 20 rad/s leaves headroom for combined translation and yaw [D].
+WHEEL_RATE_LIMIT = 20.0
+# Reset: quasi-static settling of the platform on its (soft) wheel contacts, ticks [D].
+SETTLE_TICKS = 150
+
+
+@dataclass
+class PlantCommand:
+    """One control tick's commands.
+
+    Attributes:
+        tau_arm: motor torques [N m], shape (7,); saturated to the Gen3 limits here too.
+        wheel_velocity: wheel spin-rate commands [rad/s], shape (4,), fl, fr, bl, br.
+    """
+
+    tau_arm: np.ndarray
+    wheel_velocity: np.ndarray
+
+
+@dataclass
+class PlantState:
+    """What the robot's sensors give at one tick (after the tick's 4 substeps).
+
+    Attributes:
+        tick: control tick number (0 after reset); t: tick * 1 ms [s].
+        pose: (x, y, yaw) of Pc in the world [m, m, rad], shape (3,).
+        twist: (vx, vy, wz) of Pc in Pc axes [m/s, m/s, rad/s], shape (3,).
+        wheel_angle: encoder angles [rad] (0 at reset), wheel_rate [rad/s], shape (4,).
+        q, dq: link-side joints [rad], [rad/s], shape (7,).
+        phi, dphi: motor-side joints (link-side units), shape (7,).
+        tau_t: joint torque sensors k_f (phi - q) [N m], shape (7,).
+        ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes
+            [N, N m], shape (6,).
+        ee_pose: EE position in the world [m] and quaternion (w, x, y, z), shape (7,).
+            Paper coordinates = world - PAPER_FRAME_OFFSET (ROBOT_FACTS 3).
+    """
+
+    tick: int
+    t: float
+    pose: np.ndarray
+    twist: np.ndarray
+    wheel_angle: np.ndarray
+    wheel_rate: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    phi: np.ndarray
+    dphi: np.ndarray
+    tau_t: np.ndarray
+    ft_pp: np.ndarray
+    ee_pose: np.ndarray
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Wire form: field name -> float64 array (tick and t as shape-(1,) arrays)."""
+        out = {}
+        for f in fields(self):
+            out[f.name] = np.atleast_1d(np.asarray(getattr(self, f.name), dtype=np.float64)).copy()
+        return out
+
+    @staticmethod
+    def from_arrays(arrays: dict[str, np.ndarray]) -> PlantState:
+        """Inverse of `to_arrays` (shapes checked)."""
+        names = [f.name for f in fields(PlantState)]
+        missing = sorted(set(names) - set(arrays))
+        if missing:
+            raise KeyError(f"PlantState.from_arrays: missing {missing}")
+        kw: dict[str, object] = {}
+        for name in names:
+            a = np.asarray(arrays[name], dtype=np.float64)
+            want = STATE_SHAPES[name]
+            if a.shape != want:
+                raise ValueError(f"PlantState.from_arrays: {name} has shape {a.shape}, expected {want}")
+            kw[name] = a.copy()
+        kw["tick"] = int(kw["tick"][0])  # type: ignore[index]
+        kw["t"] = float(kw["t"][0])  # type: ignore[index]
+        return PlantState(**kw)  # type: ignore[arg-type]
+
+
+STATE_SHAPES: dict[str, tuple[int, ...]] = {
+    "tick": (1,), "t": (1,), "pose": (3,), "twist": (3,), "wheel_angle": (4,), "wheel_rate": (4,),
+    "q": (7,), "dq": (7,), "phi": (7,), "dphi": (7,), "tau_t": (7,), "ft_pp": (6,), "ee_pose": (7,),
+}
+
+
+def yaw_of_quat(quat: np.ndarray) -> float:
+    """Yaw (rotation about world z, ZYX convention) of a (w, x, y, z) quaternion [rad]."""
+    w, x, y, z = quat
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class Plant:
+    """The MuJoCo WMM plant.
+
+    Args:
+        wheels: "ideal" or "rollers" Mecanum wheel model.
+        noise: True (documented defaults), False (exact) or a NoiseConfig. A scenario
+            passed to `reset` overrides it with its own [noise] table unless
+            `noise_from_scenario=False`.
+        seed: noise seed (a scenario's seed overrides it).
+        noise_from_scenario: let `reset(scenario)` set the noise configuration.
+    """
+
+    def __init__(self, wheels: Wheels = "ideal", noise: bool | NoiseConfig = True, seed: int = 0,
+                 noise_from_scenario: bool = True) -> None:
+        self.wheels: Wheels = wheels
+        self.noise = NoiseConfig.of(noise)
+        self.seed = seed
+        self.noise_from_scenario = noise_from_scenario
+        self._physics: Physics | None = None
+        self.scenario: Scenario = Scenario(wheels=wheels)
+        self._load(Physics())
+        self.reset()
+
+    # --- model -----------------------------------------------------------------------
+    def _load(self, physics: Physics) -> None:
+        if physics == self._physics and hasattr(self, "model"):
+            return
+        self.model, self.index = build_model(self.wheels, physics)
+        self.data = mujoco.MjData(self.model)
+        self._physics = physics
+
+    @property
+    def physics(self) -> Physics:
+        """The physics the current model was built with."""
+        assert self._physics is not None
+        return self._physics
+
+    # --- reset -----------------------------------------------------------------------
+    def reset(self, scenario: Scenario | None = None) -> PlantState:
+        """Start a run: arm at rest at the scenario's q (default Q_PAPER0), motors at
+        phi = q + tau_gravity / k_f (static equilibrium), platform at rest on the floor.
+
+        The platform first settles quasi-statically onto its soft wheel contacts
+        (SETTLE_TICKS ticks with the arm held and velocities zeroed), then the spring
+        preload is recomputed for the settled pose. Time and tick restart at 0.
+        """
+        if scenario is not None:
+            if scenario.wheels != self.wheels:
+                self.wheels = scenario.wheels  # type: ignore[assignment]
+                self._physics = None
+            self.scenario = scenario
+            if self.noise_from_scenario:
+                self.noise = scenario.noise
+            self.seed = scenario.seed
+        sc = self.scenario
+        self._load(sc.physics)
+        m, d, ix = self.model, self.data, self.index
+        mujoco.mj_resetData(m, d)
+        q0 = np.array(sc.initial_q if sc.initial_q is not None else Q_PAPER0, dtype=float)
+        x, y, yaw = sc.initial_pose
+        a = ix.free_qpos
+        d.qpos[a:a + 3] = (x, y, PLATFORM.wheel_radius)
+        d.qpos[a + 3:a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        self._hold_arm(q0)
+        for _ in range(SETTLE_TICKS):
+            mujoco.mj_step(m, d, nstep=SUBSTEPS)
+            d.qvel[:] = 0.0
+            self._hold_arm(q0)
+        self._hold_arm(q0)
+        d.time = 0.0
+        d.xfrc_applied[:] = 0.0
+        d.ctrl[ix.wheel_act] = 0.0
+        mujoco.mj_forward(m, d)
+        self.tick = 0
+        self._wheel_angle = np.zeros(4)
+        if self.wheels == "ideal":
+            d.qpos[ix.ball_qpos.ravel()] = 0.0
+            mujoco.mj_forward(m, d)
+        self._wheel_rate = self._true_wheel_rate()
+        if self.wheels == "rollers":
+            self._wheel_qpos0 = d.qpos[ix.wheel_qpos].copy()
+        self.rng = np.random.default_rng(self.seed)
+        return self._measure()
+
+    def _hold_arm(self, q: np.ndarray) -> None:
+        """Put the arm at rest at q with the motors at the gravity-balancing preload."""
+        m, d, ix = self.model, self.data, self.index
+        d.qpos[ix.q_qpos] = q
+        d.qpos[ix.phi_qpos] = q
+        d.qvel[ix.q_dof] = 0.0
+        d.qvel[ix.phi_dof] = 0.0
+        mujoco.mj_forward(m, d)
+        # Link equilibrium k_f (phi - q) = g(q); the rotor bodies' own gravity is ~1e-5 N m.
+        tau_g = d.qfrc_bias[ix.q_dof].copy()
+        d.qpos[ix.phi_qpos] = q + tau_g / ix.k_f
+        d.ctrl[ix.arm_act] = tau_g + d.qfrc_bias[ix.phi_dof]
+        mujoco.mj_forward(m, d)
+
+    # --- step ------------------------------------------------------------------------
+    def step(self, cmd: PlantCommand) -> PlantState:
+        """Advance one 1 ms control tick (4 substeps in one mj_step call) and measure.
+
+        Raises:
+            ValueError: a command of the wrong shape or with non-finite values.
+        """
+        m, d, ix = self.model, self.data, self.index
+        tau = np.asarray(cmd.tau_arm, dtype=float)
+        wv = np.asarray(cmd.wheel_velocity, dtype=float)
+        if tau.shape != (7,) or wv.shape != (4,):
+            raise ValueError(f"PlantCommand shapes: tau_arm {tau.shape} (want (7,)), "
+                             f"wheel_velocity {wv.shape} (want (4,))")
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(wv))):
+            raise ValueError("PlantCommand has non-finite values")
+        d.ctrl[ix.arm_act] = np.clip(tau, -ix.tau_limit, ix.tau_limit)
+        d.ctrl[ix.wheel_act] = np.clip(wv, -WHEEL_RATE_LIMIT, WHEEL_RATE_LIMIT)
+        if self.scenario.ee_force:
+            self._apply_ee_wrench(self.tick * CONTROL_DT)
+        mujoco.mj_step(m, d, nstep=SUBSTEPS)
+        if self.wheels == "ideal":
+            self._rezero_wheels()
+        # Sensors and tendon forces after mj_step describe the pre-step state [ROBOT_FACTS 4].
+        mujoco.mj_forward(m, d)
+        self.tick += 1
+        self._wheel_rate = self._true_wheel_rate()
+        return self._measure()
+
+    def _rezero_wheels(self) -> None:
+        """Re-zero the ideal wheels' two hinges, accumulating the drive angle (encoder).
+
+        The sphere is round, so its orientation is physically irrelevant; re-zeroing
+        keeps the free (roller) axis in the ground plane (it tilts by the drive angle,
+        at most 0.015 rad within one tick at the wheel rate limit).
+        """
+        d, qa = self.data, self.index.ball_qpos
+        self._wheel_angle += math.sqrt(2.0) * d.qpos[qa[:, 0]]  # wheel spin = sqrt(2) x drive hinge
+        d.qpos[qa.ravel()] = 0.0
+
+    def _apply_ee_wrench(self, t: float) -> None:
+        """External wrench at the EE origin (world axes), held over the tick."""
+        m, d, ix = self.model, self.data, self.index
+        w = ee_wrench(self.scenario.ee_force, t)
+        b = ix.bracelet_body
+        lever = d.site_xpos[ix.ee_site] - d.xipos[b]
+        d.xfrc_applied[b, :3] = w[:3]
+        d.xfrc_applied[b, 3:] = w[3:] + np.cross(lever, w[:3])
+
+    def _true_wheel_rate(self) -> np.ndarray:
+        if self.wheels == "ideal":
+            return self.data.actuator_velocity[self.index.wheel_act].copy()
+        return self.data.qvel[self.index.wheel_dof].copy()
+
+    # --- sensing ---------------------------------------------------------------------
+    def exact_state(self) -> PlantState:
+        """Noise-free measurement of the current state."""
+        d, ix = self.data, self.index
+        a, v = ix.free_qpos, ix.free_dof
+        quat = d.qpos[a + 3:a + 7]
+        R = d.xmat[self.model.jnt_bodyid[self.model.dof_jntid[v]]].reshape(3, 3)
+        v_body = R.T @ d.qvel[v:v + 3]  # MuJoCo free joint: linear velocity in world axes
+        w_body = d.qvel[v + 3:v + 6]  # angular velocity in body axes [ROBOT_FACTS 4]
+        q, phi = d.qpos[ix.q_qpos].copy(), d.qpos[ix.phi_qpos].copy()
+        if self.wheels == "ideal":
+            wheel_angle = self._wheel_angle.copy()
+        else:
+            wheel_angle = d.qpos[ix.wheel_qpos] - self._wheel_qpos0
+        ft = np.concatenate([d.sensordata[ix.ft_force_adr:ix.ft_force_adr + 3],
+                             d.sensordata[ix.ft_torque_adr:ix.ft_torque_adr + 3]])
+        # MuJoCo's force/torque sensors give the wrench the parent (platform) applies to
+        # the site's body subtree (links 1..7), in site (P_p) axes, torque about the site
+        # origin (sign checked against statics in the tests).
+        ee = np.concatenate([d.site_xpos[ix.ee_site], mat_to_quat(d.site_xmat[ix.ee_site].reshape(3, 3))])
+        return PlantState(
+            tick=self.tick, t=self.tick * CONTROL_DT,
+            pose=np.array([d.qpos[a], d.qpos[a + 1], yaw_of_quat(quat)]),
+            twist=np.array([v_body[0], v_body[1], w_body[2]]),
+            wheel_angle=wheel_angle, wheel_rate=self._wheel_rate.copy(),
+            q=q, dq=d.qvel[ix.q_dof].copy(), phi=phi, dphi=d.qvel[ix.phi_dof].copy(),
+            tau_t=ix.k_f * (phi - q), ft_pp=ft, ee_pose=ee,
+        )
+
+    # Noisy fields in the order of the flat noise vectors (name, size).
+    _NOISY = (("pose", 3), ("twist", 3), ("wheel_angle", 4), ("wheel_rate", 4), ("q", 7), ("dq", 7),
+              ("phi", 7), ("dphi", 7), ("tau_t", 7), ("ft_pp", 6))
+
+    def _noise_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-element std and quantum, flattened in `_NOISY` order (one rng call per tick)."""
+        nz = self.noise
+        std = np.concatenate([nz.pose_std, nz.twist_std, [0.0] * 4, [nz.wheel_rate_std] * 4, [nz.q_std] * 7,
+                              [nz.dq_std] * 7, [nz.phi_std] * 7, [nz.dphi_std] * 7, [nz.tau_t_std] * 7,
+                              [nz.ft_force_std] * 3 + [nz.ft_torque_std] * 3])
+        quantum = np.concatenate([[0.0] * 6, [nz.wheel_angle_quantum] * 4, [0.0] * 4, [nz.q_quantum] * 7,
+                                  [0.0] * 7, [nz.phi_quantum] * 7, [0.0] * 7, [nz.tau_t_quantum] * 7, [0.0] * 6])
+        return std, quantum
+
+    def _measure(self) -> PlantState:
+        s = self.exact_state()
+        if not self.noise.enabled:
+            return s
+        if getattr(self, "_noise_cfg", None) is not self.noise:
+            self._noise_cfg = self.noise
+            self._std, self._quantum = self._noise_vectors()
+            self._qmask = self._quantum > 0
+            self._qsafe = np.where(self._qmask, self._quantum, 1.0)
+        flat = np.concatenate([getattr(s, name) for name, _ in self._NOISY])
+        flat += self._std * self.rng.standard_normal(flat.size)
+        flat = np.where(self._qmask, np.round(flat / self._qsafe) * self._qsafe, flat)
+        i = 0
+        for name, n in self._NOISY:
+            setattr(s, name, flat[i:i + n].copy())
+            i += n
+        return s
+
+    # --- dashboard helpers -----------------------------------------------------------
+    def geoms(self) -> list[dict[str, object]]:
+        """Every geom for a 3-D view: name, body, type, size, world pose (pos, quat w-first), rgba."""
+        m, d = self.model, self.data
+        out = []
+        for g in range(m.ngeom):
+            out.append({
+                "name": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom_{g}",
+                "body": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])),
+                "type": mujoco.mjtGeom(int(m.geom_type[g])).name.removeprefix("mjGEOM_").lower(),
+                "size": m.geom_size[g].copy(),
+                "pos": d.geom_xpos[g].copy(),
+                "quat": mat_to_quat(d.geom_xmat[g].reshape(3, 3)),
+                "rgba": m.geom_rgba[g].copy(),
+            })
+        return out

@@ -1,0 +1,186 @@
+"""Stateful controllers: the objects the nodes run (one tick per `step`).
+
+Each wraps a pure step function (arm_step, platform_step, admittance_step) with its
+parameters and state, applies gain edits between ticks, and returns the node outputs of
+`vdc_core.signals` with a telemetry dict (named float64 arrays). Deterministic: the
+same inputs give bit-identical outputs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from vdc_core.admittance import AdmittanceConfig, admittance_step
+from vdc_core.arm import ArmResult, arm_step, initial_arm_state, make_arm_params
+from vdc_core.filters import derivative_initial_state, filtered_derivative
+from vdc_core.gains import ArmGains, PlatformGains, apply_overrides, gains_to_dict
+from vdc_core.mecanum import inverse_matrix
+from vdc_core.model import ChainModel, gen3_chain
+from vdc_core.platform import (PlatformInputs, PlatformResult, initial_platform_state, make_platform_params,
+                               planar_twist, platform_step)
+from vdc_core.robot_params import CONTROL_DT, ROBOT, RobotParams
+from vdc_core.signals import ArmMeasurement, ArmOutput, PlatformMeasurement, PlatformOutput, VelocityElement
+from vdc_core.task import TaskLevel, make_reference
+
+
+def _split(overrides: dict | None, cls) -> dict:
+    names = set(cls.__dataclass_fields__)
+    return {k: v for k, v in (overrides or {}).items() if k in names}
+
+
+class ArmController:
+    """The VDC arm controller node object (EE, links, flexible joints)."""
+
+    def __init__(self, gains_overrides: dict | None = None, robot: RobotParams = ROBOT, dt: float = CONTROL_DT,
+                 chain: ChainModel | None = None):
+        self.chain = chain or gen3_chain(robot)
+        self._gains = apply_overrides(ArmGains.for_dof(self.chain.n), gains_overrides)
+        self.params = make_arm_params(self.chain, self._gains, dt)
+        self.state = initial_arm_state(self.params)
+        self.data = self.chain.pin_model.createData()
+        self.last: ArmResult | None = None
+
+    def get_gains(self) -> dict:
+        return gains_to_dict(self._gains)
+
+    def set_gains(self, overrides: dict) -> dict:
+        """Validate and apply gain edits (takes effect at the next tick); returns the active set."""
+        self._gains = apply_overrides(self._gains, overrides)
+        self.params = replace(make_arm_params(self.chain, self._gains, self.params.dt))
+        return self.get_gains()
+
+    def step(self, meas: ArmMeasurement, vel: VelocityElement) -> ArmOutput:
+        t0 = time.perf_counter()
+        self.state, res = arm_step(self.params, self.state, meas, vel, self.data)
+        self.last = res
+        dt_us = (time.perf_counter() - t0) * 1e6
+        p = self.params
+        tel = {
+            "vpf_Pp": np.atleast_1d(res.vpf["Pp"]), "vpf_B": res.vpf["B"], "vpf_T": res.vpf["T"],
+            "vpf_TEE": np.atleast_1d(res.vpf["TEE"]),
+            "theta_hat": res.theta, "theta_lower": p.lower, "theta_upper": p.upper,
+            "e_dq": vel.dq_r - meas.dq, "e_dphi": res.dphi_r - meas.dphi,
+            "e_V_norm": np.linalg.norm(res.e, axis=1), "tau": res.tau, "tau_t_d": res.tau_t_d,
+            "f_e_hat": res.f_e_hat, "step_us": np.array([dt_us]),
+        }
+        return ArmOutput(tau=res.tau, F_r_Pp=res.F_r_Pp, telemetry=tel)
+
+
+class PlatformController:
+    """The chain root: task level (references, J^+, task priority) and the VDC platform."""
+
+    def __init__(self, trajectory: str = "joint", trajectory_params: dict | None = None,
+                 gains_overrides: dict | None = None, robot: RobotParams = ROBOT, dt: float = CONTROL_DT,
+                 q0=None, pose0=None):
+        self.robot, self.dt = robot, dt
+        self._gains = apply_overrides(PlatformGains(), gains_overrides)
+        self.params = make_platform_params(robot, self._gains, dt)
+        self.state = initial_platform_state(self.params)
+        self.reference = make_reference(trajectory, trajectory_params, q0=q0, pose0=pose0)
+        self.task = TaskLevel(self.reference, self._gains.lambda_q, self._gains.lambda_x, self._gains.damping, robot)
+        self.K = inverse_matrix(robot.platform)
+        self.diff = filtered_derivative(self._gains.lp_cutoff_hz, dt, 4, 1)
+        self._x_diff: np.ndarray | None = None
+        self.q_r: np.ndarray | None = None
+        self.last: PlatformResult | None = None
+
+    def get_gains(self) -> dict:
+        return gains_to_dict(self._gains)
+
+    def set_gains(self, overrides: dict) -> dict:
+        self._gains = apply_overrides(self._gains, overrides)
+        self.params = make_platform_params(self.robot, self._gains, self.dt)
+        self.task.lambda_q, self.task.lambda_x, self.task.damping = (
+            self._gains.lambda_q, self._gains.lambda_x, self._gains.damping)
+        return self.get_gains()
+
+    def _required(self, meas: PlatformMeasurement):
+        """Required body twist, arm rates and their derivatives (filtered, DESIGN 4.3)."""
+        xi_r, dq_r, d = self.task.required(meas.t, meas.pose, meas.q)
+        # Feedforward parts have analytic derivatives; the feedback parts are differentiated
+        # by the Butterworth differentiator.
+        c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
+        RzT = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        if d.mode == "joint":
+            wz = meas.twist[2]
+            dRzT = wz * np.array([[-s, c, 0.0], [-c, -s, 0.0], [0.0, 0.0, 0.0]])
+            xi_ff, a_xi_ff = RzT @ d.dq_p, RzT @ d.ddq_p + dRzT @ d.dq_p
+            dq_ff, a_q_ff = d.dq, d.ddq
+        else:
+            xi_ff, a_xi_ff, dq_ff, a_q_ff = np.zeros(3), np.zeros(3), np.zeros(7), np.zeros(7)
+        fb = np.concatenate([xi_r - xi_ff, dq_r - dq_ff])
+        if self._x_diff is None:
+            self._x_diff = derivative_initial_state(self.diff, fb)
+            self.q_r = np.asarray(meas.q, dtype=float).copy()
+        self._x_diff, dfb = self.diff.step(self._x_diff, fb)
+        return xi_r, a_xi_ff + dfb[:3], dq_r, a_q_ff + dfb[3:], d
+
+    def initial_velocity_element(self, meas: PlatformMeasurement) -> VelocityElement:
+        """The velocity element at rest at the measured state (used before tick 0's answer)."""
+        U = self.params.U_Pc_Pp
+        V = U.T @ planar_twist(meas.twist)
+        z = np.zeros(len(meas.q))
+        return VelocityElement(V=V, V_r=V.copy(), dV_r=np.zeros(6), q_r=np.asarray(meas.q, float).copy(),
+                               dq_r=z, ddq_r=z.copy())
+
+    def step(self, meas: PlatformMeasurement, F_r_Pp: np.ndarray, F_Pp_measured: np.ndarray | None = None
+             ) -> PlatformOutput:
+        t0 = time.perf_counter()
+        xi_r, dxi_r, dq_r, ddq_r, d = self._required(meas)
+        q_r = self.q_r.copy()  # integral of dq_r: phi_r - q_r of eq. (38) needs q_r
+        self.q_r = self.q_r + dq_r * self.dt
+        inp = PlatformInputs(twist=meas.twist, wheel_angle=meas.wheel_angle, wheel_rate=meas.wheel_rate,
+                             xi_r=xi_r, dxi_r=dxi_r, omega_r=self.K @ xi_r, domega_r=self.K @ dxi_r,
+                             F_r_Pp=F_r_Pp, F_Pp_measured=F_Pp_measured)
+        self.state, res = platform_step(self.params, self.state, inp)
+        self.last = res
+        U = self.params.U_Pc_Pp
+        vel = VelocityElement(V=U.T @ res.V_Pc, V_r=U.T @ res.V_r_Pc, dV_r=U.T @ res.dV_r_Pc,
+                              q_r=q_r, dq_r=dq_r, ddq_r=ddq_r)
+        dt_us = (time.perf_counter() - t0) * 1e6
+        tel = {"vpf_Pc": res.vpf["Pc"], "theta_hat": res.theta, "theta_lower": self.params.lower,
+               "theta_upper": self.params.upper, "tau_wheels": res.tau, "step_us": np.array([dt_us])}
+        if "Pp" in res.vpf:
+            tel["vpf_Pp"] = res.vpf["Pp"]
+        if d.mode == "joint":
+            tel["e_q"] = d.q - meas.q
+            tel["e_pose"] = d.q_p - meas.pose
+        else:
+            x, _, _ = self.task.jacobian(meas.pose, meas.q)
+            tel["e_ee"] = d.x_ee - x
+            tel["e_pose"] = d.q_p - meas.pose
+        return PlatformOutput(velocity=vel, tau_wheels=res.tau, telemetry=tel)
+
+
+class WheelAdmittance:
+    """The admittance wheel interface node object (Section V-A)."""
+
+    def __init__(self, cfg: AdmittanceConfig | None = None, n_wheels: int = 4):
+        self.cfg = cfg or AdmittanceConfig()
+        self.v = np.zeros(n_wheels)
+
+    def get_gains(self) -> dict:
+        return {"inertia": self.cfg.params.inertia, "damping": self.cfg.params.damping, "v_limit": self.cfg.v_limit}
+
+    def set_gains(self, overrides: dict) -> dict:
+        bounds = {"inertia": (1e-3, 100.0), "damping": (0.0, 1000.0), "v_limit": (0.0, 50.0)}
+        new = self.get_gains()
+        for k, v in overrides.items():
+            if k not in bounds:
+                raise ValueError(f"unknown gain {k!r}; valid gains: {', '.join(bounds)}")
+            v = float(v)
+            lo, hi = bounds[k]
+            if not math.isfinite(v) or v < lo or v > hi:
+                raise ValueError(f"gain {k!r} = {v} outside [{lo}, {hi}]")
+            new[k] = v
+        p = replace(self.cfg.params, inertia=new["inertia"], damping=new["damping"])
+        self.cfg = replace(self.cfg, params=p, v_limit=new["v_limit"])
+        return self.get_gains()
+
+    def step(self, tau_wheels: np.ndarray) -> np.ndarray:
+        self.v = admittance_step(self.cfg, self.v, np.asarray(tau_wheels, dtype=float))
+        return self.v.copy()

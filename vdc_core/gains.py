@@ -1,0 +1,132 @@
+"""Control and adaptation gains, with the bounds a live edit must respect.
+
+Defaults are the paper's Table II (Section V-A); adaptation gains and parameter bounds
+are not given in the paper and are ours (chosen so that the estimates move on the time
+scale of one trajectory period; see README "Gains").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+# Admissible range of every scalar gain, used to validate live edits (DESIGN 7).
+GAIN_BOUNDS: dict[str, tuple[float, float]] = {
+    "K_EE": (0.0, 200.0), "K_B": (0.0, 500.0), "k_vq": (0.0, 500.0), "k_vphi": (0.0, 2000.0),
+    "lambda_q": (0.0, 100.0), "lambda_x": (0.0, 100.0), "rho_link": (0.0, 10.0), "rho_ee": (0.0, 10.0),
+    "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_kf": (0.0, 1e9), "rho_e": (0.0, 1e4),
+    "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
+    "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
+}
+
+
+def _arr(*v: float) -> np.ndarray:
+    return np.array(v, dtype=float)
+
+
+@dataclass(frozen=True)
+class ArmGains:
+    """Arm gains. Arrays are per link / joint (length n); K_* are diagonal gains on [v; w].
+
+    Attributes:
+        K_EE: EE velocity feedback (eq. 31), shape (6,).
+        K_B: link velocity feedback, shape (n,) (times I6).
+        k_vq, k_vphi: link- and motor-side joint gains (eq. 38), shape (n,).
+        rho_link, rho_ee: update gains of link / EE rigid-body parameters (eq. 33).
+        rho_q, rho_phi: friction / rotor-inertia update gains (eq. 40).
+        rho_kf: stiffness update gain (eq. 40).
+        rho_e: contact-force update gain (eq. 30).
+        lp_cutoff_hz: Butterworth cutoff for the filtered derivatives (Section V-A).
+    """
+
+    K_EE: np.ndarray = field(default_factory=lambda: 3.0 * np.ones(6))
+    K_B: np.ndarray = field(default_factory=lambda: _arr(3, 20, 3, 3, 3, 3, 3))
+    k_vq: np.ndarray = field(default_factory=lambda: _arr(4.5, 18, 4.5, 4.5, 4.5, 4.5, 4.5))
+    k_vphi: np.ndarray = field(default_factory=lambda: _arr(40, 200, 40, 40, 40, 40, 40))
+    rho_link: float = 1e-3
+    rho_ee: float = 1e-2
+    rho_q: float = 1.0
+    rho_phi: float = 0.1
+    rho_kf: float = 1e5
+    rho_e: float = 50.0
+    lp_cutoff_hz: float = 3.0
+
+    @staticmethod
+    def for_dof(n: int) -> ArmGains:
+        """Default gains for an n-joint chain (Table II pattern repeated)."""
+        g = ArmGains()
+        if n == 7:
+            return g
+        return replace(g, K_B=3.0 * np.ones(n), k_vq=4.5 * np.ones(n), k_vphi=40.0 * np.ones(n))
+
+
+@dataclass(frozen=True)
+class PlatformGains:
+    """Platform and task-level gains (Table II and ours).
+
+    Attributes:
+        K_Pc: MP body velocity feedback (eq. 31 at Pc), shape (6,).
+        K_vm: virtual manipulator gain (eq. 51), shape (6,).
+        K_W: wheel velocity feedback (eq. 43), shape (6,).
+        k_A: wheel joint gain (eq. 46), scalar for all four.
+        rho_pc, rho_w, rho_A: update gains (MP body, wheels, wheel joints).
+        lambda_q: joint-space position feedback (required velocity, eq. 23 in joint space).
+        lambda_x: task-space position feedback Lambda (eq. 23).
+        damping: damped-least-squares factor of J^+ (eq. 35).
+        lp_cutoff_hz: Butterworth cutoff of the filtered derivatives.
+    """
+
+    K_Pc: np.ndarray = field(default_factory=lambda: 6.0 * np.ones(6))
+    K_vm: np.ndarray = field(default_factory=lambda: 12.0 * np.ones(6))
+    K_W: np.ndarray = field(default_factory=lambda: 5.0 * np.ones(6))
+    k_A: float = 8.0
+    rho_pc: float = 1e-4
+    rho_w: float = 1e-4
+    rho_A: float = 0.05
+    lambda_q: float = 5.0
+    lambda_x: float = 5.0
+    damping: float = 1e-3
+    lp_cutoff_hz: float = 3.0
+
+
+def apply_overrides(gains, overrides: dict | None):
+    """A copy of `gains` with `overrides` applied, every value checked against GAIN_BOUNDS.
+
+    Raises:
+        ValueError: unknown name (lists the valid ones), wrong shape, non-finite value,
+            or a value outside its bound (says which bound it broke).
+    """
+    if not overrides:
+        return gains
+    valid = {f.name: getattr(gains, f.name) for f in fields(gains)}
+    changes = {}
+    for name, value in overrides.items():
+        if name not in valid:
+            raise ValueError(f"unknown gain {name!r}; valid gains: {', '.join(sorted(valid))}")
+        current = valid[name]
+        arr = np.asarray(value, dtype=float)
+        if isinstance(current, np.ndarray):
+            arr = np.broadcast_to(arr, current.shape).astype(float) if arr.ndim == 0 else arr
+            if arr.shape != current.shape:
+                raise ValueError(f"gain {name!r} needs shape {current.shape}, got {arr.shape}")
+        elif arr.ndim != 0:
+            raise ValueError(f"gain {name!r} is a scalar, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"gain {name!r} must be finite, got {value!r}")
+        lo, hi = GAIN_BOUNDS.get(name, (0.0, np.inf))
+        if np.any(arr < lo):
+            raise ValueError(f"gain {name!r} = {value!r} is below its lower bound {lo}")
+        if np.any(arr > hi):
+            raise ValueError(f"gain {name!r} = {value!r} is above its upper bound {hi}")
+        changes[name] = arr.copy() if isinstance(current, np.ndarray) else float(arr)
+    return replace(gains, **changes)
+
+
+def gains_to_dict(gains) -> dict[str, float | list[float]]:
+    """Plain-Python view of a gains object (for JSON / msgpack)."""
+    out: dict[str, float | list[float]] = {}
+    for f in fields(gains):
+        v = getattr(gains, f.name)
+        out[f.name] = v.tolist() if isinstance(v, np.ndarray) else float(v)
+    return out

@@ -1,0 +1,208 @@
+"""The task level: references, required velocities and the task priority.
+
+* References: the paper's joint-space experiment (eq. 87), the EE experiment (Section
+  V-C), dual EE + platform tracking (Section V-D, scenarios 1 and 2), and "hold".
+* Required velocities: joint space q_dot_r = q_dot_d + lambda (q_d - q); task space
+  x_dot_r = x_dot_d + Lambda (x_d - x_e) (eq. 23), v_r = J^+ x_dot_r (eq. 35) with a
+  damped least-squares inverse through the 6x6 system (DESIGN 4: several times cheaper
+  than pinv); dual tracking v_r = J^+ x_ee + N1 (J2 N1)^+ (x_mp - J2 J^+ x_ee) (V-D).
+* v = [wheel rates (4), arm joint rates (7)] (eq. 7); J = [J_p Psi, J_m].
+
+Positions are world coordinates; EE positions of the paper are in the paper frame
+(world minus `PAPER_FRAME_OFFSET`, ROBOT_FACTS 3), which only shifts z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from vdc_core.mecanum import forward_matrix, inverse_matrix
+from vdc_core.model import WmmModel, build_wmm_model
+from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0, ROBOT, RobotParams
+
+
+def smooth_step(t: float, T: float) -> tuple[float, float, float]:
+    """s(t) = t/T - sin(2 pi t / T) / (2 pi) of eq. (87), clamped to [0, T]; (s, ds, dds)."""
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= T:
+        return 1.0, 0.0, 0.0
+    w = 2 * math.pi / T
+    return t / T - math.sin(w * t) / (2 * math.pi), (1 - math.cos(w * t)) / T, w * math.sin(w * t) / T
+
+
+@dataclass(frozen=True)
+class Desired:
+    """Desired motion at one instant.
+
+    Attributes:
+        mode: "joint", "ee" or "dual".
+        q_p, dq_p, ddq_p: platform (x, y, yaw) world [m, rad] (joint mode; dual uses x, y).
+        q, dq, ddq: arm joints (joint mode).
+        x_ee, dx_ee: EE position (world) and velocity (ee, dual modes).
+    """
+
+    mode: str
+    q_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dq_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ddq_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    q: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    dq: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    ddq: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    x_ee: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dx_ee: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A named reference of the paper, evaluated by `desired(t)`.
+
+    Attributes:
+        name: one of TRAJECTORIES.
+        q0: initial arm joints (7,); pose0: initial platform pose (3,).
+        x_ee0: initial EE position (world) for the task-space references.
+        params: trajectory parameters (T [s], R_ee, R_mp [m], q_f, x_f), paper defaults.
+    """
+
+    name: str
+    q0: np.ndarray
+    pose0: np.ndarray
+    x_ee0: np.ndarray
+    params: dict
+
+    def desired(self, t: float) -> Desired:
+        p = self.params
+        if self.name == "hold":
+            return Desired("joint", q_p=self.pose0.copy(), q=self.q0.copy())
+        if self.name == "joint":  # eq. (87): MP x and joints 2, 4, 6 (Section V-B)
+            T = p.get("T", 20.0)
+            s, ds, dds = smooth_step(t, T)
+            # finals of Section V-B: x 0.5 m, joints 2, 4, 6 to 0, pi/6, pi/3; start at q0.
+            start = np.array([self.pose0[0], self.q0[1], self.q0[3], self.q0[5]])
+            final = np.array([p.get("x_f", self.pose0[0] + 0.5), p.get("q2_f", 0.0), p.get("q4_f", math.pi / 6),
+                              p.get("q6_f", math.pi / 3)])
+            delta = final - start
+            q_p, dq_p, ddq_p = self.pose0.copy(), np.zeros(3), np.zeros(3)
+            q, dq, ddq = self.q0.copy(), np.zeros(7), np.zeros(7)
+            q_p[0], dq_p[0], ddq_p[0] = start[0] + delta[0] * s, delta[0] * ds, delta[0] * dds
+            for k, j in enumerate((1, 3, 5)):
+                q[j], dq[j], ddq[j] = start[k + 1] + delta[k + 1] * s, delta[k + 1] * ds, delta[k + 1] * dds
+            return Desired("joint", q_p=q_p, dq_p=dq_p, ddq_p=ddq_p, q=q, dq=dq, ddq=ddq)
+        if self.name == "ee":  # Section V-C: y = 0.2 sin(pi t/15), z = 0.1 sin(2 pi t/15)
+            R = p.get("R_ee", 0.2)
+            w = math.pi / p.get("T", 15.0)
+            x = self.x_ee0 + np.array([0.0, R * math.sin(w * t), R / 2 * math.sin(2 * w * t)])
+            dx = np.array([0.0, R * w * math.cos(w * t), R * w * math.cos(2 * w * t)])
+            return Desired("ee", x_ee=x, dx_ee=dx, q_p=self.pose0.copy())
+        if self.name in ("dual1", "dual2"):  # Section V-D
+            R = p.get("R_ee", 0.2)
+            R_mp = p.get("R_mp", 0.2 if self.name == "dual1" else -0.2)
+            w = math.pi / p.get("T", 10.0)
+            x = self.x_ee0 + np.array([R * math.sin(w * t), -R / 2 * math.sin(2 * w * t), 0.0])
+            dx = np.array([R * w * math.cos(w * t), -R * w * math.cos(2 * w * t), 0.0])
+            q_p = self.pose0.copy()
+            dq_p = np.zeros(3)
+            q_p[0] += -R_mp * math.cos(w * t) + R_mp
+            q_p[1] += -R_mp * math.sin(w * t)
+            dq_p[0], dq_p[1] = R_mp * w * math.sin(w * t), -R_mp * w * math.cos(w * t)
+            return Desired("dual", x_ee=x, dx_ee=dx, q_p=q_p, dq_p=dq_p)
+        raise ValueError(f"unknown trajectory {self.name!r}; valid: {', '.join(TRAJECTORIES)}")
+
+
+def make_reference(name: str = "joint", params: dict | None = None, q0=None, pose0=None,
+                   wmm: WmmModel | None = None) -> Reference:
+    """Reference `name` starting at the paper's q0 (or the given start)."""
+    if name not in TRAJECTORIES:
+        raise ValueError(f"unknown trajectory {name!r}; valid: {', '.join(TRAJECTORIES)}")
+    q0 = np.array(Q_PAPER0 if q0 is None else q0, dtype=float)
+    pose0 = np.zeros(3) if pose0 is None else np.asarray(pose0, dtype=float)
+    wmm = wmm or build_wmm_model()
+    x_ee0 = ee_pose(wmm, pose0, q0)[0]
+    return Reference(name=name, q0=q0, pose0=pose0, x_ee0=x_ee0, params=dict(params or {}))
+
+
+def ee_pose(wmm: WmmModel, pose: np.ndarray, q: np.ndarray, data: pin.Data | None = None):
+    """EE position (world) and rotation."""
+    data = data or wmm.model.createData()
+    pin.framesForwardKinematics(wmm.model, data, WmmModel.q_of(pose[0], pose[1], pose[2], q))
+    M = data.oMf[wmm.ee_frame]
+    return M.translation.copy(), M.rotation.copy()
+
+
+def paper_frame(x_world: np.ndarray) -> np.ndarray:
+    """World position -> the paper's coordinates (z from the arm base height)."""
+    return x_world - PAPER_FRAME_OFFSET
+
+
+def dls(J: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least-squares inverse J^T (J J^T + d^2 I)^-1 through the small system."""
+    JJt = J @ J.T
+    JJt[np.diag_indices_from(JJt)] += damping ** 2
+    return np.linalg.solve(JJt, J).T
+
+
+@dataclass
+class TaskLevel:
+    """Required velocities for the whole WMM from a reference (stateless but for scratch).
+
+    Attributes:
+        ref: the reference.
+        lambda_q, lambda_x: position feedback gains (joint / task space) [1/s].
+        damping: DLS damping.
+    """
+
+    ref: Reference
+    lambda_q: float = 5.0
+    lambda_x: float = 5.0
+    damping: float = 1e-3
+    robot: RobotParams = ROBOT
+
+    def __post_init__(self) -> None:
+        self.wmm = build_wmm_model(self.robot)
+        self.data = self.wmm.model.createData()
+        self.F = forward_matrix(self.robot.platform)  # xi = F omega
+        self.K = inverse_matrix(self.robot.platform)  # omega = K xi
+        self.R0 = ee_pose(self.wmm, self.ref.pose0, self.ref.q0)[1]
+
+    def jacobian(self, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """EE position, rotation and J (6, 11) w.r.t. v = [wheel rates, dq] (eq. 7), world axes."""
+        qq = WmmModel.q_of(pose[0], pose[1], pose[2], q)
+        J6 = pin.computeFrameJacobian(self.wmm.model, self.data, qq, self.wmm.ee_frame, pin.LOCAL_WORLD_ALIGNED)
+        M = self.data.oMf[self.wmm.ee_frame]
+        J = np.hstack([J6[:, :3] @ self.F, J6[:, 3:]])
+        return M.translation.copy(), M.rotation.copy(), J
+
+    def required(self, t: float, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Desired]:
+        """Required body twist xi_r (3,) and arm joint rates dq_r (7,) at time t.
+
+        Joint mode: q_dot_r = q_dot_d + lambda (q_d - q) for the arm and the platform
+        (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
+        """
+        d = self.ref.desired(t)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        if d.mode == "joint":
+            e_p = d.q_p - pose
+            e_p[2] = (e_p[2] + math.pi) % (2 * math.pi) - math.pi
+            dq_p_r = d.dq_p + self.lambda_q * e_p
+            return Rz.T @ dq_p_r, d.dq + self.lambda_q * (d.q - q), d
+        x, R, J = self.jacobian(pose, q)
+        err_rot = pin.log3(self.R0 @ R.T)  # hold the initial orientation
+        dx_r = np.concatenate([d.dx_ee + self.lambda_x * (d.x_ee - x), self.lambda_x * err_rot])  # eq. (23)
+        Jp = dls(J, self.damping)
+        v_r = Jp @ dx_r  # eq. (35)
+        if d.mode == "dual":  # Section V-D: platform (x, y) in the null space of the EE task
+            J2 = np.zeros((2, 11))
+            J2[:, :4] = (Rz @ self.F)[:2]
+            N1 = np.eye(11) - Jp @ J
+            dx_mp = d.dq_p[:2] + self.lambda_x * (d.q_p[:2] - pose[:2])
+            J2N1 = J2 @ N1
+            v_r = v_r + N1 @ dls(J2N1, self.damping) @ (dx_mp - J2 @ v_r)
+        return self.F @ v_r[:4], v_r[4:], d
