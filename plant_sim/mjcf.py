@@ -278,7 +278,8 @@ def _add_ideal_wheel(spec: mujoco.MjSpec, platform: mujoco.MjsBody, k: int, robo
                    contype=_WHEEL_BITS[0], conaffinity=_WHEEL_BITS[1],
                    friction=[phys.floor_friction, 0.005, 0.0001], solref=list(SOLREF_CONTACT),
                    rgba=[0.15, 0.15, 0.15, 1])
-    act = spec.add_actuator(name=f"wheel_{name}_vel", target=f"wheel_{name}_drive", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act = spec.add_actuator(name=f"wheel_{name}_vel", target=f"wheel_{name}_drive",
+                            trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_velocity(kv=WHEEL_KV)
     act.gear = [math.sqrt(2.0), 0, 0, 0, 0, 0]
 
@@ -327,20 +328,24 @@ def _add_roller_wheel(spec: mujoco.MjSpec, platform: mujoco.MjsBody, k: int, rob
         roller.add_joint(name=f"roller_{name}_{j}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0])
         roller.add_geom(type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[a_len, b, b],
                         contype=_WHEEL_BITS[0], conaffinity=_WHEEL_BITS[1],
-                        friction=[phys.floor_friction, 0.005, 0.0001], solref=list(SOLREF_CONTACT), rgba=[0.15, 0.15, 0.15, 1])
-    act = spec.add_actuator(name=f"wheel_{name}_vel", target=f"wheel_{name}_spin", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+                        friction=[phys.floor_friction, 0.005, 0.0001], solref=list(SOLREF_CONTACT),
+                        rgba=[0.15, 0.15, 0.15, 1])
+    act = spec.add_actuator(name=f"wheel_{name}_vel", target=f"wheel_{name}_spin",
+                            trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_velocity(kv=WHEEL_KV)
 
 
-def build_spec(wheels: Wheels = "ideal", physics: Physics = Physics(), robot: RobotParams = ROBOT) -> mujoco.MjSpec:
+def build_spec(wheels: Wheels = "ideal", physics: Physics | None = None,
+               robot: RobotParams = ROBOT) -> mujoco.MjSpec:
     """Generate the WMM MjSpec from the parameter table.
 
     Args:
         wheels: "ideal" (sphere + ball joint, exact Mecanum kinematics) or "rollers"
             (12 passive rollers per wheel).
-        physics: payload, mismatch scale factors and floor friction.
+        physics: payload, mismatch scale factors and floor friction (None = nominal).
         robot: the parameter table.
     """
+    physics = Physics() if physics is None else physics
     if wheels not in ("ideal", "rollers"):
         raise ValueError(f"wheels must be 'ideal' or 'rollers', got {wheels!r}")
     pf = robot.platform
@@ -354,7 +359,8 @@ def build_spec(wheels: Wheels = "ideal", physics: Physics = Physics(), robot: Ro
     spec.option.gravity = [0.0, 0.0, -GRAVITY]
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                             contype=_FLOOR_BITS[0], conaffinity=_FLOOR_BITS[1],
-                            friction=[phys_floor(physics), 0.005, 0.0001], solref=list(SOLREF_CONTACT), rgba=[0.8, 0.8, 0.8, 1])
+                            friction=[phys_floor(physics), 0.005, 0.0001], solref=list(SOLREF_CONTACT),
+                            rgba=[0.8, 0.8, 0.8, 1])
     # Platform: body frame = Pc at axle height.
     platform = spec.worldbody.add_body(name="platform", pos=[0.0, 0.0, pf.wheel_radius])
     platform.add_freejoint(name="platform_free")
@@ -398,9 +404,10 @@ def phys_floor(physics: Physics) -> float:
     return physics.floor_friction
 
 
-def build_model(wheels: Wheels = "ideal", physics: Physics = Physics(),
+def build_model(wheels: Wheels = "ideal", physics: Physics | None = None,
                 robot: RobotParams = ROBOT) -> tuple[mujoco.MjModel, PlantIndex]:
     """Compile the model and resolve the addresses the plant needs."""
+    physics = Physics() if physics is None else physics
     m = build_spec(wheels, physics, robot).compile()
 
     def jid(name: str) -> int:

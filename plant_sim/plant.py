@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import mujoco
 import numpy as np
 
-from plant_sim.mjcf import PlantIndex, Wheels, build_model, mat_to_quat
+from plant_sim.mjcf import Wheels, build_model, mat_to_quat
 from plant_sim.noise import NoiseConfig
 from plant_sim.physics import Physics
 from plant_sim.scenario import Scenario, ee_wrench
@@ -254,7 +254,7 @@ class Plant:
 
     def _apply_ee_wrench(self, t: float) -> None:
         """External wrench at the EE origin (world axes), held over the tick."""
-        m, d, ix = self.model, self.data, self.index
+        d, ix = self.data, self.index
         w = ee_wrench(self.scenario.ee_force, t)
         b = ix.bracelet_body
         lever = d.site_xpos[ix.ee_site] - d.xipos[b]

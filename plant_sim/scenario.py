@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from plant_sim.noise import NoiseConfig
-from plant_sim.physics import N_ARM, FLOOR_FRICTION, Mismatch, Payload, Physics
+from plant_sim.physics import FLOOR_FRICTION, N_ARM, Mismatch, Payload, Physics
 from vdc_core.robot_params import ARM_JOINTS, Q_PAPER0
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"

@@ -31,7 +31,7 @@ from vdc_core.adaptation import projection_step
 from vdc_core.gains import PlatformGains
 from vdc_core.mecanum import ROLLER_SIGN, min_norm_traction
 from vdc_core.model import N_THETA, dynamic_parameters, platform_body_inertia, wheel_inertia
-from vdc_core.rigid_body import regressor
+from vdc_core.rigid_body import regressor_from_z
 from vdc_core.robot_params import ROBOT, RobotParams, rpy_to_matrix
 from vdc_core.spatial import motion_cross_batch
 
@@ -54,6 +54,9 @@ class PlatformParams:
         theta0, rho, lower, upper: flat estimates [Pc (10), W (4x10), A (4x3)].
         K: velocity gains per body (5, 6).
         g6: [gravity in Pc; 0].
+        UW_c, UW_s, UW_1: ^Pc U_Wi = cos(beta) UW_c + sin(beta) UW_s + UW_1, (4, 6, 6) each.
+        contact_force: (12, 6), wheel-on-ground forces at C_i (Pc axes) from the wrench D.
+        contact_wrench: (24, 6), the same forces as wrenches at Pc.
     """
 
     robot: RobotParams
@@ -70,6 +73,32 @@ class PlatformParams:
     upper: np.ndarray
     K: np.ndarray
     g6: np.ndarray
+    UW_c: np.ndarray
+    UW_s: np.ndarray
+    UW_1: np.ndarray
+    contact_force: np.ndarray
+    contact_wrench: np.ndarray
+
+
+def _contact_maps(pf, contacts: np.ndarray, normal_pinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear maps from the wheel-on-ground wrench D (at Pc) to the contact forces (DESIGN 4.5).
+
+    Planar part (fx, fy, mz): minimum-norm tractions t_i along (1, s_i) (mecanum.py).
+    Out-of-plane part (fz, mx, my): minimum-norm normal forces, after the moments that the
+    tractions make about Pc (the contacts lie R_w below it).
+    """
+    forces = np.zeros((4, 3, 6))
+    for k in range(6):
+        D = np.zeros(6)
+        D[k] = 1.0
+        t = min_norm_traction(D[[0, 1, 5]], pf)
+        f = np.zeros((4, 3))
+        f[:, 0], f[:, 1] = t, ROLLER_SIGN * t
+        m_trac = np.cross(contacts, f).sum(axis=0)
+        f[:, 2] = normal_pinv @ np.array([D[2], D[3] - m_trac[0], D[4] - m_trac[1]])
+        forces[:, :, k] = f
+    wrench = np.concatenate([forces, np.cross(contacts[:, :, None], forces, axis=1)], axis=1)
+    return forces.reshape(12, 6), wrench.reshape(24, 6)
 
 
 @dataclass
@@ -148,10 +177,19 @@ def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None
     lower[-12:], upper[-12:] = np.tile(lo_a, 4), np.tile(hi_a, 4)
     rho = np.concatenate([np.full(N_THETA, g.rho_pc), np.full(4 * N_THETA, g.rho_w), np.full(12, g.rho_A)])
     K = np.vstack([np.asarray(g.K_Pc, float), np.tile(np.asarray(g.K_W, float), (4, 1))])
+    # ^Ai U_Wi(beta) = blockdiag(Rz(beta), Rz(beta)) = cos(beta) Bc + sin(beta) Bs + B1.
+    Bc, Bs, B1 = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
+    for b in (0, 3):
+        Bc[b, b] = Bc[b + 1, b + 1] = 1.0
+        Bs[b, b + 1], Bs[b + 1, b] = -1.0, 1.0
+        B1[b + 2, b + 2] = 1.0
+    normal_pinv = np.linalg.pinv(N)
+    cf, cw = _contact_maps(pf, contacts, normal_pinv)
     return PlatformParams(robot=robot, gains=g, dt=dt, U_Pc_A=U_Pc_A, S=S,
                           U_Pc_Pp=pin.SE3(np.eye(3), pf.arm_mount).dualAction.copy(), contacts=contacts,
-                          normal_pinv=np.linalg.pinv(N), theta0=theta0, rho=rho, lower=lower, upper=upper, K=K,
-                          g6=np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]))
+                          normal_pinv=normal_pinv, theta0=theta0, rho=rho, lower=lower, upper=upper, K=K,
+                          g6=np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]), UW_c=U_Pc_A @ Bc, UW_s=U_Pc_A @ Bs,
+                          UW_1=U_Pc_A @ B1, contact_force=cf, contact_wrench=cw)
 
 
 def initial_platform_state(params: PlatformParams) -> PlatformState:
@@ -174,65 +212,57 @@ def platform_step(params: PlatformParams, state: PlatformState, inp: PlatformInp
 
     # ^Pc U_Wi = ^Pc U_Ai ^Ai U_Wi(beta_i): the wheel frames turn with the wheel angle.
     c, s = np.cos(inp.wheel_angle), np.sin(inp.wheel_angle)
-    U_A_W = np.zeros((4, 6, 6))
-    for blk in (0, 3):
-        U_A_W[:, blk, blk], U_A_W[:, blk, blk + 1] = c, -s
-        U_A_W[:, blk + 1, blk], U_A_W[:, blk + 1, blk + 1] = s, c
-        U_A_W[:, blk + 2, blk + 2] = 1.0
-    U_W = params.U_Pc_A @ U_A_W  # (4, 6, 6)
+    U_W = c[:, None, None] * params.UW_c + s[:, None, None] * params.UW_s + params.UW_1  # (4, 6, 6)
 
     # eqs. (12), (41), (49): twists in Pc coordinates, then local; required accelerations
     # as in the arm (one joint per wheel): a_r = dV_r - g + S dw_r - (S w) x V_r.
-    root = np.empty((4, 4, 6))  # V, V_r, a_r, (spare)
-    root[:, 0] = V_Pc + S * inp.wheel_rate[:, None]
-    root[:, 1] = V_r_Pc + S * inp.omega_r[:, None]
     rel = S * inp.wheel_rate[:, None]
-    root[:, 2] = dV_r_Pc - params.g6 + S * inp.domega_r[:, None] - motion_cross_batch(rel, root[:, 1])
-    root[:, 3] = 0.0
-    loc_w = np.einsum("kj,kjl->kl", root[:, 0], U_W), np.einsum("kj,kjl->kl", root[:, 1], U_W), \
-        np.einsum("kj,kjl->kl", root[:, 2], U_W)
-    V = np.vstack([V_Pc, loc_w[0]])
-    V_r = np.vstack([V_r_Pc, loc_w[1]])
-    a_r = np.vstack([dV_r_Pc - params.g6, loc_w[2]])
+    root = np.empty((4, 3, 6))  # V, V_r, a_r per wheel
+    root[:, 0] = V_Pc + rel
+    root[:, 1] = V_r_Pc + S * inp.omega_r[:, None]
+    root[:, 2] = (dV_r_Pc - params.g6) + S * inp.domega_r[:, None] - motion_cross_batch(rel, root[:, 1])
+    loc = root @ U_W  # eq. (3), rows: ^W V = ^Pc U_W^T ^Pc V
+    z = np.empty((N_BODIES, 24))  # regressor coordinates [a, w (x) V_r] (rigid_body.py)
+    z[0, :6] = dV_r_Pc - params.g6
+    z[1:, :6] = loc[:, 2]
+    V = np.empty((N_BODIES, 6))
+    V_r = np.empty((N_BODIES, 6))
+    V[0], V[1:], V_r[0], V_r[1:] = V_Pc, loc[:, 0], V_r_Pc, loc[:, 1]
+    z[:, 6:] = (V[:, 3:, None] * V_r[:, None, :]).reshape(N_BODIES, 18)
     e = V_r - V
 
     # eqs. (31), (43): rigid bodies.
     th_b = th[: N_BODIES * N_THETA].reshape(N_BODIES, N_THETA)
-    Y = regressor(a_r, V_r, V[:, 3:])
+    Y = regressor_from_z(z)
     F_star_r = (Y @ th_b[:, :, None])[:, :, 0] + params.K * e
 
-    # Force pass (eqs. 44, 45, 50, 51), Pc coordinates.
+    # Force pass (eqs. 44, 45, 50, 51), Pc coordinates. The contact solution (minimum-norm
+    # traction + normal forces) is linear in the wrench D, so it is one matrix each.
     F_Pc_r = -params.gains.K_vm * e[0]  # eq. (51)
     F_W_root = (U_W @ F_star_r[1:, :, None])[:, :, 0]
     W_needed = F_star_r[0] + params.U_Pc_Pp @ inp.F_r_Pp - F_Pc_r  # eq. (50) rearranged
-    D = -W_needed - F_W_root.sum(axis=0)  # wheel-on-ground wrench at Pc
-    t = min_norm_traction(D[[0, 1, 5]], params.robot.platform)
-    f = np.zeros((4, 3))
-    f[:, 0], f[:, 1] = t, ROLLER_SIGN * t
-    r = params.contacts
-    # out-of-plane remainder after the tractions' own moments (contacts sit below Pc)
-    m_trac = np.cross(r, f).sum(axis=0)
-    f[:, 2] = params.normal_pinv @ np.array([D[2], D[3] - m_trac[0], D[4] - m_trac[1]])
-    contact_w = np.concatenate([f, np.cross(r, f)], axis=1)
-    F_A_r = F_W_root + contact_w  # eq. (44): ^Pc U_Ai ^Ai F_r = ^Pc U_Wi ^Wi F_r (rigid joint)
-    tau_F = np.einsum("ij,ij->i", S, F_A_r)  # z^T ^Ai F_r
+    D = -W_needed - np.add.reduce(F_W_root, axis=0)  # wheel-on-ground wrench at Pc
+    F_A_r = F_W_root + (params.contact_wrench @ D).reshape(4, 6)  # eq. (44): = ^Pc U_Ai ^Ai F_r
+    tau_F = np.add.reduce(S * F_A_r, axis=1)  # z^T ^Ai F_r
 
     # eq. (46): wheel joints.
     th_a = th[N_BODIES * N_THETA:].reshape(4, 3)
-    Y_A = np.stack([inp.domega_r, inp.omega_r, np.sign(inp.omega_r)], axis=1)
+    Y_A = np.empty((4, 3))
+    Y_A[:, 0], Y_A[:, 1], Y_A[:, 2] = inp.domega_r, inp.omega_r, np.sign(inp.omega_r)
     e_w = inp.omega_r - inp.wheel_rate
-    tau = np.einsum("ij,ij->i", Y_A, th_a) + tau_F + params.gains.k_A * e_w
+    tau = np.add.reduce(Y_A * th_a, axis=1) + tau_F + params.gains.k_A * e_w
 
     # eqs. (32), (47): adaptation.
-    s_all = np.concatenate([np.einsum("bij,bi->bj", Y, e).ravel(), (Y_A * e_w[:, None]).ravel()])
+    s_all = np.empty(th.size)
+    s_all[: N_BODIES * N_THETA] = (e[:, None, :] @ Y).ravel()
+    s_all[N_BODIES * N_THETA:] = (Y_A * e_w[:, None]).ravel()
     theta_new = projection_step(th, s_all, params.rho, params.lower, params.upper, params.dt) if adapt else th
 
     # eq. (52): VPFs. At Pc the actual force is zero (Theorem 7); at P_p with the F/T.
-    U_Pp = params.U_Pc_Pp
-    V_r_Pp, V_Pp = U_Pp.T @ V_r_Pc, U_Pp.T @ V_Pc
-    vpf = {"Pc": np.atleast_1d(e[0] @ F_Pc_r)}
+    vpf = {"Pc": e[0] @ F_Pc_r}
     if inp.F_Pp_measured is not None:
-        vpf["Pp"] = np.atleast_1d((V_r_Pp - V_Pp) @ (inp.F_r_Pp - inp.F_Pp_measured))
-    result = PlatformResult(tau=tau, V=V, V_r=V_r, F_star_r=F_star_r, F_A_r=F_A_r, F_Pc_r=F_Pc_r, contact=f,
-                            V_Pc=V_Pc, V_r_Pc=V_r_Pc, dV_r_Pc=dV_r_Pc, vpf=vpf, theta=theta_new)
+        vpf["Pp"] = (e[0] @ params.U_Pc_Pp) @ (inp.F_r_Pp - inp.F_Pp_measured)
+    result = PlatformResult(tau=tau, V=V, V_r=V_r, F_star_r=F_star_r, F_A_r=F_A_r, F_Pc_r=F_Pc_r,
+                            contact=(params.contact_force @ D).reshape(4, 3), V_Pc=V_Pc, V_r_Pc=V_r_Pc,
+                            dV_r_Pc=dV_r_Pc, vpf=vpf, theta=theta_new)
     return PlatformState(theta=theta_new), result

@@ -1,0 +1,124 @@
+"""Plant API: determinism, noise switch, wire round trip, measurement types, commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plant_sim.control import HoldController
+from plant_sim.noise import NoiseConfig
+from plant_sim.plant import STATE_SHAPES, Plant, PlantCommand, PlantState
+from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0
+from vdc_core.signals import ArmMeasurement, PlatformMeasurement
+
+
+def _run(plant: Plant, n: int, seed: int = 5) -> list[PlantState]:
+    rng = np.random.default_rng(seed)
+    state = plant.reset()
+    hold = HoldController.at(plant.exact_state())
+    out = [state]
+    for _ in range(n):
+        cmd = hold(state)
+        cmd.tau_arm = cmd.tau_arm + rng.uniform(-2, 2, 7)
+        cmd.wheel_velocity = rng.uniform(-3, 3, 4)
+        state = plant.step(cmd)
+        out.append(state)
+    return out
+
+
+def _same(a: list[PlantState], b: list[PlantState]) -> bool:
+    return all(all(np.array_equal(x.to_arrays()[k], y.to_arrays()[k]) for k in STATE_SHAPES)
+               for x, y in zip(a, b, strict=True))
+
+
+def test_deterministic_with_noise():
+    a = _run(Plant("ideal", noise=True, seed=7), 200)
+    b = _run(Plant("ideal", noise=True, seed=7), 200)
+    assert _same(a, b)
+    c = _run(Plant("ideal", noise=True, seed=8), 200)
+    assert not _same(a, c)
+    # reset restarts the noise stream too
+    p = Plant("ideal", noise=True, seed=7)
+    _run(p, 50)
+    assert _same(_run(p, 200), a)
+
+
+def test_noise_off_is_exact_and_noise_on_is_bounded():
+    exact = Plant("ideal", noise=False)
+    noisy = Plant("ideal", noise=True, seed=1)
+    se, sn = exact.reset(), noisy.reset()
+    assert np.array_equal(se.q, np.array(Q_PAPER0))
+    for name in ("q", "phi", "tau_t", "ft_pp", "pose"):
+        diff = np.abs(getattr(sn, name) - getattr(se, name))
+        assert diff.max() > 0, name
+    nz = NoiseConfig()
+    assert np.abs(sn.q - se.q).max() < 6 * nz.q_std + nz.q_quantum
+    assert np.abs(sn.tau_t - se.tau_t).max() < 6 * nz.tau_t_std + nz.tau_t_quantum
+    # quantised signals sit on their grid
+    np.testing.assert_allclose(np.round(sn.q / nz.q_quantum) * nz.q_quantum, sn.q, atol=1e-15)
+    np.testing.assert_array_equal(sn.ee_pose, se.ee_pose)  # monitoring signal is exact
+
+
+def test_wire_round_trip_and_measurement_types():
+    state = _run(Plant("rollers", noise=True), 5)[-1]
+    arrays = state.to_arrays()
+    assert all(a.dtype == np.float64 and a.shape == STATE_SHAPES[k] for k, a in arrays.items())
+    back = PlantState.from_arrays(arrays)
+    assert back.tick == state.tick == 5 and back.t == state.t
+    assert _same([back], [state])
+    bad = dict(arrays, q=np.zeros(6))
+    with pytest.raises(ValueError, match="q has shape"):
+        PlantState.from_arrays(bad)
+    with pytest.raises(KeyError, match="tau_t"):
+        PlantState.from_arrays({k: v for k, v in arrays.items() if k != "tau_t"})
+    arm = ArmMeasurement(q=state.q, dq=state.dq, phi=state.phi, dphi=state.dphi)
+    plat = PlatformMeasurement(t=state.t, pose=state.pose, twist=state.twist, wheel_angle=state.wheel_angle,
+                               wheel_rate=state.wheel_rate, q=state.q, dq=state.dq)
+    assert arm.q.shape == (7,) and plat.pose.shape == (3,)
+
+
+def test_reset_starts_at_rest_in_equilibrium_at_paper_q0():
+    plant = Plant("ideal", noise=False)
+    state = plant.reset()
+    hold = HoldController.at(state)
+    for _ in range(500):
+        state = plant.step(hold(state))
+    # the EE starts at the paper's x_ee0 = (0.8435, -0.0246, 0.4921) in paper coordinates
+    np.testing.assert_allclose(state.ee_pose[:3] - PAPER_FRAME_OFFSET, [0.8435, -0.0246, 0.4921], atol=1e-3)
+    np.testing.assert_allclose(state.q, Q_PAPER0, atol=1e-6)  # nothing sagged or drifted
+    assert np.abs(state.pose).max() < 1e-6 and np.abs(state.twist).max() < 1e-6
+
+
+def test_initial_pose_and_yaw_are_reported():
+    from plant_sim.scenario import Scenario
+
+    plant = Plant("ideal", noise=False)
+    state = plant.reset(Scenario(initial_pose=(1.0, -2.0, 2.5), noise=NoiseConfig.off()))
+    np.testing.assert_allclose(state.pose, [1.0, -2.0, 2.5], atol=1e-6)
+    # driving forward moves along the heading
+    hold = HoldController.at(state)
+    for _ in range(1000):
+        cmd = hold(state)
+        cmd.wheel_velocity = np.full(4, 3.0)
+        state = plant.step(cmd)
+    d = state.pose[:2] - [1.0, -2.0]
+    assert np.dot(d, [np.cos(2.5), np.sin(2.5)]) > 0.1
+    assert abs(np.cos(2.5) * d[1] - np.sin(2.5) * d[0]) < 1e-3  # no sideways drift
+    assert state.twist[0] > 0.2
+
+
+def test_bad_commands_are_rejected():
+    plant = Plant("ideal", noise=False)
+    plant.reset()
+    with pytest.raises(ValueError, match="shapes"):
+        plant.step(PlantCommand(np.zeros(6), np.zeros(4)))
+    with pytest.raises(ValueError, match="non-finite"):
+        plant.step(PlantCommand(np.full(7, np.nan), np.zeros(4)))
+
+
+def test_geoms_for_the_dashboard():
+    plant = Plant("rollers", noise=False)
+    geoms = plant.geoms()
+    assert {g["type"] for g in geoms} >= {"plane", "box", "ellipsoid", "capsule"}
+    assert sum(g["type"] == "ellipsoid" for g in geoms) == 48
+    assert all(np.asarray(g["quat"]).shape == (4,) for g in geoms)

@@ -1,0 +1,61 @@
+"""Rigid-body regressor (eq. 31) against its own closed forms and pinocchio's bodyRegressor."""
+
+import numpy as np
+import pinocchio as pin
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vdc_core.model import dynamic_parameters
+from vdc_core.rigid_body import coriolis_matrix, gravity_term, mass_matrix, regressor, regressor_explicit
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+def _random_body(rng):
+    I_c = rng.normal(size=(3, 3))
+    inertia = pin.Inertia(rng.uniform(0.1, 5), rng.normal(scale=0.2, size=3), I_c @ I_c.T + 0.01 * np.eye(3))
+    return inertia, dynamic_parameters(inertia)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds)
+def test_regressor_equals_M_C_G(seed):
+    rng = np.random.default_rng(seed)
+    _, theta = _random_body(rng)
+    dV_r, V_r, w, g = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3), rng.normal(size=3)
+    a = dV_r - np.concatenate([g, np.zeros(3)])
+    lhs = regressor_explicit(a, V_r, w) @ theta
+    rhs = mass_matrix(theta) @ dV_r + coriolis_matrix(theta, w) @ V_r + gravity_term(theta, g)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-10)
+    # the one-matmul batched form is the same function
+    np.testing.assert_allclose(regressor(a[None], V_r[None], w[None])[0], regressor_explicit(a, V_r, w), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds)
+def test_coriolis_is_skew_symmetric(seed):
+    rng = np.random.default_rng(seed)
+    _, theta = _random_body(rng)
+    C = coriolis_matrix(theta, rng.normal(size=3))
+    np.testing.assert_allclose(C + C.T, 0.0, atol=1e-12)
+    x = rng.normal(size=6)
+    assert abs(x @ C @ x) < 1e-10
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds)
+def test_newton_euler_with_gravity_matches_pinocchio_body_regressor(seed):
+    rng = np.random.default_rng(seed)
+    _, theta = _random_body(rng)
+    V, dV, g = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+    a = dV - np.concatenate([g, np.zeros(3)])
+    Y = regressor_explicit(a, V, V[3:])  # V_r = V
+    Y_pin = pin.bodyRegressor(pin.Motion(V), pin.Motion(a))
+    np.testing.assert_allclose(Y, Y_pin, atol=1e-10)
+    np.testing.assert_allclose(Y @ theta, Y_pin @ theta, atol=1e-10)
+
+
+def test_mass_matrix_matches_pinocchio_spatial_inertia():
+    rng = np.random.default_rng(3)
+    inertia, theta = _random_body(rng)
+    np.testing.assert_allclose(mass_matrix(theta), inertia.matrix(), atol=1e-12)
