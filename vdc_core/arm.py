@@ -222,7 +222,7 @@ def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np
     for i in range(n):
         U[i] = oMi[i + 1].dualAction
     U[n] = U[n - 1] @ params.U_last_ee
-    return U, data.J.T
+    return U, data.J.reshape(6, n).T  # (eigenpy returns a (6,) vector when n = 1)
 
 
 def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: VelocityElement,

@@ -43,7 +43,9 @@ class ArmGains:
     K_EE: np.ndarray = field(default_factory=lambda: 3.0 * np.ones(6))
     K_B: np.ndarray = field(default_factory=lambda: _arr(3, 20, 3, 3, 3, 3, 3))
     k_vq: np.ndarray = field(default_factory=lambda: _arr(4.5, 18, 4.5, 4.5, 4.5, 4.5, 4.5))
-    k_vphi: np.ndarray = field(default_factory=lambda: _arr(40, 200, 40, 40, 40, 40, 40))
+    # Table II has 40, 200, 40, ...; 100 on the 40s keeps the simulated Gen3 stable where
+    # joints 1 and 3 align (q2 -> 0, the end of the eq. 87 trajectory). README "Gains".
+    k_vphi: np.ndarray = field(default_factory=lambda: _arr(100, 200, 100, 100, 100, 100, 100))
     rho_link: float = 1e-3
     rho_ee: float = 1e-2
     rho_q: float = 1.0

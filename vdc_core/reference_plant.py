@@ -117,6 +117,19 @@ class ReferencePlant:
         self.state = RefPlantState(s.t + self.dt, pose, ang, w, q, dq, phi, dphi, ddq, A_b)
         return self.state
 
+    def accelerations(self, tau: np.ndarray, wheel_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """True ddq (n,), base twist ^Pp V and its derivative (6,) at the current state
+        under the given commands (what the first substep of `step` integrates)."""
+        s, ch = self.state, self.chain
+        dw = (wheel_cmd - s.wheel_rate) / self.wheel_tau
+        V_b, A_b = self.base_twist(s.wheel_rate), self.base_twist(dw)
+        tau_t = ch.k_f * (s.phi - s.q)
+        f_q = self.fr * (ch.f_vq * s.dq + ch.f_cq * np.tanh(s.dq / 0.01))
+        qq = np.concatenate([[0, 0, 0, 0, 0, 0, 1.0], s.q])
+        bias = pin.rnea(self.model, self.data, qq, np.concatenate([V_b, s.dq]), np.concatenate([A_b, 0 * s.dq]))[6:]
+        M = pin.crba(self.model, self.data, qq)[6:, 6:]
+        return np.linalg.solve(M, tau_t - f_q - bias), V_b, A_b
+
     def _ee_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Linear EE Jacobian of the arm in P_p axes (3, n)."""
         cm = self.chain.pin_model

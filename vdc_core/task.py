@@ -82,18 +82,17 @@ class Reference:
         if self.name == "hold":
             return Desired("joint", q_p=self.pose0.copy(), q=self.q0.copy())
         if self.name == "joint":  # eq. (87): MP x and joints 2, 4, 6 (Section V-B)
-            T = p.get("T", 20.0)
-            s, ds, dds = smooth_step(t, T)
-            # finals of Section V-B: x 0.5 m, joints 2, 4, 6 to 0, pi/6, pi/3; start at q0.
-            start = np.array([self.pose0[0], self.q0[1], self.q0[3], self.q0[5]])
-            final = np.array([p.get("x_f", self.pose0[0] + 0.5), p.get("q2_f", 0.0), p.get("q4_f", math.pi / 6),
-                              p.get("q6_f", math.pi / 3)])
-            delta = final - start
+            T = float(p.get("T", 20.0))
+            sm, ds, dds = smooth_step(t, T)
+            x0, xf = p.get("platform_x", [self.pose0[0], self.pose0[0] + 0.5])
+            joints = [int(j) - 1 for j in p.get("joints", [2, 4, 6])]  # 1-based in files
+            q_start = np.asarray(p.get("q_start", self.q0[joints]), dtype=float)
+            q_end = np.asarray(p.get("q_end", [0.0, math.pi / 6, math.pi / 3]), dtype=float)
             q_p, dq_p, ddq_p = self.pose0.copy(), np.zeros(3), np.zeros(3)
+            q_p[0], dq_p[0], ddq_p[0] = x0 + (xf - x0) * sm, (xf - x0) * ds, (xf - x0) * dds
             q, dq, ddq = self.q0.copy(), np.zeros(7), np.zeros(7)
-            q_p[0], dq_p[0], ddq_p[0] = start[0] + delta[0] * s, delta[0] * ds, delta[0] * dds
-            for k, j in enumerate((1, 3, 5)):
-                q[j], dq[j], ddq[j] = start[k + 1] + delta[k + 1] * s, delta[k + 1] * ds, delta[k + 1] * dds
+            delta = q_end - q_start
+            q[joints], dq[joints], ddq[joints] = q_start + delta * sm, delta * ds, delta * dds
             return Desired("joint", q_p=q_p, dq_p=dq_p, ddq_p=ddq_p, q=q, dq=dq, ddq=ddq)
         if self.name == "ee":  # Section V-C: y = 0.2 sin(pi t/15), z = 0.1 sin(2 pi t/15)
             R = p.get("R_ee", 0.2)

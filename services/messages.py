@@ -1,0 +1,403 @@
+"""Every wire message of the WMM services, with its encoder and validating decoder.
+
+One module is the contract a real robot bridge must meet (docs/services.md). A payload is
+a msgpack map::
+
+    {"v": SCHEMA_VERSION, "type": <tag>, "tick": int, "t": float [s], "stamp_ns": int,
+     "src": str, <array field>: [shape (list of int), data (bin)], <scalar field>: ...}
+
+- ``tick``: the control tick the message belongs to (tick k <-> sim time k * dt).
+- ``t``: sim time (lockstep) or plant time (real time) of that tick [s].
+- ``stamp_ns``: the sender's wall clock (``time.time_ns()``) at publication [ns]; used
+  for message ages and hop latency only, never for control.
+- arrays: little-endian IEEE-754 float64, C order, with their shape.
+
+`decode` validates schema version, type tag, every field's presence and type, array
+shape and dtype, and finiteness; any violation raises `MessageError` naming the message,
+the field and the rule. Callers (services.runtime) drop, count and log such messages.
+
+All arrays of a decoded or made message are read-only, so the same message object can
+be shared by nodes in one process exactly as if it had crossed the wire.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+SCHEMA_VERSION = 1
+N_ARM = 7  # Kinova Gen3 7-DoF joints
+N_WHEELS = 4  # Mecanum wheels, order fl, fr, bl, br
+
+_F8 = np.dtype("<f8")
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message (the text names message, field and rule)."""
+
+
+def _ro(a: Any, name: str = "") -> np.ndarray:
+    """Copy into a contiguous read-only float64 array."""
+    arr = np.array(a, dtype=_F8, copy=True, order="C")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Message:
+    """Header shared by every message.
+
+    Attributes:
+        tick: control tick index (may be -1 for the initial velocity element).
+        t: sim/plant time of the tick [s].
+        stamp_ns: sender wall clock at publication [ns].
+        src: name of the producing node.
+    """
+
+    TYPE: ClassVar[str] = ""
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {}  # name -> shape (None: any)
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {}  # name -> python type(s)
+
+    tick: int
+    t: float
+    stamp_ns: int = 0
+    src: str = ""
+
+    @classmethod
+    def make(cls, tick: int, t: float, src: str = "", **values: Any):
+        """Build a message, copying arrays into read-only float64 (no validation)."""
+        for name in cls.ARRAYS:
+            values[name] = _ro(values[name])
+        return cls(tick=int(tick), t=float(t), stamp_ns=0, src=src, **values)
+
+
+# ---------------------------------------------------------------------------- control streams
+
+
+@dataclass(frozen=True)
+class PlantState(Message):
+    """Plant (or robot bridge) state at one tick, key ``plant/state``.
+
+    pose (x, y, yaw) of Pc in world [m, m, rad]; twist (vx, vy, wz) in Pc axes; wheel
+    angles [rad] and rates [rad/s] (fl, fr, bl, br); arm link-side q, dq; motor-side phi,
+    dphi; joint elastic torques tau_t [N m]; wrench at P_p ft_pp [f; m] (P_p axes, [N, N m]);
+    ee_pose (x, y, z, qw, qx, qy, qz) in world.
+    """
+
+    TYPE: ClassVar[str] = "plant_state"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {
+        "pose": (3,),
+        "twist": (3,),
+        "wheel_angle": (N_WHEELS,),
+        "wheel_rate": (N_WHEELS,),
+        "q": (N_ARM,),
+        "dq": (N_ARM,),
+        "phi": (N_ARM,),
+        "dphi": (N_ARM,),
+        "tau_t": (N_ARM,),
+        "ft_pp": (6,),
+        "ee_pose": (7,),
+    }
+    pose: np.ndarray = None  # type: ignore[assignment]
+    twist: np.ndarray = None  # type: ignore[assignment]
+    wheel_angle: np.ndarray = None  # type: ignore[assignment]
+    wheel_rate: np.ndarray = None  # type: ignore[assignment]
+    q: np.ndarray = None  # type: ignore[assignment]
+    dq: np.ndarray = None  # type: ignore[assignment]
+    phi: np.ndarray = None  # type: ignore[assignment]
+    dphi: np.ndarray = None  # type: ignore[assignment]
+    tau_t: np.ndarray = None  # type: ignore[assignment]
+    ft_pp: np.ndarray = None  # type: ignore[assignment]
+    ee_pose: np.ndarray = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class ArmTorque(Message):
+    """Arm motor torque commands for tick k [N m], key ``cmd/arm/torque``."""
+
+    TYPE: ClassVar[str] = "arm_torque"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"tau": (N_ARM,)}
+    tau: np.ndarray = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class WheelTorque(Message):
+    """Required wheel torques tau_mp (eq. 46) [N m], key ``cmd/wheels/torque``."""
+
+    TYPE: ClassVar[str] = "wheel_torque"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"tau": (N_WHEELS,)}
+    tau: np.ndarray = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class WheelVelocity(Message):
+    """Wheel spin-rate commands [rad/s] (fl, fr, bl, br), key ``cmd/wheels/velocity``."""
+
+    TYPE: ClassVar[str] = "wheel_velocity"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"omega": (N_WHEELS,)}
+    omega: np.ndarray = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class VelocityElementMsg(Message):
+    """Velocity element at P_p (platform -> arm), key ``vcp/Pp/velocity``.
+
+    V, V_r, dV_r: actual/required twist of P_p in P_p axes and dV_r/dt, (6,) [v; w];
+    q_r, dq_r, ddq_r: required arm joint positions, rates, accelerations, (7,).
+    """
+
+    TYPE: ClassVar[str] = "velocity_element"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {
+        "V": (6,),
+        "V_r": (6,),
+        "dV_r": (6,),
+        "q_r": (N_ARM,),
+        "dq_r": (N_ARM,),
+        "ddq_r": (N_ARM,),
+    }
+    V: np.ndarray = None  # type: ignore[assignment]
+    V_r: np.ndarray = None  # type: ignore[assignment]
+    dV_r: np.ndarray = None  # type: ignore[assignment]
+    q_r: np.ndarray = None  # type: ignore[assignment]
+    dq_r: np.ndarray = None  # type: ignore[assignment]
+    ddq_r: np.ndarray = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class ForceElementMsg(Message):
+    """Force element at P_p (arm -> platform): required force F_r_Pp [f; m], key ``vcp/Pp/force``."""
+
+    TYPE: ClassVar[str] = "force_element"
+    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"F_r": (6,)}
+    F_r: np.ndarray = None  # type: ignore[assignment]
+
+
+# ---------------------------------------------------------------------------- side streams
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """Decimated node telemetry, key ``telemetry/<node>``: named float64 arrays of any shape."""
+
+    TYPE: ClassVar[str] = "telemetry"
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"node": str}
+    node: str = ""
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GainsUpdate(Message):
+    """A gain update request, key ``config/<node>/gains`` (values: number or list of numbers)."""
+
+    TYPE: ClassVar[str] = "gains_update"
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"node": str, "request_id": str, "gains": dict}
+    node: str = ""
+    request_id: str = ""
+    gains: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GainsAck(Message):
+    """The node's answer to a gain update (or the active set), key ``config/<node>/gains/ack``."""
+
+    TYPE: ClassVar[str] = "gains_ack"
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {
+        "node": str,
+        "request_id": str,
+        "ok": bool,
+        "error": str,
+        "gains": dict,
+    }
+    node: str = ""
+    request_id: str = ""
+    ok: bool = True
+    error: str = ""
+    gains: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunControl(Message):
+    """Run control, key ``ctl/run``: command is one of RUN_COMMANDS."""
+
+    TYPE: ClassVar[str] = "run_control"
+    RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume")
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"command": str}
+    command: str = "stop"
+
+
+@dataclass(frozen=True)
+class NodeStatus(Message):
+    """A node's status (queryable ``status/<node>``): rate [Hz], counters, mode, pid, host."""
+
+    TYPE: ClassVar[str] = "node_status"
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {
+        "node": str,
+        "mode": str,
+        "rate_hz": (float, int),
+        "pid": int,
+        "host": str,
+        "counters": dict,
+    }
+    node: str = ""
+    mode: str = ""
+    rate_hz: float = 0.0
+    pid: int = 0
+    host: str = ""
+    counters: dict = field(default_factory=dict)
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.TYPE: m
+    for m in (
+        PlantState,
+        ArmTorque,
+        WheelTorque,
+        WheelVelocity,
+        VelocityElementMsg,
+        ForceElementMsg,
+        Telemetry,
+        GainsUpdate,
+        GainsAck,
+        RunControl,
+        NodeStatus,
+    )
+}
+
+_HEADER = ("tick", "t", "stamp_ns", "src")
+
+
+# ---------------------------------------------------------------------------- encode / decode
+
+
+def _pack_array(a: np.ndarray) -> list:
+    a = np.ascontiguousarray(a, dtype=_F8)
+    return [list(a.shape), a.tobytes()]
+
+
+def encode(msg: Message, stamp_ns: int | None = None) -> bytes:
+    """Serialize a message to its msgpack payload.
+
+    Args:
+        msg: any message of MESSAGE_TYPES.
+        stamp_ns: wall-clock stamp to write [ns]; default ``time.time_ns()`` now.
+    """
+    d: dict[str, Any] = {
+        "v": SCHEMA_VERSION,
+        "type": msg.TYPE,
+        "tick": msg.tick,
+        "t": msg.t,
+        "stamp_ns": time.time_ns() if stamp_ns is None else stamp_ns,
+        "src": msg.src,
+    }
+    for name in msg.ARRAYS:
+        d[name] = _pack_array(getattr(msg, name))
+    for name in msg.SCALARS:
+        d[name] = getattr(msg, name)
+    if isinstance(msg, Telemetry):
+        d["arrays"] = {k: _pack_array(v) for k, v in msg.arrays.items()}
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def _unpack_array(mtype: str, name: str, raw: Any, shape: tuple[int, ...] | None) -> np.ndarray:
+    if not (isinstance(raw, (list, tuple)) and len(raw) == 2):
+        raise MessageError(f"{mtype}.{name}: expected [shape, data], got {type(raw).__name__}")
+    rshape, data = raw
+    if not isinstance(data, (bytes, bytearray)):
+        raise MessageError(f"{mtype}.{name}: data must be bin (little-endian float64), got {type(data).__name__}")
+    if not isinstance(rshape, (list, tuple)) or not all(isinstance(s, int) and s >= 0 for s in rshape):
+        raise MessageError(f"{mtype}.{name}: shape must be a list of non-negative ints, got {rshape!r}")
+    rshape = tuple(rshape)
+    if shape is not None and rshape != shape:
+        raise MessageError(f"{mtype}.{name}: expected shape {shape}, got {rshape}")
+    n = math.prod(rshape)
+    if len(data) != 8 * n:
+        raise MessageError(f"{mtype}.{name}: {len(data)} bytes do not hold float64 of shape {rshape} ({8 * n} bytes)")
+    arr = np.frombuffer(data, dtype=_F8).reshape(rshape)
+    return arr
+
+
+def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None = None) -> Message:
+    """Parse and validate a payload.
+
+    Args:
+        payload: msgpack bytes.
+        expect: the message class required on this key (None: any known type).
+
+    Returns:
+        The message, arrays read-only float64 of the schema's shapes, all finite.
+
+    Raises:
+        MessageError: on any violation, naming the message, field and broken rule.
+    """
+    try:
+        d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several types
+        raise MessageError(f"payload is not msgpack: {exc}") from None
+    if not isinstance(d, dict):
+        raise MessageError(f"payload must be a msgpack map, got {type(d).__name__}")
+    v = d.get("v")
+    if v != SCHEMA_VERSION:
+        raise MessageError(f"schema version {v!r} not supported (expected {SCHEMA_VERSION})")
+    mtype = d.get("type")
+    cls = MESSAGE_TYPES.get(mtype)  # type: ignore[arg-type]
+    if cls is None:
+        raise MessageError(f"unknown message type {mtype!r}; valid: {', '.join(MESSAGE_TYPES)}")
+    if expect is not None and cls is not expect:
+        raise MessageError(f"expected message type {expect.TYPE!r} on this key, got {mtype!r}")
+    tick, t, stamp, src = (d.get(k) for k in _HEADER)
+    if not isinstance(tick, int) or isinstance(tick, bool):
+        raise MessageError(f"{mtype}.tick: expected int, got {type(tick).__name__}")
+    if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t):
+        raise MessageError(f"{mtype}.t: expected a finite number, got {t!r}")
+    if not isinstance(stamp, int) or isinstance(stamp, bool):
+        raise MessageError(f"{mtype}.stamp_ns: expected int, got {type(stamp).__name__}")
+    if not isinstance(src, str):
+        raise MessageError(f"{mtype}.src: expected str, got {type(src).__name__}")
+    values: dict[str, Any] = {}
+    for name, shape in cls.ARRAYS.items():
+        if name not in d:
+            raise MessageError(f"{mtype}.{name}: missing")
+        values[name] = _unpack_array(mtype, name, d[name], shape)
+    for name, typ in cls.SCALARS.items():
+        if name not in d:
+            raise MessageError(f"{mtype}.{name}: missing")
+        val = d[name]
+        if not isinstance(val, typ) or (typ is not bool and isinstance(val, bool)):
+            raise MessageError(f"{mtype}.{name}: expected {typ}, got {type(val).__name__}")
+        values[name] = val
+    if cls is Telemetry:
+        raw = d.get("arrays")
+        if not isinstance(raw, dict):
+            raise MessageError(f"{mtype}.arrays: expected a map of name -> array")
+        values["arrays"] = {str(k): _unpack_array(mtype, f"arrays.{k}", a, None) for k, a in raw.items()}
+    if cls is GainsUpdate or cls is GainsAck:
+        _check_gains(mtype, values["gains"])
+    if cls is RunControl and values["command"] not in RunControl.RUN_COMMANDS:
+        raise MessageError(f"{mtype}.command: {values['command']!r} not one of {RunControl.RUN_COMMANDS}")
+    arrays = list(values["arrays"].values()) if cls is Telemetry else [values[n] for n in cls.ARRAYS]
+    if arrays:
+        flat = np.concatenate([a.ravel() for a in arrays]) if len(arrays) > 1 else arrays[0]
+        if flat.size and not np.isfinite(flat).all():
+            bad = [n for n, a in zip(cls.ARRAYS or values.get("arrays", {}), arrays) if not np.isfinite(a).all()]
+            raise MessageError(f"{mtype}: non-finite values in {', '.join(bad)}")
+    return cls(tick=tick, t=float(t), stamp_ns=stamp, src=src, **values)
+
+
+def _check_gains(mtype: str, gains: dict) -> None:
+    for k, val in gains.items():
+        if not isinstance(k, str):
+            raise MessageError(f"{mtype}.gains: keys must be str, got {k!r}")
+        vals = val if isinstance(val, list) else [val]
+        for x in vals:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise MessageError(f"{mtype}.gains.{k}: expected finite number(s), got {val!r}")
+
+
+def message_fields(cls: type[Message]) -> list[str]:
+    """Field names of a message class in wire order (for docs and tests)."""
+    return [f.name for f in fields(cls)]

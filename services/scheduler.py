@@ -1,0 +1,253 @@
+"""When a node steps: lockstep tick matching, real-time trigger + latest values, and the
+real-time plant clock with zero-order hold, late/missed accounting and a watchdog.
+
+All three are transport-free: `offer(stream, msg)` returns the messages to publish.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services import keys
+from services.messages import Message
+from services.nodes import DT, Node, PlantNode
+
+log = logging.getLogger("wmm.scheduler")
+
+MAX_BUFFERED = 4096  # per stream; a producer further ahead than this is a bug
+
+
+class LockstepScheduler:
+    """Steps `node` at tick k exactly once, when the message of tick k - lag of every port is
+    present (ports before their first tick get None). Arrival order never matters, so
+    any transport and any grouping of nodes into processes gives the same step sequence.
+
+    A message for a tick already consumed on the trigger (first) port is answered by
+    re-sending the outputs of the last step (lockstep recovery after a lost message).
+    """
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.next_k = 0
+        self.ports = {p.stream: p for p in node.ports}
+        self.trigger = node.ports[0].stream if node.ports else None
+        self.buf: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports}
+        self.last_out: list[tuple[str, Message]] = []
+        self.steps = 0
+        self.duplicates = 0
+        self.overflow = 0
+
+    def offer(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
+        port = self.ports.get(stream)
+        if port is None:
+            return []
+        need = self.next_k - port.lag
+        if msg.tick < need:
+            self.duplicates += 1
+            if stream == self.trigger and msg.tick == need - 1:
+                return list(self.last_out)
+            return []
+        b = self.buf[stream]
+        if len(b) >= MAX_BUFFERED:
+            self.overflow += 1
+            return []
+        b[msg.tick] = msg
+        out: list[tuple[str, Message]] = []
+        while not self.node.done and self._ready():
+            k = self.next_k
+            inputs: dict[str, Message | None] = {}
+            for s, p in self.ports.items():
+                tick = k - p.lag
+                inputs[s] = None if tick < p.first else self.buf[s].pop(tick)
+            o = self.node.step(k, inputs)
+            self.last_out = o
+            out += o
+            self.next_k += 1
+            self.steps += 1
+        return out
+
+    def _ready(self) -> bool:
+        k = self.next_k
+        for s, p in self.ports.items():
+            tick = k - p.lag
+            if tick >= p.first and tick not in self.buf[s]:
+                return False
+        return True
+
+    def waiting_for(self) -> list[str]:
+        """Streams (with tick) the next step still waits for: for watchdog logs."""
+        k = self.next_k
+        return [f"{s}@{k - p.lag}" for s, p in self.ports.items() if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
+
+
+class RealtimeScheduler:
+    """Steps on every new message of the trigger (first) port with the latest value of
+    each other port (zero-order hold). A port whose latest value is missing gets None;
+    the arm cannot run without a velocity element and skips such ticks."""
+
+    REQUIRED = {keys.VELOCITY}
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.trigger = node.ports[0].stream
+        self.latest: dict[str, Message | None] = {p.stream: None for p in node.ports[1:]}
+        self.last_k = -(10**9)
+        self.steps = 0
+        self.skipped = 0
+
+    def offer(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
+        if stream != self.trigger:
+            if stream in self.latest:
+                old = self.latest[stream]
+                if old is None or msg.tick >= old.tick:
+                    self.latest[stream] = msg
+            return []
+        if msg.tick <= self.last_k:
+            return []
+        self.last_k = msg.tick
+        inputs: dict[str, Message | None] = {self.trigger: msg, **self.latest}
+        if any(inputs.get(s) is None for s in self.REQUIRED if s in inputs):
+            self.skipped += 1
+            return []
+        self.steps += 1
+        return self.node.step(msg.tick, inputs)
+
+
+@dataclass
+class StreamStats:
+    """Per command stream, at the real-time plant.
+
+    on_time: commands of tick j that arrived before the plant stepped tick j.
+    late: commands that arrived after their tick was stepped (the held value was used).
+    missed: ticks whose command never arrived (computed at the end: stepped - on_time - late).
+    latency_ns: arrival - publication of the state the command answers.
+    hold_age: ticks between the tick stepped and the tick of the command used (ZOH age).
+    """
+
+    on_time: int = 0
+    late: int = 0
+    latency_ns: list[int] = field(default_factory=list)
+    hold_age: list[int] = field(default_factory=list)
+    stale_events: int = 0
+
+
+class RealtimePlantClock:
+    """Real-time plant: at each wall-clock tick, step with the latest commands (ZOH).
+
+    Args:
+        node: the plant node.
+        answers: stream -> how many ticks before its own tick the answered state is
+            (the pipelined wheel velocity of tick j answers state j - 1).
+        stale_ticks: a command stream older than this brings the plant to a safe stop
+            (wheels to zero, arm held by plant_sim.control.HoldController); fresh
+            commands resume it.
+    """
+
+    def __init__(self, node: PlantNode, answers: dict[str, int], stale_ticks: int = 50) -> None:
+        self.node = node
+        self.answers = answers
+        self.stale_ticks = stale_ticks
+        self.latest: dict[str, Message | None] = {s: None for s in answers}
+        self.stats = {s: StreamStats() for s in answers}
+        self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
+        self.stepped = -1  # highest tick stepped
+        self.stale: dict[str, bool] = {s: False for s in answers}
+        self._hold = None
+        self.first_tick = {s: p.first for s, p in ((p.stream, p) for p in node.ports)}
+
+    def on_command(self, stream: str, msg: Message, now_ns: int) -> None:
+        st = self.stats.get(stream)
+        if st is None:
+            return
+        if msg.tick <= self.stepped:
+            st.late += 1
+        else:
+            st.on_time += 1
+        pub = self.pub_ns.get(msg.tick - self.answers[stream])
+        if pub is not None:
+            st.latency_ns.append(now_ns - pub)
+        old = self.latest[stream]
+        if old is None or msg.tick > old.tick:
+            self.latest[stream] = msg
+
+    def published(self, tick: int, now_ns: int) -> None:
+        self.pub_ns[tick] = now_ns
+        self.pub_ns.pop(tick - 2000, None)
+
+    def step(self) -> list[tuple[str, Message]]:
+        """Step tick k = current plant tick with the held commands; return the new state."""
+        k = self.node.tick
+        inputs: dict[str, Message | None] = {}
+        stale_any = False
+        for s, st in self.stats.items():
+            m = self.latest[s]
+            if m is None:
+                if k >= self.first_tick.get(s, 0) + self.stale_ticks:
+                    stale_any = True
+                inputs[s] = None
+                continue
+            age = k - m.tick
+            st.hold_age.append(age)
+            if age > self.stale_ticks:
+                if not self.stale[s]:
+                    st.stale_events += 1
+                    log.warning("stale command stream, safe stop", extra={"fields": {"stream": s, "age_ticks": age}})
+                self.stale[s] = True
+                stale_any = True
+            elif self.stale[s]:
+                log.info("command stream fresh again, resuming", extra={"fields": {"stream": s}})
+                self.stale[s] = False
+            inputs[s] = m
+        self.stepped = k
+        if stale_any:
+            return self._safe_step()
+        self._hold = None
+        return self.node.step(k, inputs)
+
+    def _safe_step(self) -> list[tuple[str, Message]]:
+        node = self.node
+        state = node.last_state
+        try:
+            from plant_sim.control import HoldController
+
+            if self._hold is None and state is not None:
+                self._hold = HoldController(phi0=np.array(state.phi), tau0=np.array(state.tau_t))
+        except ImportError:
+            self._hold = None
+        if self._hold is not None and state is not None:
+            tau = self._hold.tau0 + self._hold.kp * (self._hold.phi0 - state.phi) - self._hold.kd * state.dphi
+        else:
+            tau = np.zeros(7)
+        from services.messages import ArmTorque, WheelVelocity
+
+        k = node.tick
+        return node.step(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
+                             keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
+
+    def summary(self) -> dict:
+        ticks = max(self.stepped + 1, 0)
+        out = {}
+        for s, st in self.stats.items():
+            lat = np.array(st.latency_ns, dtype=float) / 1e3
+            expected = max(ticks - self.first_tick.get(s, 0), 0)
+            missed = max(expected - st.on_time - st.late, 0)
+            ages = np.array(st.hold_age or [0])
+            out[s] = {
+                "ticks": expected,
+                "on_time": st.on_time,
+                "late": st.late,
+                "missed": missed,
+                "late_fraction": st.late / expected if expected else 0.0,
+                "deadline_miss_fraction": (st.late + missed) / expected if expected else 0.0,
+                "latency_us": {
+                    "p50": float(np.percentile(lat, 50)) if lat.size else None,
+                    "p99": float(np.percentile(lat, 99)) if lat.size else None,
+                    "max": float(lat.max()) if lat.size else None,
+                },
+                "hold_age_ticks": {"mean": float(ages.mean()), "max": int(ages.max())},
+                "stale_events": st.stale_events,
+            }
+        return out
