@@ -109,6 +109,11 @@ class Node:
         """Messages to publish before any tick (only the clock master has some)."""
         return []
 
+    def warmup(self) -> float:
+        """Run one step on a deep copy of the controller (first calls build caches/JIT code),
+        leaving this node's state untouched. Returns the time spent [s] (0 if skipped)."""
+        return 0.0
+
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         raise NotImplementedError
 
@@ -152,6 +157,19 @@ def state_msg(s, src: str = "plant") -> PlantState:
         src,
         **{n: getattr(s, n) for n in PlantState.ARRAYS},
     )
+
+
+def _rest_state() -> PlantState:
+    """A plausible state at rest at the paper's q0 (warm-up input only)."""
+    try:
+        from vdc_core.robot_params import Q_PAPER0
+
+        q = np.array(Q_PAPER0, dtype=float)
+    except ImportError:
+        q = np.zeros(7)
+    z3, z4, z7 = np.zeros(3), np.zeros(4), np.zeros(7)
+    return PlantState.make(0, 0.0, "warmup", pose=z3, twist=z3, wheel_angle=z4, wheel_rate=z4, q=q, dq=z7, phi=q,
+                           dphi=z7, tau_t=z7, ft_pp=np.zeros(6), ee_pose=np.array([0, 0, 0, 1.0, 0, 0, 0]))
 
 
 # ---------------------------------------------------------------------------- nodes
@@ -256,6 +274,19 @@ class PlatformNode(Node):
         self.controller = controller
         self._zero_force = np.zeros(6)
 
+    def warmup(self) -> float:
+        import copy
+
+        t0 = time.perf_counter()
+        try:
+            c = copy.deepcopy(self.controller)
+            meas = platform_measurement(_rest_state())
+            c.initial_velocity_element(meas)
+            c.step(meas, np.zeros(6))
+        except Exception:  # best effort only
+            return 0.0
+        return time.perf_counter() - t0
+
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         t0 = time.perf_counter()
         s: PlantState = inputs[keys.STATE]  # type: ignore[assignment]
@@ -289,6 +320,21 @@ class ArmNode(Node):
             sc = load_scenario(cfg)
             controller = ArmController(gains_overrides=_gains_for(sc, "arm"))
         self.controller = controller
+
+    def warmup(self) -> float:
+        import copy
+
+        t0 = time.perf_counter()
+        try:
+            c = copy.deepcopy(self.controller)
+            s = _rest_state()
+            z = np.zeros(6)
+            ve = velocity_element(VelocityElementMsg.make(-1, 0.0, "", V=z, V_r=z, dV_r=z, q_r=s.q,
+                                                          dq_r=np.zeros(7), ddq_r=np.zeros(7)))
+            c.step(arm_measurement(s), ve)
+        except Exception:  # best effort only
+            return 0.0
+        return time.perf_counter() - t0
 
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         t0 = time.perf_counter()

@@ -47,6 +47,8 @@ from services.scheduler import LockstepScheduler, RealtimePlantClock, RealtimeSc
 
 log = logging.getLogger("wmm.runtime")
 
+WARMUP_TICKS = 100  # throughput is reported over the ticks after these (first steps build caches)
+
 # ---------------------------------------------------------------------------- logging
 
 
@@ -405,8 +407,11 @@ class ServiceHost:
             if pub is not None:
                 pub.put(encode(m))
                 self.sent[s] += 1
-            if s == keys.STATE and self.clock is not None:
-                self.clock.published(m.tick, time.time_ns())
+            if s == keys.STATE:
+                if self.clock is not None:
+                    self.clock.published(m.tick, time.time_ns())
+                if m.tick == WARMUP_TICKS:
+                    self.t_warm = time.perf_counter()
 
     def _pace(self, tick: int) -> None:
         due = self.started_ns + int(tick * DT / self.cfg.pace * 1e9)
@@ -592,9 +597,16 @@ class ServiceHost:
         clock = self.clock
         assert clock is not None
         dt_ns = int(DT * 1e9)
-        t0 = time.monotonic_ns()
         with self.lock:
             self._publish_start()
+        # Start the wall clock once every command stream answered state 0 (first steps are slow).
+        first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
+        deadline = time.monotonic() + 15.0
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if all(clock.latest[s] is not None for s in first):
+                break
+            self.stop.wait(0.001)
+        t0 = time.monotonic_ns()
         k = 0
         next_rate = 0.0
         self.overruns = 0
@@ -651,8 +663,14 @@ class ServiceHost:
                 rep.setdefault("duplicates", {})[n.name] = c.duplicates
         if self.plant is not None and hasattr(self, "t0_wall"):
             wall = getattr(self, "t1_wall", time.perf_counter()) - self.t0_wall
+            t1 = getattr(self, "t1_wall", time.perf_counter())
+            steady = None
+            if hasattr(self, "t_warm") and self.plant.tick > WARMUP_TICKS and t1 > self.t_warm:
+                steady = (self.plant.tick - WARMUP_TICKS) / (t1 - self.t_warm)
             rep["plant"] = {"ticks": self.plant.tick, "wall_s": wall,
-                            "ticks_per_s": self.plant.tick / wall if wall > 0 else 0.0}
+                            "ticks_per_s_total": self.plant.tick / wall if wall > 0 else 0.0,
+                            "ticks_per_s": steady if steady is not None else (self.plant.tick / wall if wall else 0.0),
+                            "warmup_ticks": WARMUP_TICKS}
             if self.clock is not None:
                 rep["realtime"] = self.clock.summary()
                 rep["overruns"] = getattr(self, "overruns", 0)

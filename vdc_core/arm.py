@@ -26,16 +26,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from numba import njit
+
 import numpy as np
 import pinocchio as pin
 
-from vdc_core.adaptation import projection_step
 from vdc_core.filters import LinearFilter, derivative_initial_state, filtered_derivative
 from vdc_core.gains import ArmGains
 from vdc_core.model import N_THETA, ChainModel
-from vdc_core.rigid_body import regressor_from_z
 from vdc_core.signals import ArmMeasurement, VelocityElement
-from vdc_core.spatial import motion_cross_batch
+from vdc_core.jit import JIT, U_times_vec_add, clamp_step, filter_step, motion_cross_into, regressor_into, vec_times_U_into
 
 N_E = 3  # contact-force estimate f_e_hat: a constant force in P_p axes (Y_e = I_3)
 
@@ -102,6 +102,10 @@ class ArmParams:
     U_last_ee: np.ndarray
     slices: dict[str, slice]
     g6: np.ndarray
+    joint_gains: np.ndarray
+    out_layout: dict
+    out_offsets: np.ndarray
+    state_views: tuple[slice, slice, slice, slice]
 
 
 @dataclass
@@ -121,36 +125,6 @@ class ArmState:
     du_prev: np.ndarray
     acc_meas: np.ndarray
     started: bool = False
-
-
-@dataclass(slots=True)
-class ArmResult:
-    """Outputs and intermediate quantities of one tick (for the nodes, telemetry, oracles).
-
-    Per-body arrays have n+1 rows (links 1..n, then the EE); local = body frame.
-    Root arrays are in P_p coordinates at P_p's origin.
-    """
-
-    tau: np.ndarray  # motor torques, saturated (n,)
-    F_r_Pp: np.ndarray  # ^Pp F_r, eq. (11) (6,)
-    V: np.ndarray  # ^Bi V local (n+1, 6)
-    V_r: np.ndarray  # ^Bi V_r local (n+1, 6)
-    dV_r: np.ndarray  # d/dt ^Bi V_r local, without gravity (n+1, 6)
-    F_star_r: np.ndarray  # required net forces local (n+1, 6)
-    Fcut_r: np.ndarray  # required force at cuts B_1..B_n, T_EE, root coords (n+1, 6)
-    Fcut_hat: np.ndarray  # estimated actual force at the same cuts (n+1, 6)
-    V_root: np.ndarray  # body twists, root coords (n+1, 6)
-    V_r_root: np.ndarray  # required body twists, root coords (n+1, 6)
-    U: np.ndarray  # ^Pp U_Bi (n+1, 6, 6)
-    tau_t_d: np.ndarray  # desired spring torques (n,)
-    phi_r: np.ndarray
-    dphi_r: np.ndarray
-    ddphi_r: np.ndarray
-    f_e_hat: np.ndarray  # contact-force estimate (3,)
-    vpf: dict[str, np.ndarray]  # VPF per cutting point, eq. (52)
-    e: np.ndarray  # V_r - V per body, local (n+1, 6)
-    theta: np.ndarray  # estimates after this tick's update, flat
-    s: np.ndarray  # adaptation signals, flat
 
 
 def _bounds_around(nominal: np.ndarray, rel: float, absolute: float) -> tuple[np.ndarray, np.ndarray]:
@@ -188,10 +162,15 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
     rho = np.concatenate([rho_body.ravel(), np.full(2 * n, g.rho_q), np.full(3 * n, g.rho_phi),
                           np.full(n, g.rho_kf), np.full(N_E, g.rho_e)])
     K = np.vstack([np.repeat(np.asarray(g.K_B, float)[:, None], 6, 1), np.asarray(g.K_EE, float)[None, :]])
+    layout = output_layout(n, lay.size, 5)
     return ArmParams(chain=chain, gains=g, dt=dt, layout=lay, theta0=theta0, rho=rho, lower=lower, upper=upper,
                      K=K, d1=filtered_derivative(g.lp_cutoff_hz, dt, 4, 1), U_last_ee=pin.SE3(chain.R_last_ee, chain.p_last_ee).dualAction.copy(),
                      slices={k: getattr(lay, k) for k in ("body", "q", "phi", "kf", "e")},
-                     g6=np.concatenate([chain.gravity_root, np.zeros(3)]))
+                     g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
+                     joint_gains=np.array((g.k_vq, g.k_vphi, chain.tau_limit), dtype=float),
+                     out_layout=layout, out_offsets=np.array([v[0] for k, v in layout.items() if k != "_size"]),
+                     state_views=tuple(slice(layout[k][0], layout[k][0] + int(np.prod(layout[k][1])))
+                                       for k in ("theta", "x_f", "du_prev", "acc_meas")))
 
 
 def _ee_bounds(m_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -225,6 +204,230 @@ def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np
     return U, data.J.reshape(6, n).T  # (eigenpy returns a (6,) vector when n = 1)
 
 
+def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[int, tuple[int, ...]]]:
+    """Offsets and shapes of one tick's outputs in the flat buffer the kernel fills."""
+    m = n + 1
+    shapes = [("tau", (n,)), ("F_r_Pp", (6,)), ("V", (m, 6)), ("V_r", (m, 6)), ("dV_r", (m, 6)),
+              ("F_star_r", (m, 6)), ("Fcut_r", (m, 6)), ("Fcut_hat", (m, 6)), ("V_root", (m, 6)),
+              ("V_r_root", (m, 6)), ("tau_t_d", (n,)), ("phi_r", (n,)), ("dphi_r", (n,)), ("ddphi_r", (n,)),
+              ("vpf_Pp", (1,)), ("vpf_B", (n,)), ("vpf_T", (n - 1,)), ("vpf_TEE", (1,)), ("e", (m, 6)),
+              ("theta", (n_theta,)), ("s", (n_theta,)), ("acc_meas", (n + 6,)),
+              ("x_f", (filter_order, 2 * n + 6)), ("du_prev", (n,))]
+    out, off = {}, 0
+    for name, shape in shapes:
+        out[name] = (off, shape)
+        off += int(np.prod(shape))
+    out["_size"] = (off, ())
+    return out
+
+
+# Index of each output in the offsets array handed to the kernel (same order as above).
+(O_TAU, O_FPP, O_V, O_VR, O_DVR, O_FSR, O_FCR, O_FCH, O_V0, O_VR0, O_TTD, O_PHIR, O_DPHIR, O_DDPHIR,
+ O_PPP, O_PB, O_PT, O_PTEE, O_E, O_TH, O_S, O_ACC, O_XF, O_DU) = range(24)
+
+
+@njit(**JIT)
+def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, lower, upper, gains, fA, fB, fC, fD,
+              started, dt, adapt, off, out):
+    """The arm law after kinematics, writing every output into `out` at offsets `off`.
+
+    Args (n joints, m = n + 1 bodies: links then the EE):
+        U: ^Pp U_Bi (m, 6, 6); S: joint axes in P_p coordinates (n, 6).
+        meas: rows q, dq, phi, dphi, q_r, dq_r, ddq_r (7, n).
+        vel6: rows V_Pp, V_r_Pp, dV_r_Pp (3, 6).
+        theta: estimates, ThetaLayout: bodies (m, 10), Y_q (n, 2), Y_phi (n, 3), k_f (n,), f_e (3,).
+        gains: rows k_vq, k_vphi, tau_limit (3, n).
+    """
+    n = S.shape[0]
+    m = n + 1
+    nb = m * N_THETA
+    q, dq, dphi = meas[0], meas[1], meas[3]
+    q_r, dq_r, ddq_r = meas[4], meas[5], meas[6]
+    V_Pp, V_r_Pp, dV_r_Pp = vel6[0], vel6[1], vel6[2]
+    k_vq, k_vphi, tau_lim = gains[0], gains[1], gains[2]
+    V0 = out[off[O_V0]:off[O_V0] + 6 * m].reshape(m, 6)
+    Vr0 = out[off[O_VR0]:off[O_VR0] + 6 * m].reshape(m, 6)
+
+    # --- eqs. (4), (36) and DESIGN 4.3, in P_p coordinates --------------------------
+    A0 = np.empty((m, 2, 6))  # d/dt V_r - g and measured d/dt V - g, root coordinates
+    V_rel, Vr_rel, A_r, A_m = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)
+    S_dot, c1, c2 = np.empty(6), np.empty(6), np.empty(6)
+    for i in range(n):
+        for k in range(6):
+            V_rel[k] += S[i, k] * dq[i]  # motion of B_i relative to P_p
+            Vr_rel[k] += S[i, k] * dq_r[i]
+            V0[i, k] = V_Pp[k] + V_rel[k]
+            Vr0[i, k] = V_r_Pp[k] + Vr_rel[k]
+        motion_cross_into(V_rel, S[i], S_dot)  # the axis moves with the proximal chain
+        motion_cross_into(V_rel, Vr0[i], c1)
+        motion_cross_into(V_rel, V0[i], c2)
+        for k in range(6):
+            A_r[k] += S[i, k] * ddq_r[i] + S_dot[k] * dq_r[i]
+            A_m[k] += S[i, k] * acc_meas[i] + S_dot[k] * dq[i]
+            # body-frame derivative: ^Bi dV_r = U^T (A - V_rel x V_r) (the cross commutes with U^T)
+            A0[i, 0, k] = dV_r_Pp[k] - g6[k] + A_r[k] - c1[k]
+            A0[i, 1, k] = acc_meas[n + k] - g6[k] + A_m[k] - c2[k]
+    V0[n], Vr0[n], A0[n] = V0[n - 1], Vr0[n - 1], A0[n - 1]  # the EE is rigidly attached to link n
+    V = out[off[O_V]:off[O_V] + 6 * m].reshape(m, 6)
+    V_r = out[off[O_VR]:off[O_VR] + 6 * m].reshape(m, 6)
+    e = out[off[O_E]:off[O_E] + 6 * m].reshape(m, 6)
+    dV_r = out[off[O_DVR]:off[O_DVR] + 6 * m].reshape(m, 6)
+    a_r, a_m, g_loc = np.empty((m, 6)), np.empty((m, 6)), np.empty(6)
+    for b in range(m):  # eq. (3): ^B V = ^Pp U_B^T ^Pp V
+        vec_times_U_into(V0[b], U[b], V[b])
+        vec_times_U_into(Vr0[b], U[b], V_r[b])
+        vec_times_U_into(A0[b, 0], U[b], a_r[b])
+        vec_times_U_into(A0[b, 1], U[b], a_m[b])
+        vec_times_U_into(g6, U[b], g_loc)
+        for k in range(6):
+            e[b, k] = V_r[b, k] - V[b, k]
+            dV_r[b, k] = a_r[b, k] + g_loc[k]  # the required acceleration itself
+
+    # --- eq. (31): required net forces; the actual-force estimate; s = Y^T e (eq. 32)
+    s = out[off[O_S]:off[O_S] + theta.shape[0]]
+    F_star_r = out[off[O_FSR]:off[O_FSR] + 6 * m].reshape(m, 6)
+    F_star_hat = np.empty((m, 6))
+    Y, Y_hat = np.empty((6, N_THETA)), np.empty((6, N_THETA))
+    for b in range(m):
+        th_b = theta[b * N_THETA:(b + 1) * N_THETA]
+        regressor_into(a_r[b], V_r[b], V[b, 3:], Y)
+        regressor_into(a_m[b], V[b], V[b, 3:], Y_hat)
+        for r in range(6):
+            acc, acc_h = K[b, r] * e[b, r], 0.0
+            for c in range(N_THETA):
+                acc += Y[r, c] * th_b[c]
+                acc_h += Y_hat[r, c] * th_b[c]
+            F_star_r[b, r], F_star_hat[b, r] = acc, acc_h
+        for c in range(N_THETA):
+            acc = 0.0
+            for r in range(6):
+                acc += Y[r, c] * e[b, r]
+            s[b * N_THETA + c] = acc
+
+    # --- eqs. (25), (34), (37), (11): backward pass in P_p coordinates ----------------
+    o_e = nb + 6 * n
+    F_ee = F_star_r[n].copy()
+    for r in range(3):  # ^C F_r = T f_e_hat at the EE, C axes = P_p axes: add R_ee^T f_e
+        F_ee[r] += U[n, 0, r] * theta[o_e] + U[n, 1, r] * theta[o_e + 1] + U[n, 2, r] * theta[o_e + 2]
+    Fcut_r = out[off[O_FCR]:off[O_FCR] + 6 * m].reshape(m, 6)
+    Fcut_h = out[off[O_FCH]:off[O_FCH] + 6 * m].reshape(m, 6)
+    Fcut_r[n] = 0.0
+    Fcut_h[n] = 0.0
+    U_times_vec_add(U[n], F_ee, Fcut_r[n])
+    U_times_vec_add(U[n], F_star_hat[n], Fcut_h[n])
+    for b in range(n - 1, -1, -1):
+        Fcut_r[b] = Fcut_r[b + 1]
+        Fcut_h[b] = Fcut_h[b + 1]
+        U_times_vec_add(U[b], F_star_r[b], Fcut_r[b])
+        U_times_vec_add(U[b], F_star_hat[b], Fcut_h[b])
+    out[off[O_FPP]:off[O_FPP] + 6] = Fcut_r[0]  # eq. (11)
+
+    # --- eq. (38): flexible joints; DESIGN 4.4 ---------------------------------------
+    o_q, o_p, o_k = nb, nb + 2 * n, nb + 5 * n
+    tau_td = out[off[O_TTD]:off[O_TTD] + n]
+    u = np.empty(n)
+    for i in range(n):
+        sg = np.sign(dq_r[i])
+        tau_F = 0.0  # z^T ^Bi F_r = S_i . F (power pairing)
+        for k in range(6):
+            tau_F += S[i, k] * Fcut_r[i, k]
+        e_q = dq_r[i] - dq[i]
+        tau_td[i] = theta[o_q + 2 * i] * dq_r[i] + theta[o_q + 2 * i + 1] * sg + tau_F + k_vq[i] * e_q
+        u[i] = tau_td[i] / theta[o_k + i]  # phi_r - q_r
+        s[o_q + 2 * i], s[o_q + 2 * i + 1] = dq_r[i] * e_q, sg * e_q  # eq. (39)
+    bank_in = np.empty(2 * n + 6)
+    bank_in[:n], bank_in[n:2 * n], bank_in[2 * n:] = u, dq, V_Pp
+    x_f = out[off[O_XF]:off[O_XF] + x_f0.size].reshape(x_f0.shape)
+    du_prev = out[off[O_DU]:off[O_DU] + n]
+    if started:
+        x_f[:, :] = x_f0
+        du_prev[:] = du_prev0
+    else:  # filters at rest (filters.derivative_initial_state): zero derivatives
+        x_f[:, :] = 0.0
+        x_f[fA.shape[0] - 1, :] = bank_in
+        du_prev[:] = 0.0
+    bank_out = np.empty(2 * n + 6)
+    filter_step(fA, fB, fC, fD, x_f, bank_in, bank_out)  # [du, ddq_meas, dV_Pp_meas]
+    out[off[O_ACC]:off[O_ACC] + n + 6] = bank_out[n:]
+    tau = out[off[O_TAU]:off[O_TAU] + n]
+    phi_r = out[off[O_PHIR]:off[O_PHIR] + n]
+    dphi_r = out[off[O_DPHIR]:off[O_DPHIR] + n]
+    ddphi_r = out[off[O_DDPHIR]:off[O_DDPHIR] + n]
+    for i in range(n):
+        du = bank_out[i]
+        phi_r[i] = u[i] + q_r[i]
+        dphi_r[i] = dq_r[i] + du
+        ddphi_r[i] = ddq_r[i] + (du - du_prev[i]) / dt  # ((1 - z^-1)/dt)^2 H_lp: one filter less
+        du_prev[i] = du
+        sg = np.sign(dphi_r[i])
+        e_p = dphi_r[i] - dphi[i]
+        e_q = dq_r[i] - dq[i]
+        t = (tau_td[i] + theta[o_p + 3 * i] * ddphi_r[i] + theta[o_p + 3 * i + 1] * dphi_r[i]
+             + theta[o_p + 3 * i + 2] * sg + k_vphi[i] * e_p)
+        tau[i] = min(max(t, -tau_lim[i]), tau_lim[i])  # Gen3 limits
+        s[o_p + 3 * i], s[o_p + 3 * i + 1], s[o_p + 3 * i + 2] = ddphi_r[i] * e_p, dphi_r[i] * e_p, sg * e_p
+        s[o_k + i] = u[i] * (e_p - e_q)  # eq. (39), s_kf
+    for r in range(3):  # eq. (29): EE linear velocity error in C (= P_p) axes, R_ee e_v
+        s[o_e + r] = U[n, r, 0] * e[n, 0] + U[n, r, 1] * e[n, 1] + U[n, r, 2] * e[n, 2]
+
+    # --- Definition 2 -------------------------------------------------------------------
+    theta_new = out[off[O_TH]:off[O_TH] + theta.shape[0]]
+    theta_new[:] = theta
+    if adapt:
+        clamp_step(theta_new, s, rho, lower, upper, dt)
+
+    # --- eq. (52): VPFs. Cut B_i sees body i's velocity; T_i (i >= 2) body i-1's; T_EE link n's.
+    p_Pp, p_TEE = 0.0, 0.0
+    for k in range(6):
+        p_Pp += (V_r_Pp[k] - V_Pp[k]) * (Fcut_r[0, k] - Fcut_h[0, k])
+        p_TEE += (Vr0[n, k] - V0[n, k]) * (Fcut_r[n, k] - Fcut_h[n, k])
+    out[off[O_PPP]], out[off[O_PTEE]] = p_Pp, p_TEE
+    for i in range(n):
+        acc, acc_t = 0.0, 0.0
+        for k in range(6):
+            dFk = Fcut_r[i, k] - Fcut_h[i, k]
+            acc += (Vr0[i, k] - V0[i, k]) * dFk
+            if i >= 1:
+                acc_t += (Vr0[i - 1, k] - V0[i - 1, k]) * dFk
+        out[off[O_PB] + i] = acc
+        if i >= 1:
+            out[off[O_PT] + i - 1] = acc_t
+
+
+class ArmResult:
+    """One tick's outputs as views of the flat buffer the kernel filled.
+
+    Per-body arrays have n+1 rows (links 1..n, then the EE); local = body frame. Root
+    arrays are in P_p coordinates at P_p's origin. Fields: tau (motor torques, saturated),
+    F_r_Pp (eq. 11), V, V_r, dV_r (local), F_star_r (required net forces, local), Fcut_r and
+    Fcut_hat (required / estimated actual force at cuts B_1..B_n, T_EE, root coords),
+    V_root, V_r_root, U (^Pp U_Bi), tau_t_d, phi_r, dphi_r, ddphi_r, f_e_hat, vpf (eq. 52 per
+    cutting point), e (V_r - V, local), theta (estimates after the update), s.
+    """
+
+    __slots__ = ("_buf", "_layout", "U", "f_e_hat")
+
+    def __init__(self, buf: np.ndarray, layout: dict, U: np.ndarray, f_e_hat: np.ndarray):
+        self._buf, self._layout, self.U, self.f_e_hat = buf, layout, U, f_e_hat
+
+    def _get(self, name: str) -> np.ndarray:
+        off, shape = self._layout[name]
+        return self._buf[off:off + int(np.prod(shape))].reshape(shape)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        try:
+            return self._get(name)
+        except KeyError:
+            raise AttributeError(name) from None
+
+    @property
+    def vpf(self) -> dict[str, np.ndarray]:
+        return {"Pp": self._get("vpf_Pp")[0], "B": self._get("vpf_B"), "T": self._get("vpf_T"),
+                "TEE": self._get("vpf_TEE")[0]}
+
+
 def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: VelocityElement,
              data: pin.Data, adapt: bool = True) -> tuple[ArmState, ArmResult]:
     """One control tick of the VDC arm.
@@ -240,117 +443,15 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
     Returns:
         The new state and the tick's result (motor torques, force element at P_p, ...).
     """
-    ch, dt = params.chain, params.dt
-    n = ch.n
-    q, dq, phi, dphi = meas.q, meas.dq, meas.phi, meas.dphi
-    q_r, dq_r, ddq_r = vel.q_r, vel.dq_r, vel.ddq_r
-    th = state.theta
-    sl = params.slices
-
-    # --- kinematics: U of every body in P_p (eq. 3) and the joint axes S_j ------------
-    U, S = arm_kinematics(params, q, data)  # ^Pp U_Bi (n+1, 6, 6); joint axes (n, 6)
-
-    # Filter states are initialised at rest on the first tick. The measured accelerations
-    # [ddq; dV_Pp] (telemetry: actual-force estimate) are last tick's filter output, a delay
-    # of 1 ms behind a 3 Hz low-pass.
-    if not state.started:
-        x_d1 = derivative_initial_state(params.d1, np.concatenate([np.zeros(n), dq, vel.V]))
-        acc_meas = np.zeros(n + 6)
-    else:
-        x_d1, acc_meas = state.x_d1, state.acc_meas
-
-    # --- eqs. (4), (36): twists; DESIGN 4.3: required accelerations ----------------
-    # Root (P_p) coordinates first; one transform to the body frames at the end. The
-    # local correction -(V_rel x V_r) is applied in root coordinates, where it reads the
-    # same (the motion cross product commutes with U^T).
-    rates = np.empty((n, 4))
-    rates[:, 0], rates[:, 1], rates[:, 2], rates[:, 3] = dq, dq_r, ddq_r, acc_meas[:n]
-    cum = np.add.accumulate(S[:, None, :] * rates[:, :2, None], axis=0)  # (n, 2, 6)
-    V_rel = cum[:, 0]  # motion of B_i relative to P_p
-    root = np.empty((n + 1, 4, 6))  # V, V_r, a_r, a_meas per body
-    root[:n, :2] = np.array((vel.V, vel.V_r)) + cum
-    pairs = np.empty((n, 3, 6))
-    pairs[:, 0], pairs[:, 1:] = S, root[:n, 1::-1]
-    crosses = motion_cross_batch(V_rel[:, None, :], pairs)  # V_rel x [S, V_r, V]
-    acc = np.add.accumulate(S[:, None, :] * rates[:, 2:, None] + crosses[:, :1] * rates[:, 1::-1, None], axis=0)
-    root[:n, 2:] = np.array((vel.dV_r - params.g6, acc_meas[n:] - params.g6)) + acc - crosses[:, 1:]
-    root[n] = root[n - 1]  # the EE is rigidly attached to link n
-    loc = root @ U  # eq. (3): ^B V = ^Pp U_B^T ^Pp V, all four stacks at once
-    V, V_r = loc[:, 0], loc[:, 1]
-    acc_loc = loc[:, 2:]  # d/dt(V_r) - g and the measured counterpart, body frames
-    e = V_r - V
-
-    # --- eq. (31): rigid bodies, batched with the actual-force estimate and M e -----
-    th_body = th[sl["body"]].reshape(n + 1, N_THETA)
-    m = n + 1
-    # Two regressors per body, one matmul: Y(a_r, V_r, w) (eq. 31) and Y(a_meas, V, w)
-    # (the actual-force estimate for the VPFs).
-    z = np.empty((m, 2, 24))
-    z[:, :, :6] = acc_loc
-    z[:, :, 6:] = (V[:, None, 3:, None] * loc[:, 1::-1, None, :]).reshape(m, 2, 18)
-    Y_all = regressor_from_z(z)  # (m, 2, 6, 10)
-    YT = (Y_all @ th_body[:, None, :, None])[..., 0].transpose(1, 0, 2)  # (2, m, 6)
-    Y = Y_all[:, 0]
-    F_star_r = YT[0] + params.K * e
-    f_e_hat = th[sl["e"]]
-
-    # --- eqs. (34), (37), (11): backward pass in root coordinates -------------------
-    F_loc = np.empty((m, 6, 2))  # required, estimated actual
-    F_loc[:, :, 0], F_loc[:, :, 1] = F_star_r, YT[1]
-    R_ee = U[n, :3, :3]
-    F_loc[n, :3, 0] += f_e_hat @ R_ee  # eq. (25): ^C F_r = T f_e_hat at the EE (C axes = P_p)
-    F_root = U @ F_loc
-    Fcut = np.add.accumulate(F_root[::-1], axis=0)[::-1]  # cuts B_1..B_n, T_EE: (m, 6, 2)
-    tau_F = (S[:, None, :] @ Fcut[:n, :, :1])[:, 0, 0]  # z^T ^Bi F_r = S_i . F (power pairing)
-
-    # --- eq. (38): flexible joints ---------------------------------------------------
-    th_q = th[sl["q"]].reshape(n, 2)
-    th_phi = th[sl["phi"]].reshape(n, 3)
-    kf_hat = th[sl["kf"]]
-    Y_q = np.empty((n, 2))
-    Y_q[:, 0], Y_q[:, 1] = dq_r, np.sign(dq_r)
-    e_q = dq_r - dq
-    tau_td = np.add.reduce(Y_q * th_q, axis=1) + tau_F + params.gains.k_vq * e_q
-    u = tau_td / kf_hat  # phi_r - q_r (DESIGN 4.4)
-    if not state.started:
-        x_d1[:, :n] = derivative_initial_state(params.d1, u)
-        du_prev = np.zeros(n)
-    else:
-        du_prev = state.du_prev
-    x_d1_new, d1_out = params.d1.step(x_d1, np.concatenate([u, dq, vel.V]))  # [du, ddq, dV_Pp]
-    du = d1_out[:n]
-    # The filtered 2nd derivative is the difference of the filtered 1st derivative: the
-    # same transfer function ((1 - z^-1)/dt)^2 H_lp(z), one filter less.
-    ddu = (du - du_prev) / dt
-    phi_r = u + q_r
-    dphi_r = dq_r + du
-    ddphi_r = ddq_r + ddu
-    Y_phi = np.empty((n, 3))
-    Y_phi[:, 0], Y_phi[:, 1], Y_phi[:, 2] = ddphi_r, dphi_r, np.sign(dphi_r)
-    e_phi = dphi_r - dphi
-    tau = tau_td + np.add.reduce(Y_phi * th_phi, axis=1) + params.gains.k_vphi * e_phi
-    tau = np.minimum(np.maximum(tau, -ch.tau_limit), ch.tau_limit)  # Gen3 limits
-
-    # --- eqs. (29), (32), (39): adaptation signals; Definition 2 --------------------
-    s = np.empty(params.layout.size)
-    s[sl["body"]] = (e[:, None, :] @ Y).ravel()  # eq. (32): Y^T (V_r - V) per body
-    s[sl["q"]] = (Y_q * e_q[:, None]).ravel()
-    s[sl["phi"]] = (Y_phi * e_phi[:, None]).ravel()
-    s[sl["kf"]] = u * (e_phi - e_q)
-    s[sl["e"]] = R_ee @ e[n, :3]  # eq. (29): EE linear velocity error in C (= P_p) axes
-    theta_new = projection_step(th, s, params.rho, params.lower, params.upper, dt) if adapt else th
-
-    # --- eq. (52): VPFs at every cutting point; accompanying functions ---------------
-    dV_body = root[:, 1] - root[:, 0]  # V_r - V per body, root coords (P_p)
-    dF = Fcut[:, :, 0] - Fcut[:, :, 1]  # F_r - F_hat per cut
-    # Cut B_i sees body i's velocity, T_i (i >= 2) the proximal body i-1's, T_EE link n's.
-    p_B = np.add.reduce(dV_body * dF, axis=1)
-    vpf = {"Pp": (vel.V_r - vel.V) @ dF[0], "B": p_B[:n],
-           "T": np.add.reduce(dV_body[: n - 1] * dF[1:n], axis=1), "TEE": p_B[n]}
-
-    new_state = ArmState(theta=theta_new, x_d1=x_d1_new, du_prev=du, acc_meas=d1_out[n:], started=True)
-    result = ArmResult(tau=tau, F_r_Pp=Fcut[0, :, 0].copy(), V=V, V_r=V_r, dV_r=acc_loc[:, 0] + params.g6 @ U, e=e, theta=theta_new,
-        F_star_r=F_star_r, Fcut_r=Fcut[:, :, 0], Fcut_hat=Fcut[:, :, 1], V_root=root[:, 0], V_r_root=root[:, 1],
-        U=U, tau_t_d=tau_td, phi_r=phi_r, dphi_r=dphi_r, ddphi_r=ddphi_r, f_e_hat=f_e_hat,
-        vpf=vpf, s=s)
-    return new_state, result
+    U, S = arm_kinematics(params, meas.q, data)  # ^Pp U_Bi (n+1, 6, 6); joint axes (n, 6)
+    lay = params.out_layout
+    buf = np.empty(lay["_size"][0])
+    f = params.d1
+    _arm_tick(U, np.ascontiguousarray(S), np.array((meas.q, meas.dq, meas.phi, meas.dphi, vel.q_r, vel.dq_r, vel.ddq_r)),
+              np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta, state.x_d1, state.du_prev,
+              params.K, params.g6, params.rho, params.lower, params.upper, params.joint_gains, f.A, f.B, f.C, f.D,
+              state.started, params.dt, adapt, params.out_offsets, buf)
+    sv = params.state_views
+    new_state = ArmState(theta=buf[sv[0]], x_d1=buf[sv[1]].reshape(state.x_d1.shape), du_prev=buf[sv[2]],
+                         acc_meas=buf[sv[3]], started=True)
+    return new_state, ArmResult(buf, lay, U, state.theta[params.slices["e"]])

@@ -24,16 +24,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from numba import njit
+
 import numpy as np
 import pinocchio as pin
 
-from vdc_core.adaptation import projection_step
 from vdc_core.gains import PlatformGains
 from vdc_core.mecanum import ROLLER_SIGN, min_norm_traction
 from vdc_core.model import N_THETA, dynamic_parameters, platform_body_inertia, wheel_inertia
-from vdc_core.rigid_body import regressor_from_z
+from vdc_core.jit import JIT, U_times_vec_add, clamp_step, motion_cross_into, regressor_into, vec_times_U_into
 from vdc_core.robot_params import ROBOT, RobotParams, rpy_to_matrix
-from vdc_core.spatial import motion_cross_batch
 
 N_BODIES = 5  # Pc, W_fl, W_fr, W_bl, W_br
 
@@ -78,6 +78,7 @@ class PlatformParams:
     UW_1: np.ndarray
     contact_force: np.ndarray
     contact_wrench: np.ndarray
+    K_vm: np.ndarray
 
 
 def _contact_maps(pf, contacts: np.ndarray, normal_pinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +190,8 @@ def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None
                           U_Pc_Pp=pin.SE3(np.eye(3), pf.arm_mount).dualAction.copy(), contacts=contacts,
                           normal_pinv=normal_pinv, theta0=theta0, rho=rho, lower=lower, upper=upper, K=K,
                           g6=np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]), UW_c=U_Pc_A @ Bc, UW_s=U_Pc_A @ Bs,
-                          UW_1=U_Pc_A @ B1, contact_force=cf, contact_wrench=cw)
+                          UW_1=U_Pc_A @ B1, contact_force=cf, contact_wrench=cw,
+                          K_vm=np.asarray(g.K_vm, dtype=float).copy())
 
 
 def initial_platform_state(params: PlatformParams) -> PlatformState:
@@ -203,66 +205,129 @@ def planar_twist(xi: np.ndarray) -> np.ndarray:
     return V
 
 
+@njit(**JIT)
+def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_wrench, contact_force, K, K_vm, k_A,
+                   g6, rho, lower, upper, dt, adapt, out):
+    """The platform law (module docstring), filling `out` (layout: PLATFORM_LAYOUT).
+
+    Args:
+        x3: rows twist, xi_r, dxi_r (3, 3) (vx, vy, wz).
+        x4: rows wheel_angle, wheel_rate, omega_r, domega_r (4, 4).
+    """
+    V = out[_OFF[1]:_OFF[1] + 30].reshape(5, 6)
+    V_r = out[_OFF[2]:_OFF[2] + 30].reshape(5, 6)
+    F_star_r = out[_OFF[3]:_OFF[3] + 30].reshape(5, 6)
+    F_A_r = out[_OFF[4]:_OFF[4] + 24].reshape(4, 6)
+    F_Pc_r = out[_OFF[5]:_OFF[5] + 6]
+    V_Pc, V_r_Pc, dV_r_Pc = np.zeros(6), np.zeros(6), np.zeros(6)
+    for v6, xi in ((V_Pc, x3[0]), (V_r_Pc, x3[1]), (dV_r_Pc, x3[2])):
+        v6[0], v6[1], v6[5] = xi[0], xi[1], xi[2]
+    V[0], V_r[0] = V_Pc, V_r_Pc
+    a_r = np.empty((5, 6))
+    a_r[0] = dV_r_Pc - g6
+    # eqs. (12), (41), (49): wheel twists in Pc coordinates, then in the wheel frames
+    # (which turn with the wheel angle); required accelerations as in the arm (one joint
+    # per wheel): a_r = dV_r - g + S dw_r - (S w) x V_r.
+    U_W = np.empty((4, 6, 6))
+    rel, v0, vr0, ar0, cr = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    for i in range(4):
+        c, s_ = np.cos(x4[0, i]), np.sin(x4[0, i])
+        U_W[i] = c * UW_c[i] + s_ * UW_s[i] + UW_1[i]
+        for k in range(6):
+            rel[k] = S[i, k] * x4[1, i]
+            v0[k] = V_Pc[k] + rel[k]
+            vr0[k] = V_r_Pc[k] + S[i, k] * x4[2, i]
+        motion_cross_into(rel, vr0, cr)
+        for k in range(6):
+            ar0[k] = dV_r_Pc[k] - g6[k] + S[i, k] * x4[3, i] - cr[k]
+        vec_times_U_into(v0, U_W[i], V[i + 1])
+        vec_times_U_into(vr0, U_W[i], V_r[i + 1])
+        vec_times_U_into(ar0, U_W[i], a_r[i + 1])
+    e = V_r - V
+
+    # eqs. (31), (43): rigid bodies; s = Y^T e (eq. 32)
+    s = np.empty(theta.shape[0])
+    Y = np.empty((6, N_THETA))
+    for b in range(5):
+        regressor_into(a_r[b], V_r[b], V[b, 3:], Y)
+        for r in range(6):
+            acc = K[b, r] * e[b, r]
+            for c in range(N_THETA):
+                acc += Y[r, c] * theta[b * N_THETA + c]
+            F_star_r[b, r] = acc
+        for c in range(N_THETA):
+            acc = 0.0
+            for r in range(6):
+                acc += Y[r, c] * e[b, r]
+            s[b * N_THETA + c] = acc
+
+    # Force pass (eqs. 44, 45, 50, 51), Pc coordinates; the contact solution (minimum-norm
+    # traction + normal forces, DESIGN 4.5) is linear in the wrench D: one matrix each.
+    D = np.zeros(6)
+    for k in range(6):
+        F_Pc_r[k] = -K_vm[k] * e[0, k]  # eq. (51)
+        D[k] = -(F_star_r[0, k] - F_Pc_r[k])  # -W, eq. (50) rearranged
+    U_times_vec_add(U_Pc_Pp, -F_r_Pp, D)
+    F_W = np.zeros((4, 6))
+    for i in range(4):
+        U_times_vec_add(U_W[i], F_star_r[i + 1], F_W[i])
+        D -= F_W[i]  # D: the wrench the wheels exert on the ground, at Pc
+    contact = out[_OFF[6]:_OFF[6] + 12]
+    for r in range(12):
+        acc = 0.0
+        for k in range(6):
+            acc += contact_force[r, k] * D[k]
+        contact[r] = acc
+    tau = out[_OFF[0]:_OFF[0] + 4]
+    o_a = 5 * N_THETA
+    for i in range(4):
+        tau_F = 0.0
+        for k in range(6):
+            acc = F_W[i, k]
+            for j in range(6):
+                acc += contact_wrench[6 * i + k, j] * D[j]
+            F_A_r[i, k] = acc  # eq. (44): ^Pc U_Ai ^Ai F_r = ^Pc U_Wi ^Wi F_r (rigid joint)
+            tau_F += S[i, k] * acc  # z^T ^Ai F_r
+        # eq. (46): wheel joints; eq. (47): s_A
+        w_r, dw_r = x4[2, i], x4[3, i]
+        sg = np.sign(w_r)
+        e_w = w_r - x4[1, i]
+        tau[i] = (theta[o_a + 3 * i] * dw_r + theta[o_a + 3 * i + 1] * w_r + theta[o_a + 3 * i + 2] * sg
+                  + tau_F + k_A * e_w)
+        s[o_a + 3 * i], s[o_a + 3 * i + 1], s[o_a + 3 * i + 2] = dw_r * e_w, w_r * e_w, sg * e_w
+    theta_new = out[_OFF[7]:_OFF[7] + theta.shape[0]]
+    theta_new[:] = theta
+    if adapt:
+        clamp_step(theta_new, s, rho, lower, upper, dt)
+    p = 0.0  # eq. (77): VPF at Pc, the actual force there is zero
+    for k in range(6):
+        p += e[0, k] * F_Pc_r[k]
+    out[_OFF[8]] = p
+
+
+PLATFORM_LAYOUT = (("tau", (4,)), ("V", (5, 6)), ("V_r", (5, 6)), ("F_star_r", (5, 6)), ("F_A_r", (4, 6)),
+                   ("F_Pc_r", (6,)), ("contact", (4, 3)), ("theta", (5 * N_THETA + 12,)), ("vpf_Pc", (1,)))
+_OFF = np.cumsum([0] + [int(np.prod(sh)) for _, sh in PLATFORM_LAYOUT])
+_VIEWS = {name: (slice(int(_OFF[k]), int(_OFF[k + 1])), sh) for k, (name, sh) in enumerate(PLATFORM_LAYOUT)}
+
+
 def platform_step(params: PlatformParams, state: PlatformState, inp: PlatformInputs,
                   adapt: bool = True) -> tuple[PlatformState, PlatformResult]:
     """One control tick of the VDC platform (see module docstring)."""
-    th = state.theta
-    S = params.S
+    buf = np.empty(int(_OFF[-1]))
+    g = params.gains
+    _platform_tick(np.array((inp.twist, inp.xi_r, inp.dxi_r)),
+                   np.array((inp.wheel_angle, inp.wheel_rate, inp.omega_r, inp.domega_r)), inp.F_r_Pp, state.theta,
+                   params.S, params.UW_c, params.UW_s, params.UW_1, params.U_Pc_Pp, params.contact_wrench,
+                   params.contact_force, params.K, params.K_vm, float(g.k_A), params.g6, params.rho, params.lower,
+                   params.upper, params.dt, adapt, buf)
+    v = {name: buf[sl].reshape(sh) for name, (sl, sh) in _VIEWS.items()}
     V_Pc, V_r_Pc, dV_r_Pc = planar_twist(inp.twist), planar_twist(inp.xi_r), planar_twist(inp.dxi_r)
-
-    # ^Pc U_Wi = ^Pc U_Ai ^Ai U_Wi(beta_i): the wheel frames turn with the wheel angle.
-    c, s = np.cos(inp.wheel_angle), np.sin(inp.wheel_angle)
-    U_W = c[:, None, None] * params.UW_c + s[:, None, None] * params.UW_s + params.UW_1  # (4, 6, 6)
-
-    # eqs. (12), (41), (49): twists in Pc coordinates, then local; required accelerations
-    # as in the arm (one joint per wheel): a_r = dV_r - g + S dw_r - (S w) x V_r.
-    rel = S * inp.wheel_rate[:, None]
-    root = np.empty((4, 3, 6))  # V, V_r, a_r per wheel
-    root[:, 0] = V_Pc + rel
-    root[:, 1] = V_r_Pc + S * inp.omega_r[:, None]
-    root[:, 2] = (dV_r_Pc - params.g6) + S * inp.domega_r[:, None] - motion_cross_batch(rel, root[:, 1])
-    loc = root @ U_W  # eq. (3), rows: ^W V = ^Pc U_W^T ^Pc V
-    z = np.empty((N_BODIES, 24))  # regressor coordinates [a, w (x) V_r] (rigid_body.py)
-    z[0, :6] = dV_r_Pc - params.g6
-    z[1:, :6] = loc[:, 2]
-    V = np.empty((N_BODIES, 6))
-    V_r = np.empty((N_BODIES, 6))
-    V[0], V[1:], V_r[0], V_r[1:] = V_Pc, loc[:, 0], V_r_Pc, loc[:, 1]
-    z[:, 6:] = (V[:, 3:, None] * V_r[:, None, :]).reshape(N_BODIES, 18)
-    e = V_r - V
-
-    # eqs. (31), (43): rigid bodies.
-    th_b = th[: N_BODIES * N_THETA].reshape(N_BODIES, N_THETA)
-    Y = regressor_from_z(z)
-    F_star_r = (Y @ th_b[:, :, None])[:, :, 0] + params.K * e
-
-    # Force pass (eqs. 44, 45, 50, 51), Pc coordinates. The contact solution (minimum-norm
-    # traction + normal forces) is linear in the wrench D, so it is one matrix each.
-    F_Pc_r = -params.gains.K_vm * e[0]  # eq. (51)
-    F_W_root = (U_W @ F_star_r[1:, :, None])[:, :, 0]
-    W_needed = F_star_r[0] + params.U_Pc_Pp @ inp.F_r_Pp - F_Pc_r  # eq. (50) rearranged
-    D = -W_needed - np.add.reduce(F_W_root, axis=0)  # wheel-on-ground wrench at Pc
-    F_A_r = F_W_root + (params.contact_wrench @ D).reshape(4, 6)  # eq. (44): = ^Pc U_Ai ^Ai F_r
-    tau_F = np.add.reduce(S * F_A_r, axis=1)  # z^T ^Ai F_r
-
-    # eq. (46): wheel joints.
-    th_a = th[N_BODIES * N_THETA:].reshape(4, 3)
-    Y_A = np.empty((4, 3))
-    Y_A[:, 0], Y_A[:, 1], Y_A[:, 2] = inp.domega_r, inp.omega_r, np.sign(inp.omega_r)
-    e_w = inp.omega_r - inp.wheel_rate
-    tau = np.add.reduce(Y_A * th_a, axis=1) + tau_F + params.gains.k_A * e_w
-
-    # eqs. (32), (47): adaptation.
-    s_all = np.empty(th.size)
-    s_all[: N_BODIES * N_THETA] = (e[:, None, :] @ Y).ravel()
-    s_all[N_BODIES * N_THETA:] = (Y_A * e_w[:, None]).ravel()
-    theta_new = projection_step(th, s_all, params.rho, params.lower, params.upper, params.dt) if adapt else th
-
-    # eq. (52): VPFs. At Pc the actual force is zero (Theorem 7); at P_p with the F/T.
-    vpf = {"Pc": e[0] @ F_Pc_r}
-    if inp.F_Pp_measured is not None:
-        vpf["Pp"] = (e[0] @ params.U_Pc_Pp) @ (inp.F_r_Pp - inp.F_Pp_measured)
-    result = PlatformResult(tau=tau, V=V, V_r=V_r, F_star_r=F_star_r, F_A_r=F_A_r, F_Pc_r=F_Pc_r,
-                            contact=(params.contact_force @ D).reshape(4, 3), V_Pc=V_Pc, V_r_Pc=V_r_Pc,
-                            dV_r_Pc=dV_r_Pc, vpf=vpf, theta=theta_new)
-    return PlatformState(theta=theta_new), result
+    vpf = {"Pc": v["vpf_Pc"][0]}
+    if inp.F_Pp_measured is not None:  # VPF at P_p with the base F/T as the actual force
+        e_Pp = params.U_Pc_Pp.T @ (V_r_Pc - V_Pc)
+        vpf["Pp"] = e_Pp @ (inp.F_r_Pp - inp.F_Pp_measured)
+    result = PlatformResult(tau=v["tau"], V=v["V"], V_r=v["V_r"], F_star_r=v["F_star_r"], F_A_r=v["F_A_r"],
+                            F_Pc_r=v["F_Pc_r"], contact=v["contact"], V_Pc=V_Pc, V_r_Pc=V_r_Pc, dV_r_Pc=dV_r_Pc,
+                            vpf=vpf, theta=v["theta"])
+    return PlatformState(theta=v["theta"]), result

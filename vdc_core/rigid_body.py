@@ -14,9 +14,8 @@ C_A depends on w only and is skew-symmetric, which the stability proof needs.
 Gravity enters as G_A = -M_A [g_A; 0], so the regressor takes the required
 acceleration with gravity already subtracted: a = d/dt(V_r) - [g_A; 0] (the RNEA trick).
 
-The regressor is linear in z = [a (6), w (x) V_r (18)], so Y = reshape(P z) for a
-constant 60 x 24 matrix P, computed once from the explicit formulas below. One matmul
-builds the regressors of every body of a chain at once.
+These numpy forms are the readable definitions; the control steps use the compiled
+`vdc_core.jit.regressor_into`, which the tests check against `regressor_explicit`.
 """
 
 from __future__ import annotations
@@ -55,44 +54,6 @@ def regressor_explicit(a: np.ndarray, V_r: np.ndarray, w: np.ndarray) -> np.ndar
     Y[..., 3:, 4:] = (_sym_apply(a_w + 0.5 * cross(w, w_r)) + 0.5 * skew(w) @ _sym_apply(w_r)
                       + 0.5 * skew(w_r) @ _sym_apply(w))
     return Y
-
-
-def _regressor_basis() -> np.ndarray:
-    """P (24, 60) with Y.flat = z @ P, z = [a, (w outer V_r).flat]."""
-    P = np.zeros((24, 6 * N_THETA))
-    for k in range(6):
-        a = np.zeros(6)
-        a[k] = 1.0
-        P[k] = regressor_explicit(a, np.zeros(6), np.zeros(3)).ravel()
-    for i in range(3):
-        for j in range(6):
-            w, V_r = np.zeros(3), np.zeros(6)
-            w[i], V_r[j] = 1.0, 1.0
-            P[6 + 6 * i + j] = regressor_explicit(np.zeros(6), V_r, w).ravel()
-    return P
-
-
-_P = _regressor_basis()
-
-
-def regressor(a: np.ndarray, V_r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Batched Y(a, V_r, w), shape (N, 6, 10); same result as `regressor_explicit`.
-
-    Args:
-        a: d/dt(V_r) - [g; 0] per body, shape (N, 6).
-        V_r: required twists, shape (N, 6).
-        w: actual angular velocities, shape (N, 3).
-    """
-    n = a.shape[0]
-    z = np.empty((n, 24))
-    z[:, :6] = a
-    z[:, 6:] = (w[:, :, None] * V_r[:, None, :]).reshape(n, 18)
-    return regressor_from_z(z)
-
-
-def regressor_from_z(z: np.ndarray) -> np.ndarray:
-    """Y from its linear coordinates z = [a, (w outer V_r).flat], shape (..., 24) -> (..., 6, 10)."""
-    return (z @ _P).reshape(z.shape[:-1] + (6, N_THETA))
 
 
 def mass_matrix(theta: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vdc_core.adaptation import projection_step, projection_step_literal
+from vdc_core.jit import clamp_step
 
 
 @settings(max_examples=40, deadline=None)
@@ -25,6 +26,9 @@ def test_estimates_stay_in_bounds_and_inequality_28_holds(seed):
         # (28) in its discrete (projected) form: (P_c - P+) (s - dP/k) <= 0 for every P_c
         assert np.all((constants - P_new) * (s - dP / rho) <= 1e-9 * (1 + np.abs(s)))
         np.testing.assert_allclose(P_new, projection_step_literal(P, s, rho, lo, hi, dt), rtol=0, atol=1e-12)
+        P_jit = P.copy()
+        clamp_step(P_jit, s, rho, lo, hi, dt)  # the compiled update of the control steps
+        np.testing.assert_array_equal(P_jit, P_new)
         P = P_new
 
 

@@ -50,3 +50,19 @@ def test_derivative_of_ramp_and_sine():
 def test_rejects_bad_cutoff():
     with pytest.raises(ValueError, match="Nyquist"):
         butterworth_lowpass(600.0, 1e-3)
+
+
+def test_compiled_filter_step_equals_state_space_step():
+    from vdc_core.jit import filter_step
+
+    f = filtered_derivative(3.0, 1e-3)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(f.order, 5))
+    x_jit = x.copy()
+    for _ in range(50):
+        u = rng.normal(size=5)
+        x, y = f.step(x, u)
+        y_jit = np.empty(5)
+        filter_step(f.A, f.B, f.C, f.D, x_jit, u, y_jit)
+        np.testing.assert_allclose(y_jit, y, atol=1e-12)
+        np.testing.assert_allclose(x_jit, x, atol=1e-12)

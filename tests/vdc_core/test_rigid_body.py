@@ -6,7 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vdc_core.model import dynamic_parameters
-from vdc_core.rigid_body import coriolis_matrix, gravity_term, mass_matrix, regressor, regressor_explicit
+from vdc_core.jit import motion_cross_into, regressor_into
+from vdc_core.rigid_body import coriolis_matrix, gravity_term, mass_matrix, regressor_explicit
+from vdc_core.spatial import motion_cross
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -27,8 +29,13 @@ def test_regressor_equals_M_C_G(seed):
     lhs = regressor_explicit(a, V_r, w) @ theta
     rhs = mass_matrix(theta) @ dV_r + coriolis_matrix(theta, w) @ V_r + gravity_term(theta, g)
     np.testing.assert_allclose(lhs, rhs, atol=1e-10)
-    # the one-matmul batched form is the same function
-    np.testing.assert_allclose(regressor(a[None], V_r[None], w[None])[0], regressor_explicit(a, V_r, w), atol=1e-12)
+    # the compiled form used by the 1 kHz steps is the same function
+    Y = np.empty((6, 10))
+    regressor_into(a, V_r, w, Y)
+    np.testing.assert_allclose(Y, regressor_explicit(a, V_r, w), atol=1e-12)
+    out = np.empty(6)
+    motion_cross_into(dV_r, V_r, out)
+    np.testing.assert_allclose(out, motion_cross(dV_r, V_r), atol=1e-12)
 
 
 @settings(max_examples=60, deadline=None)

@@ -1,0 +1,136 @@
+"""Every wire message round-trips bit-exactly; malformed payloads are rejected clearly."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from services import keys
+from services.messages import (
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    GainsAck,
+    GainsUpdate,
+    Message,
+    MessageError,
+    NodeStatus,
+    PlantState,
+    RunControl,
+    Telemetry,
+    WheelTorque,
+    decode,
+    encode,
+)
+
+RNG = np.random.default_rng(0)
+
+
+def sample(cls: type[Message]) -> Message:
+    """A message of `cls` with random arrays of the schema's shapes."""
+    arrays = {n: RNG.standard_normal(s) for n, s in cls.ARRAYS.items()}
+    if cls is Telemetry:
+        return Telemetry(tick=5, t=0.005, src="arm", node="arm",
+                         arrays={"a": RNG.standard_normal(3), "m": RNG.standard_normal((2, 4)), "s": np.array([1.0])})
+    if cls is GainsUpdate:
+        return GainsUpdate(tick=0, t=0.0, src="dash", node="arm", request_id="r1", gains={"k": 2.0, "v": [1.0, 2]})
+    if cls is GainsAck:
+        return GainsAck(tick=0, t=0.0, src="arm", node="arm", request_id="r1", ok=False, error="k > 10",
+                        gains={"k": 1.5})
+    if cls is RunControl:
+        return RunControl(tick=3, t=0.003, src="plant", command="stop")
+    if cls is NodeStatus:
+        return NodeStatus(tick=9, t=0.009, src="arm", node="arm", mode="lockstep", rate_hz=999.5, pid=12,
+                          host="h", counters={"steps": 9})
+    return cls.make(-1 if cls.TYPE == "velocity_element" else 7, 0.007, "src", **arrays)
+
+
+def equal(a: Message, b: Message) -> bool:
+    if type(a) is not type(b) or (a.tick, a.t, a.src) != (b.tick, b.t, b.src):
+        return False
+    for n in a.ARRAYS:
+        x, y = getattr(a, n), getattr(b, n)
+        if x.shape != y.shape or x.tobytes() != y.tobytes():
+            return False
+    for n in a.SCALARS:
+        if getattr(a, n) != getattr(b, n):
+            return False
+    if isinstance(a, Telemetry):
+        return a.arrays.keys() == b.arrays.keys() and all(
+            a.arrays[k].tobytes() == b.arrays[k].tobytes() and a.arrays[k].shape == b.arrays[k].shape for k in a.arrays)
+    return True
+
+
+@pytest.mark.parametrize("cls", list(MESSAGE_TYPES.values()), ids=list(MESSAGE_TYPES))
+def test_round_trip(cls):
+    m = sample(cls)
+    payload = encode(m, stamp_ns=123)
+    out = decode(payload, cls)
+    assert equal(m, out)
+    assert out.stamp_ns == 123
+    assert decode(payload).TYPE == cls.TYPE  # without an expected type too
+    for n in cls.ARRAYS:
+        assert getattr(out, n).dtype == np.float64 and not getattr(out, n).flags.writeable
+
+
+def test_round_trip_is_bit_exact_for_awkward_floats():
+    vals = np.array([5e-324, -0.0, 1e308, math.pi, np.nextafter(1.0, 2.0), -1.0 / 3.0, 2.0**-1074])
+    m = WheelTorque.make(1, 0.001, "p", tau=vals[:4])
+    assert decode(encode(m)).tau.tobytes() == vals[:4].tobytes()
+
+
+def test_every_stream_has_a_type():
+    for s in keys.CONTROL_STREAMS:
+        assert keys.stream_type(s).TYPE in MESSAGE_TYPES
+
+
+def _raw(cls=PlantState, **changes):
+    d = msgpack.unpackb(encode(sample(cls)), raw=False)
+    for k, v in changes.items():
+        if v is KeyError:
+            d.pop(k)
+        else:
+            d[k] = v
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def _arr(a):
+    a = np.asarray(a, dtype="<f8")
+    return [list(a.shape), a.tobytes()]
+
+
+BAD = {
+    "not msgpack": (b"\xc1\xff\x00garbage", "not msgpack"),
+    "not a map": (msgpack.packb([1, 2, 3]), "msgpack map"),
+    "version": (_raw(v=SCHEMA_VERSION + 1), "schema version"),
+    "unknown type": (_raw(type="nope"), "unknown message type"),
+    "wrong type for key": (_raw(WheelTorque), "expected message type"),
+    "tick not int": (_raw(tick=1.5), "tick"),
+    "t not finite": (_raw(t=float("nan")), ".t"),
+    "missing field": (_raw(q=KeyError), "plant_state.q: missing"),
+    "wrong shape": (_raw(q=_arr(np.zeros(6))), "expected shape (7,)"),
+    "wrong dtype/size": (_raw(q=[[7], np.zeros(7, dtype="<f4").tobytes()]), "do not hold float64"),
+    "data not bytes": (_raw(q=[[7], [0.0] * 7]), "data must be bin"),
+    "nan": (_raw(q=_arr([0, 0, np.nan, 0, 0, 0, 0])), "non-finite values in q"),
+    "inf": (_raw(ft_pp=_arr([0, 0, 0, np.inf, 0, 0])), "non-finite values in ft_pp"),
+}
+
+
+@pytest.mark.parametrize("name", list(BAD))
+def test_rejects_malformed(name):
+    payload, text = BAD[name]
+    with pytest.raises(MessageError, match=text.replace("(", r"\(").replace(")", r"\)")):
+        decode(payload, PlantState)
+
+
+def test_rejects_bad_side_messages():
+    with pytest.raises(MessageError, match="command"):
+        decode(_raw(RunControl, command="explode"))
+    with pytest.raises(MessageError, match="gains.k"):
+        decode(_raw(GainsUpdate, gains={"k": "high"}))
+    with pytest.raises(MessageError, match="non-finite"):
+        decode(_raw(Telemetry, arrays={"x": _arr([np.nan])}))
+    with pytest.raises(MessageError, match="node"):
+        decode(_raw(NodeStatus, node=3))

@@ -1,0 +1,139 @@
+"""Compiled small-vector kernels shared by the arm and platform steps (numba).
+
+A 1 kHz VDC step touches ~20 rigid bodies and joints; in numpy every 6-vector operation
+costs ~1 us of call overhead (DESIGN 4), which puts the arm step at ~100 us. The same
+arithmetic compiled with numba costs a few microseconds. These helpers mirror
+`vdc_core.spatial` and `vdc_core.rigid_body` exactly; the tests check them against the
+numpy reference forms (which stay the readable definition).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@njit(**JIT)
+def cross_into(a, b, out):
+    """out = a x b for 3-vectors (views allowed)."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(**JIT)
+def motion_cross_into(a, b, out):
+    """out = a x b (spatial motion cross product), no allocation."""
+    out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]
+    out[1] = a[5] * b[0] - a[3] * b[2] + a[2] * b[3] - a[0] * b[5]
+    out[2] = a[3] * b[1] - a[4] * b[0] + a[0] * b[4] - a[1] * b[3]
+    out[3] = a[4] * b[5] - a[5] * b[4]
+    out[4] = a[5] * b[3] - a[3] * b[5]
+    out[5] = a[3] * b[4] - a[4] * b[3]
+
+
+@njit(**JIT)
+def vec_times_U_into(x, U, out):
+    """out = U^T x for x (6,), i.e. ^B V = ^A U_B^T ^A V (eq. 3), no allocation."""
+    for j in range(6):
+        acc = 0.0
+        for i in range(6):
+            acc += x[i] * U[i, j]
+        out[j] = acc
+
+
+@njit(**JIT)
+def U_times_vec_add(U, f, out):
+    """out += U f: ^A F = ^A U_B ^B F (eq. 3), accumulated."""
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += U[i, j] * f[j]
+        out[i] += acc
+
+
+@njit(**JIT)
+def _lcol(y0, y1, y2, c):
+    """Column c of L(y) (rigid_body._sym_apply): I y = L(y) [xx, xy, yy, xz, yz, zz]."""
+    if c == 0:
+        return y0, 0.0, 0.0
+    if c == 1:
+        return y1, y0, 0.0
+    if c == 2:
+        return 0.0, y1, 0.0
+    if c == 3:
+        return y2, 0.0, y0
+    if c == 4:
+        return 0.0, y2, y1
+    return 0.0, 0.0, y2
+
+
+@njit(**JIT)
+def regressor_into(a, V_r, w, Y):
+    """Y(a, V_r, w) (6, 10) of eq. (31) into Y; a = d/dt V_r - [g; 0].
+
+    The closed forms of rigid_body.regressor_explicit, written out:
+    u = a_v + w x v_r; Y[:3, 0] = u; Y[:3, 1:4] = [a_w] + w_r w^T - (w . w_r) 1;
+    Y[3:, 1:4] = -[u]; Y[3:, 4 + c] = L_c(x) + (w x L_c(w_r) + w_r x L_c(w)) / 2 with
+    x = a_w + (w x w_r) / 2.
+    """
+    w0, w1, w2 = w[0], w[1], w[2]
+    r0, r1, r2 = V_r[3], V_r[4], V_r[5]
+    u0 = a[0] + w1 * V_r[2] - w2 * V_r[1]
+    u1 = a[1] + w2 * V_r[0] - w0 * V_r[2]
+    u2 = a[2] + w0 * V_r[1] - w1 * V_r[0]
+    ww = w0 * r0 + w1 * r1 + w2 * r2
+    Y[0, 0], Y[1, 0], Y[2, 0] = u0, u1, u2
+    Y[3, 0] = Y[4, 0] = Y[5, 0] = 0.0
+    # skew(a_w) + w_r w^T - (w . w_r) I
+    Y[0, 1], Y[0, 2], Y[0, 3] = r0 * w0 - ww, -a[5] + r0 * w1, a[4] + r0 * w2
+    Y[1, 1], Y[1, 2], Y[1, 3] = a[5] + r1 * w0, r1 * w1 - ww, -a[3] + r1 * w2
+    Y[2, 1], Y[2, 2], Y[2, 3] = -a[4] + r2 * w0, a[3] + r2 * w1, r2 * w2 - ww
+    Y[3, 1], Y[3, 2], Y[3, 3] = 0.0, u2, -u1
+    Y[4, 1], Y[4, 2], Y[4, 3] = -u2, 0.0, u0
+    Y[5, 1], Y[5, 2], Y[5, 3] = u1, -u0, 0.0
+    for r in range(3):
+        Y[r, 4:] = 0.0
+    x0 = a[3] + 0.5 * (w1 * r2 - w2 * r1)
+    x1 = a[4] + 0.5 * (w2 * r0 - w0 * r2)
+    x2 = a[5] + 0.5 * (w0 * r1 - w1 * r0)
+    for c in range(6):
+        l0, l1, l2 = _lcol(x0, x1, x2, c)
+        p0, p1, p2 = _lcol(r0, r1, r2, c)
+        q0, q1, q2 = _lcol(w0, w1, w2, c)
+        Y[3, 4 + c] = l0 + 0.5 * ((w1 * p2 - w2 * p1) + (r1 * q2 - r2 * q1))
+        Y[4, 4 + c] = l1 + 0.5 * ((w2 * p0 - w0 * p2) + (r2 * q0 - r0 * q2))
+        Y[5, 4 + c] = l2 + 0.5 * ((w0 * p1 - w1 * p0) + (r0 * q1 - r1 * q0))
+
+
+@njit(**JIT)
+def clamp_step(theta, s, rho, lower, upper, dt):
+    """Definition 2 in discrete time (adaptation.projection_step), in place."""
+    for k in range(theta.shape[0]):
+        v = theta[k] + rho[k] * dt * s[k]
+        if v < lower[k]:
+            v = lower[k]
+        if v > upper[k]:
+            v = upper[k]
+        theta[k] = v
+
+
+@njit(**JIT)
+def filter_step(A, B, C, D, x, u, y):
+    """Per-channel state-space filter: y = C x + D u, x <- A x + B u (x: (order, channels))."""
+    order, ch = x.shape
+    for c in range(ch):
+        acc = D * u[c]
+        for i in range(order):
+            acc += C[i] * x[i, c]
+        y[c] = acc
+    xn = np.empty_like(x)
+    for c in range(ch):
+        for i in range(order):
+            acc = B[i] * u[c]
+            for j in range(order):
+                acc += A[i, j] * x[j, c]
+            xn[i, c] = acc
+    x[:, :] = xn
