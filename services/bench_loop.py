@@ -57,7 +57,7 @@ def _pct(v) -> dict:
 
 def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str] | None = None,
             timeout: float | None = None, robot: str | None = None, record: str | None = None,
-            port_base: int | None = None, log_dir: str | None = None) -> dict:
+            port_base: int | None = None, log_dir: str | None = None, nice: int = 0) -> dict:
     """Spawn the processes, wait for the run's end, return the processes' reports by group."""
     from services.cli_services import spawn_set, stop_set
 
@@ -69,7 +69,8 @@ def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str
     env = dict(os.environ)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     logs = open(Path(log_dir or tmp) / "children.log", "wb")
-    children = spawn_set(groups, base, args, robot, report_dir=tmp, record=record, env=env, stdout=logs, stderr=logs)
+    children = spawn_set(groups, base, args, robot, report_dir=tmp, record=record, env=env, stdout=logs, stderr=logs,
+                         nice_off_path=nice)
     timeout = timeout or (duration * 40 + 60 if mode == "lockstep" else duration + 60)
     deadline = time.monotonic() + timeout
     try:
@@ -167,6 +168,8 @@ def bench_loop(argv: list[str]) -> int:
     p.add_argument("--duration", type=float, default=10.0, help="lockstep: sim seconds; realtime: wall seconds")
     p.add_argument("--no-pipeline", action="store_true")
     p.add_argument("--json", action="store_true", help="print one JSON line (always on)")
+    p.add_argument("--nice", type=int, default=0,
+                   help="niceness of processes holding neither plant nor arm (off the critical path)")
     args = p.parse_args(argv)
     if args.topology == "inprocess":
         if args.mode != "lockstep":
@@ -180,7 +183,7 @@ def bench_loop(argv: list[str]) -> int:
         print(f"wmm bench loop: {e}", file=sys.stderr)
         return 2
     extra = ["--no-pipeline"] if args.no_pipeline else []
-    res = run_set(groups, args.mode, args.duration, extra)
+    res = run_set(groups, args.mode, args.duration, extra, nice=args.nice)
     summ = (summarize_lockstep if args.mode == "lockstep" else summarize_realtime)(res["reports"], len(groups))
     summ["topology"] = args.topology
     summ["mode"] = args.mode

@@ -76,6 +76,7 @@ def _service_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", default=None, help="plant: save every state to this .npz at exit")
     p.add_argument("--stale", type=float, default=1.0, help="staleness watchdog limit per stream [s]")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument("--nice", type=int, default=0, help="raise this process's niceness (off-critical-path nodes)")
     p.add_argument("--node-factory", default=None,
                    help="module:function(name, NodeConfig, **kw) -> Node building the nodes (bridges, test doubles)")
     return p
@@ -92,6 +93,8 @@ def service_main(argv: list[str]) -> int:
     from services.runtime import HostConfig, ServiceHost, open_session, setup_logging
 
     names = parse_group(args.nodes)
+    if args.nice:
+        os.nice(args.nice)
     setup_logging("+".join(names), args.log_level)
     import logging
 
@@ -190,7 +193,7 @@ def topology_groups(topology: str | None, groups: list[str]) -> list[list[str]]:
 
 def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: str,
               report_dir: str | None = None, record: str | None = None, env: dict | None = None,
-              stdout=None, stderr=None) -> list[dict]:
+              stdout=None, stderr=None, nice_off_path: int = 0) -> list[dict]:
     """Start one `wmm service` process per group on an explicit loopback mesh."""
     children = []
     for i, g in enumerate(groups):
@@ -200,6 +203,8 @@ def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: 
         for j in range(i):
             cmd += ["--connect", _endpoint(port_base + j)]
         cmd += extra
+        if nice_off_path and "plant" not in g and "arm" not in g:
+            cmd += ["--nice", str(nice_off_path)]
         if report_dir:
             cmd += ["--report", str(Path(report_dir) / f"{name}.json")]
         if record and "plant" in g:

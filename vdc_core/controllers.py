@@ -53,10 +53,13 @@ class ArmController:
         self.params = replace(make_arm_params(self.chain, self._gains, self.params.dt))
         return self.get_gains()
 
-    def step(self, meas: ArmMeasurement, vel: VelocityElement) -> ArmOutput:
+    def step(self, meas: ArmMeasurement, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
+        """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
         self.state, res = arm_step(self.params, self.state, meas, vel, self.data)
         self.last = res
+        if not telemetry:
+            return ArmOutput(tau=res.tau, F_r_Pp=res.F_r_Pp)
         dt_us = (time.perf_counter() - t0) * 1e6
         p = self.params
         tel = {
@@ -100,7 +103,7 @@ class PlatformController:
 
     def _required(self, meas: PlatformMeasurement):
         """Required body twist, arm rates and their derivatives (filtered, DESIGN 4.3)."""
-        xi_r, dq_r, d = self.task.required(meas.t, meas.pose, meas.q)
+        xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
         # Feedforward parts have analytic derivatives; the feedback parts are differentiated
         # by the Butterworth differentiator.
         c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
@@ -117,7 +120,7 @@ class PlatformController:
             self._x_diff = derivative_initial_state(self.diff, fb)
             self.q_r = np.asarray(meas.q, dtype=float).copy()
         self._x_diff, dfb = self.diff.step(self._x_diff, fb)
-        return xi_r, a_xi_ff + dfb[:3], dq_r, a_q_ff + dfb[3:], d
+        return xi_r, a_xi_ff + dfb[:3], dq_r, a_q_ff + dfb[3:], d, x_ee
 
     def initial_velocity_element(self, meas: PlatformMeasurement) -> VelocityElement:
         """The velocity element at rest at the measured state (used before tick 0's answer)."""
@@ -127,10 +130,11 @@ class PlatformController:
         return VelocityElement(V=V, V_r=V.copy(), dV_r=np.zeros(6), q_r=np.asarray(meas.q, float).copy(),
                                dq_r=z, ddq_r=z.copy())
 
-    def step(self, meas: PlatformMeasurement, F_r_Pp: np.ndarray, F_Pp_measured: np.ndarray | None = None
-             ) -> PlatformOutput:
+    def step(self, meas: PlatformMeasurement, F_r_Pp: np.ndarray, F_Pp_measured: np.ndarray | None = None,
+             telemetry: bool = True) -> PlatformOutput:
+        """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
-        xi_r, dxi_r, dq_r, ddq_r, d = self._required(meas)
+        xi_r, dxi_r, dq_r, ddq_r, d, x_ee = self._required(meas)
         q_r = self.q_r.copy()  # integral of dq_r: phi_r - q_r of eq. (38) needs q_r
         self.q_r = self.q_r + dq_r * self.dt
         inp = PlatformInputs(twist=meas.twist, wheel_angle=meas.wheel_angle, wheel_rate=meas.wheel_rate,
@@ -141,6 +145,8 @@ class PlatformController:
         U = self.params.U_Pc_Pp
         vel = VelocityElement(V=U.T @ res.V_Pc, V_r=U.T @ res.V_r_Pc, dV_r=U.T @ res.dV_r_Pc,
                               q_r=q_r, dq_r=dq_r, ddq_r=ddq_r)
+        if not telemetry:
+            return PlatformOutput(velocity=vel, tau_wheels=res.tau)
         dt_us = (time.perf_counter() - t0) * 1e6
         tel = {"vpf_Pc": res.vpf["Pc"], "theta_hat": res.theta, "theta_lower": self.params.lower,
                "theta_upper": self.params.upper, "tau_wheels": res.tau, "step_us": np.array([dt_us])}
@@ -150,9 +156,9 @@ class PlatformController:
             tel["e_q"] = d.q - meas.q
             tel["e_pose"] = d.q_p - meas.pose
         else:
-            x, _, _ = self.task.jacobian(meas.pose, meas.q)
-            tel["e_ee"] = d.x_ee - x
-            tel["e_pose"] = d.q_p - meas.pose
+            tel["e_ee"] = d.x_ee - x_ee
+            if d.mode == "dual":  # the platform has an (x, y) reference only in dual tracking
+                tel["e_pose"] = d.q_p - meas.pose
         return PlatformOutput(velocity=vel, tau_wheels=res.tau, telemetry=tel)
 
 

@@ -34,7 +34,7 @@ def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True
         wheel_cmd = adm.step(out_p.tau_wheels)
         plant.step(out_a.tau, wheel_cmd)
         tel = out_p.telemetry
-        errors.append(np.concatenate([tel.get("e_q", tel.get("e_ee", np.zeros(3))), tel["e_pose"]]))
+        errors.append(np.concatenate([tel.get("e_q", tel.get("e_ee", np.zeros(3))), tel.get("e_pose", np.zeros(3))]))
         if progress and k % 2000 == 0:
             print(f"  t = {k * plant.dt:5.1f} s  |e| = {np.abs(errors[-1]).max():.2e}", file=sys.stderr)
         if not np.all(np.isfinite(errors[-1])):

@@ -137,3 +137,43 @@ def filter_step(A, B, C, D, x, u, y):
                 acc += A[i, j] * x[j, c]
             xn[i, c] = acc
     x[:, :] = xn
+
+
+@njit(**JIT)
+def dls(J, damping):
+    """Damped least-squares inverse J^T (J J^T + d^2 I)^-1 (r x n -> n x r) by Cholesky.
+
+    The r x r system (r <= 6) is symmetric positive definite for d > 0; solving it here
+    avoids numpy.linalg's per-call overhead (~20 us for a 6 x 6 solve).
+    """
+    r, n = J.shape
+    A = np.empty((r, r))
+    for i in range(r):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += J[i, k] * J[j, k]
+            A[i, j] = acc
+            A[j, i] = acc
+        A[i, i] += damping * damping
+    L = np.zeros((r, r))  # A = L L^T
+    for i in range(r):
+        for j in range(i + 1):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = np.sqrt(acc) if i == j else acc / L[j, j]
+    X = np.empty((r, n))  # A X = J, columnwise forward/back substitution
+    y = np.empty(r)
+    for c in range(n):
+        for i in range(r):
+            acc = J[i, c]
+            for k in range(i):
+                acc -= L[i, k] * y[k]
+            y[i] = acc / L[i, i]
+        for i in range(r - 1, -1, -1):
+            acc = y[i]
+            for k in range(i + 1, r):
+                acc -= L[k, i] * X[k, c]
+            X[i, c] = acc / L[i, i]
+    return X.T.copy()

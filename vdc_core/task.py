@@ -15,11 +15,12 @@ Positions are world coordinates; EE positions of the paper are in the paper fram
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from vdc_core.jit import dls as jit_dls
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import WmmModel, build_wmm_model
 from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0, ROBOT, RobotParams
@@ -35,9 +36,17 @@ def smooth_step(t: float, T: float) -> tuple[float, float, float]:
     return t / T - math.sin(w * t) / (2 * math.pi), (1 - math.cos(w * t)) / T, w * math.sin(w * t) / T
 
 
-@dataclass(frozen=True)
+def _frozen_zeros(n: int) -> np.ndarray:
+    z = np.zeros(n)
+    z.setflags(write=False)
+    return z
+
+
+_Z3, _Z7 = _frozen_zeros(3), _frozen_zeros(7)
+
+
 class Desired:
-    """Desired motion at one instant.
+    """Desired motion at one instant (absent fields are shared read-only zeros).
 
     Attributes:
         mode: "joint", "ee" or "dual".
@@ -46,15 +55,11 @@ class Desired:
         x_ee, dx_ee: EE position (world) and velocity (ee, dual modes).
     """
 
-    mode: str
-    q_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    dq_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    ddq_p: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    q: np.ndarray = field(default_factory=lambda: np.zeros(7))
-    dq: np.ndarray = field(default_factory=lambda: np.zeros(7))
-    ddq: np.ndarray = field(default_factory=lambda: np.zeros(7))
-    x_ee: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    dx_ee: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    __slots__ = ("mode", "q_p", "dq_p", "ddq_p", "q", "dq", "ddq", "x_ee", "dx_ee")
+
+    def __init__(self, mode: str, q_p=_Z3, dq_p=_Z3, ddq_p=_Z3, q=_Z7, dq=_Z7, ddq=_Z7, x_ee=_Z3, dx_ee=_Z3):
+        self.mode, self.q_p, self.dq_p, self.ddq_p = mode, q_p, dq_p, ddq_p
+        self.q, self.dq, self.ddq, self.x_ee, self.dx_ee = q, dq, ddq, x_ee, dx_ee
 
 
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
@@ -141,10 +146,8 @@ def paper_frame(x_world: np.ndarray) -> np.ndarray:
 
 
 def dls(J: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse J^T (J J^T + d^2 I)^-1 through the small system."""
-    JJt = J @ J.T
-    JJt[np.diag_indices_from(JJt)] += damping ** 2
-    return np.linalg.solve(JJt, J).T
+    """Damped least-squares inverse J^T (J J^T + d^2 I)^-1 through the small system (eq. 35)."""
+    return jit_dls(np.ascontiguousarray(J), float(damping))
 
 
 @dataclass
@@ -178,8 +181,10 @@ class TaskLevel:
         J = np.hstack([J6[:, :3] @ self.F, J6[:, 3:]])
         return M.translation.copy(), M.rotation.copy(), J
 
-    def required(self, t: float, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Desired]:
-        """Required body twist xi_r (3,) and arm joint rates dq_r (7,) at time t.
+    def required(self, t: float, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Desired,
+                                                                            np.ndarray | None]:
+        """Required body twist xi_r (3,), arm joint rates dq_r (7,), the desired motion and
+        the EE position (task modes; None in joint mode) at time t.
 
         Joint mode: q_dot_r = q_dot_d + lambda (q_d - q) for the arm and the platform
         (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
@@ -191,7 +196,7 @@ class TaskLevel:
             e_p = d.q_p - pose
             e_p[2] = (e_p[2] + math.pi) % (2 * math.pi) - math.pi
             dq_p_r = d.dq_p + self.lambda_q * e_p
-            return Rz.T @ dq_p_r, d.dq + self.lambda_q * (d.q - q), d
+            return Rz.T @ dq_p_r, d.dq + self.lambda_q * (d.q - q), d, None
         x, R, J = self.jacobian(pose, q)
         err_rot = pin.log3(self.R0 @ R.T)  # hold the initial orientation
         dx_r = np.concatenate([d.dx_ee + self.lambda_x * (d.x_ee - x), self.lambda_x * err_rot])  # eq. (23)
@@ -204,4 +209,4 @@ class TaskLevel:
             dx_mp = d.dq_p[:2] + self.lambda_x * (d.q_p[:2] - pose[:2])
             J2N1 = J2 @ N1
             v_r = v_r + N1 @ dls(J2N1, self.damping) @ (dx_mp - J2 @ v_r)
-        return self.F @ v_r[:4], v_r[4:], d
+        return self.F @ v_r[:4], v_r[4:], d, x

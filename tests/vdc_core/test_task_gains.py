@@ -58,8 +58,10 @@ def test_dls_inverse_and_task_priority():
     task = TaskLevel(make_reference("dual1"))
     _, _, J = task.jacobian(np.zeros(3), np.array(Q_PAPER0))
     np.testing.assert_allclose(J @ dls(J, 1e-4), np.eye(6), atol=1e-6)
+    d2 = 0.05
+    np.testing.assert_allclose(dls(J, d2), J.T @ np.linalg.inv(J @ J.T + d2**2 * np.eye(6)), atol=1e-10)
     # dual tracking: the platform task lives in the EE task's null space
-    xi_r, dq_r, d = task.required(2.0, np.zeros(3), np.array(Q_PAPER0))
+    xi_r, dq_r, d, _ = task.required(2.0, np.zeros(3), np.array(Q_PAPER0))
     v_r = np.concatenate([np.linalg.pinv(forward_matrix()) @ xi_r, dq_r])  # wheel rates back from xi_r
     x, R, _ = task.jacobian(np.zeros(3), np.array(Q_PAPER0))
     dx_r = np.concatenate([d.dx_ee + task.lambda_x * (d.x_ee - x), task.lambda_x * pin.log3(task.R0 @ R.T)])
