@@ -618,7 +618,13 @@ class ServiceHost:
             if due > now:
                 time.sleep((due - now) / 1e9)
             else:
+                # The plant itself missed its slot: count it and re-anchor the clock (never
+                # run faster than real time to catch up); yield so command callbacks get the lock.
                 self.overruns += 1
+                if now - due > dt_ns:
+                    t0 = now - k * dt_ns
+                    due = now
+                time.sleep(20e-6)
             woke = time.monotonic_ns()
             if len(self.wake_late_us) < self.cfg.max_samples:
                 self.wake_late_us.append((woke - due) / 1e3)

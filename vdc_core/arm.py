@@ -26,16 +26,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from numba import njit
-
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
-from vdc_core.filters import LinearFilter, derivative_initial_state, filtered_derivative
+from vdc_core.filters import LinearFilter, filtered_derivative
 from vdc_core.gains import ArmGains
+from vdc_core.jit import (
+    JIT,
+    U_times_vec_add,
+    clamp_step,
+    filter_step,
+    motion_cross_into,
+    regressor_into,
+    vec_times_U_into,
+)
 from vdc_core.model import N_THETA, ChainModel
 from vdc_core.signals import ArmMeasurement, VelocityElement
-from vdc_core.jit import JIT, U_times_vec_add, clamp_step, filter_step, motion_cross_into, regressor_into, vec_times_U_into
 
 N_E = 3  # contact-force estimate f_e_hat: a constant force in P_p axes (Y_e = I_3)
 
@@ -164,7 +171,8 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
     K = np.vstack([np.repeat(np.asarray(g.K_B, float)[:, None], 6, 1), np.asarray(g.K_EE, float)[None, :]])
     layout = output_layout(n, lay.size, 5)
     return ArmParams(chain=chain, gains=g, dt=dt, layout=lay, theta0=theta0, rho=rho, lower=lower, upper=upper,
-                     K=K, d1=filtered_derivative(g.lp_cutoff_hz, dt, 4, 1), U_last_ee=pin.SE3(chain.R_last_ee, chain.p_last_ee).dualAction.copy(),
+                     K=K, d1=filtered_derivative(g.lp_cutoff_hz, dt, 4, 1),
+                     U_last_ee=pin.SE3(chain.R_last_ee, chain.p_last_ee).dualAction.copy(),
                      slices={k: getattr(lay, k) for k in ("body", "q", "phi", "kf", "e")},
                      g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
                      joint_gains=np.array((g.k_vq, g.k_vphi, chain.tau_limit), dtype=float),
@@ -241,7 +249,7 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
     n = S.shape[0]
     m = n + 1
     nb = m * N_THETA
-    q, dq, dphi = meas[0], meas[1], meas[3]
+    dq, dphi = meas[1], meas[3]
     q_r, dq_r, ddq_r = meas[4], meas[5], meas[6]
     V_Pp, V_r_Pp, dV_r_Pp = vel6[0], vel6[1], vel6[2]
     k_vq, k_vphi, tau_lim = gains[0], gains[1], gains[2]
@@ -447,8 +455,9 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
     lay = params.out_layout
     buf = np.empty(lay["_size"][0])
     f = params.d1
-    _arm_tick(U, np.ascontiguousarray(S), np.array((meas.q, meas.dq, meas.phi, meas.dphi, vel.q_r, vel.dq_r, vel.ddq_r)),
-              np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta, state.x_d1, state.du_prev,
+    rows7 = np.array((meas.q, meas.dq, meas.phi, meas.dphi, vel.q_r, vel.dq_r, vel.ddq_r))
+    _arm_tick(U, np.ascontiguousarray(S), rows7, np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta,
+              state.x_d1, state.du_prev,
               params.K, params.g6, params.rho, params.lower, params.upper, params.joint_gains, f.A, f.B, f.C, f.D,
               state.started, params.dt, adapt, params.out_offsets, buf)
     sv = params.state_views

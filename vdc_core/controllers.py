@@ -20,8 +20,14 @@ from vdc_core.filters import derivative_initial_state, filtered_derivative
 from vdc_core.gains import ArmGains, PlatformGains, apply_overrides, gains_to_dict
 from vdc_core.mecanum import inverse_matrix
 from vdc_core.model import ChainModel, gen3_chain
-from vdc_core.platform import (PlatformInputs, PlatformResult, initial_platform_state, make_platform_params,
-                               planar_twist, platform_step)
+from vdc_core.platform import (
+    PlatformInputs,
+    PlatformResult,
+    initial_platform_state,
+    make_platform_params,
+    planar_twist,
+    platform_step,
+)
 from vdc_core.robot_params import CONTROL_DT, ROBOT, RobotParams
 from vdc_core.signals import ArmMeasurement, ArmOutput, PlatformMeasurement, PlatformOutput, VelocityElement
 from vdc_core.task import TaskLevel, make_reference

@@ -43,8 +43,8 @@ def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True
     wall = time.perf_counter() - t0
     labels = ([f"q{i + 1}" for i in range(7)] if "e_q" in tel else ["ee_x", "ee_y", "ee_z"]) + ["x", "y", "yaw"]
     return {"trajectory": trajectory, "duration_s": duration,
-            "rms": {k: float(v) for k, v in zip(labels, np.sqrt((E ** 2).mean(0)))},
-            "max": {k: float(v) for k, v in zip(labels, np.abs(E).max(0))},
+            "rms": {k: float(v) for k, v in zip(labels, np.sqrt((E ** 2).mean(0)), strict=True)},
+            "max": {k: float(v) for k, v in zip(labels, np.abs(E).max(0), strict=True)},
             "wall_s": wall, "rt_factor": duration / wall}
 
 

@@ -24,15 +24,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from numba import njit
-
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from vdc_core.gains import PlatformGains
+from vdc_core.jit import JIT, U_times_vec_add, clamp_step, motion_cross_into, regressor_into, vec_times_U_into
 from vdc_core.mecanum import ROLLER_SIGN, min_norm_traction
 from vdc_core.model import N_THETA, dynamic_parameters, platform_body_inertia, wheel_inertia
-from vdc_core.jit import JIT, U_times_vec_add, clamp_step, motion_cross_into, regressor_into, vec_times_U_into
 from vdc_core.robot_params import ROBOT, RobotParams, rpy_to_matrix
 
 N_BODIES = 5  # Pc, W_fl, W_fr, W_bl, W_br

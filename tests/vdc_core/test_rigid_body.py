@@ -5,8 +5,8 @@ import pinocchio as pin
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vdc_core.model import dynamic_parameters
 from vdc_core.jit import motion_cross_into, regressor_into
+from vdc_core.model import dynamic_parameters
 from vdc_core.rigid_body import coriolis_matrix, gravity_term, mass_matrix, regressor_explicit
 from vdc_core.spatial import motion_cross
 

@@ -23,7 +23,7 @@ from vdc_core.controllers import ArmController, PlatformController, WheelAdmitta
 from vdc_core.model import N_THETA, gen3_chain, random_chain
 from vdc_core.reference_plant import ReferencePlant
 from vdc_core.rigid_body import mass_matrix
-from vdc_core.signals import ArmMeasurement, VelocityElement
+from vdc_core.signals import VelocityElement
 
 
 def _true_chain(chain):
@@ -43,9 +43,9 @@ def _rollout(chain, ticks, trajectory):
     adm = WheelAdmittance()
     oracle = make_arm_params(true_chain)
     data = true_chain.pin_model.createData()
-    n, F_r_Pp, t = chain.n, np.zeros(6), 0.0
+    F_r_Pp, t = np.zeros(6), 0.0
     rows = []
-    for k in range(ticks):
+    for _ in range(ticks):
         meas = plant.arm_measurement()
         if plat is not None:
             out_p = plat.step(plant.platform_measurement(), F_r_Pp)
