@@ -100,10 +100,11 @@ class Reference:
             q[joints], dq[joints], ddq[joints] = q_start + delta * sm, delta * ds, delta * dds
             return Desired("joint", q_p=q_p, dq_p=dq_p, ddq_p=ddq_p, q=q, dq=dq, ddq=ddq)
         if self.name == "ee":  # Section V-C: y = 0.2 sin(pi t/15), z = 0.1 sin(2 pi t/15)
-            R = p.get("R_ee", 0.2)
+            ay = float(p.get("amplitude_y", p.get("R_ee", 0.2)))
+            az = float(p.get("amplitude_z", ay / 2))
             w = math.pi / p.get("T", 15.0)
-            x = self.x_ee0 + np.array([0.0, R * math.sin(w * t), R / 2 * math.sin(2 * w * t)])
-            dx = np.array([0.0, R * w * math.cos(w * t), R * w * math.cos(2 * w * t)])
+            x = self.x_ee0 + np.array([0.0, ay * math.sin(w * t), az * math.sin(2 * w * t)])
+            dx = np.array([0.0, ay * w * math.cos(w * t), 2 * az * w * math.cos(2 * w * t)])
             return Desired("ee", x_ee=x, dx_ee=dx, q_p=self.pose0.copy())
         if self.name in ("dual1", "dual2"):  # Section V-D
             R = p.get("R_ee", 0.2)
