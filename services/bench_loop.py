@@ -139,7 +139,8 @@ def summarize_realtime(reports: dict, n_groups: int) -> dict:
         "processes": n_groups,
         "overruns": plant.get("overruns"),
         "wake_late_us": {k: _r(plant["wake_late_us"].get(k)) for k in ("p50", "p99")},
-        "step_us": {n: {"p50": round(v["p50"], 1)} for r in reports.values() for n, v in r["step_us"].items() if v["n"]},
+        "step_us": {n: {"p50": round(v["p50"], 1)}
+                    for r in reports.values() for n, v in r["step_us"].items() if v["n"]},
     }
 
 

@@ -282,7 +282,7 @@ def up_main(argv: list[str]) -> int:
             if all(x is not None for x in codes):
                 rc = 0 if all(x == 0 for x in codes) else 1
                 break
-            failed = [c for c, x in zip(children, codes) if x not in (None, 0)]
+            failed = [c for c, x in zip(children, codes, strict=True) if x not in (None, 0)]
             if failed:
                 print(f"wmm up: {'+'.join(failed[0]['nodes'])} exited with {failed[0]['proc'].returncode}; stopping",
                       file=sys.stderr)

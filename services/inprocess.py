@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 
 from services import keys
 from services.messages import Message, decode, encode
-from services.nodes import Node, NodeConfig, PlantNode, make_node
+from services.nodes import DEFAULT_CONFIG, Node, NodeConfig, PlantNode, make_node
 from services.scheduler import LockstepScheduler
 
 
@@ -62,7 +62,7 @@ class InProcessBus:
                 self.delivered += 1
 
 
-def run_lockstep(cfg: NodeConfig = NodeConfig(), ticks: int | None = None, wire: bool = False,
+def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wire: bool = False,
                  nodes: list[Node] | None = None) -> dict:
     """Run the four nodes in lockstep in this process.
 

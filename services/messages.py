@@ -383,7 +383,8 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
     if arrays:
         flat = np.concatenate([a.ravel() for a in arrays]) if len(arrays) > 1 else arrays[0]
         if flat.size and not np.isfinite(flat).all():
-            bad = [n for n, a in zip(cls.ARRAYS or values.get("arrays", {}), arrays) if not np.isfinite(a).all()]
+            names = list(cls.ARRAYS or values.get("arrays", {}))
+            bad = [n for n, a in zip(names, arrays, strict=True) if not np.isfinite(a).all()]
             raise MessageError(f"{mtype}: non-finite values in {', '.join(bad)}")
     return cls(tick=tick, t=float(t), stamp_ns=stamp, src=src, **values)
 

@@ -79,9 +79,13 @@ class NodeConfig:
     trajectory: str | None = None
 
 
+DEFAULT_CONFIG = NodeConfig()
+
+
 def load_scenario(cfg: NodeConfig):
     """The run's scenario (plant_sim.scenario), or None when plant_sim is unavailable."""
-    from plant_sim.scenario import DEFAULT_SCENARIO, load_scenario as _load
+    from plant_sim.scenario import DEFAULT_SCENARIO
+    from plant_sim.scenario import load_scenario as _load
 
     path = Path(cfg.scenario) if cfg.scenario else DEFAULT_SCENARIO
     return _load(path)
@@ -140,7 +144,8 @@ def platform_measurement(s: PlantState):
 
 
 def velocity_msg(k: int, t: float, src: str, ve) -> VelocityElementMsg:
-    return VelocityElementMsg.make(k, t, src, V=ve.V, V_r=ve.V_r, dV_r=ve.dV_r, q_r=ve.q_r, dq_r=ve.dq_r, ddq_r=ve.ddq_r)
+    return VelocityElementMsg.make(k, t, src, V=ve.V, V_r=ve.V_r, dV_r=ve.dV_r, q_r=ve.q_r, dq_r=ve.dq_r,
+                                   ddq_r=ve.ddq_r)
 
 
 def velocity_element(m: VelocityElementMsg):
@@ -220,7 +225,10 @@ class PlantNode(Node):
             except ImportError:  # test doubles without plant_sim
                 from types import SimpleNamespace
 
-                self._cmd_cls = lambda tau_arm, wheel_velocity: SimpleNamespace(tau_arm=tau_arm, wheel_velocity=wheel_velocity)
+                def _cmd(tau_arm, wheel_velocity):
+                    return SimpleNamespace(tau_arm=tau_arm, wheel_velocity=wheel_velocity)
+
+                self._cmd_cls = _cmd
         return self._cmd_cls(tau_arm=tau, wheel_velocity=omega)
 
     def _publish(self, s) -> list[tuple[str, Message]]:
@@ -294,7 +302,8 @@ class PlatformNode(Node):
         meas = platform_measurement(s)
         out: list[tuple[str, Message]] = []
         if k == 0 and self.cfg.pipeline:
-            out.append((keys.VELOCITY, velocity_msg(-1, s.t, self.name, self.controller.initial_velocity_element(meas))))
+            ve0 = self.controller.initial_velocity_element(meas)
+            out.append((keys.VELOCITY, velocity_msg(-1, s.t, self.name, ve0)))
         res = self.controller.step(meas, f.F_r if f is not None else self._zero_force)
         out.append((keys.VELOCITY, velocity_msg(k, s.t, self.name, res.velocity)))
         out.append((keys.WHEEL_TORQUE, WheelTorque.make(k, s.t, self.name, tau=res.tau_wheels)))
@@ -378,7 +387,8 @@ class AdmittanceNode(Node):
         m: WheelTorque = inputs[keys.WHEEL_TORQUE]  # type: ignore[assignment]
         omega = self.controller.step(m.tau)
         self.telemetry = {"omega": np.asarray(omega, dtype=float), "tau_wheels": m.tau}
-        out = [(keys.WHEEL_VELOCITY, WheelVelocity.make(k + self.offset, m.t + self.offset * DT, self.name, omega=omega))]
+        k_out = k + self.offset
+        out = [(keys.WHEEL_VELOCITY, WheelVelocity.make(k_out, m.t + self.offset * DT, self.name, omega=omega))]
         self.step_us = (time.perf_counter() - t0) * 1e6
         return out
 

@@ -208,7 +208,8 @@ class Watchdog:
                 if not self.stale[s]:
                     self.stale[s] = True
                     self.events[s] += 1
-                    log.warning("stream stale", extra={"fields": {"stream": s, "age_s": round(age, 3), **(extra or {})}})
+                    fields_ = {"stream": s, "age_s": round(age, 3), **(extra or {})}
+                    log.warning("stream stale", extra={"fields": fields_})
         return out
 
 
@@ -323,7 +324,8 @@ class ServiceHost:
                 self.pubs[out] = s.declare_publisher(keys.key(r, out), express=True, priority=zenoh.Priority.REAL_TIME,
                                                      congestion_control=rel,
                                                      allowed_destination=zenoh.Locality.REMOTE)
-        self.tel_pubs = {n.name: s.declare_publisher(keys.telemetry(r, n.name), allowed_destination=zenoh.Locality.REMOTE)
+        self.tel_pubs = {n.name: s.declare_publisher(keys.telemetry(r, n.name),
+                                                     allowed_destination=zenoh.Locality.REMOTE)
                          for n in self.nodes}
         self.ack_pubs = {n.name: s.declare_publisher(keys.gains_ack(r, n.name)) for n in self.nodes}
         self.run_pub = s.declare_publisher(keys.key(r, keys.RUN))
@@ -352,6 +354,7 @@ class ServiceHost:
 
     def _make_cb(self, stream: str):
         mtype = keys.stream_type(stream)
+        direct_clock = self.clock is not None and all(isinstance(c, _ClockAdapter) for c in self.routes[stream])
 
         def cb(sample: zenoh.Sample) -> None:
             if self.closing:
@@ -371,6 +374,9 @@ class ServiceHost:
             if len(hop) < self.cfg.max_samples:
                 hop.append((now_ns - msg.stamp_ns) / 1e3)
             self.watchdog.feed(stream)
+            if direct_clock:  # real-time plant command: latest-value slot, no step lock
+                self.clock.on_command(stream, msg, now_ns)
+                return
             with self.lock:
                 try:
                     self._dispatch(stream, msg, now_ns)
@@ -482,7 +488,8 @@ class ServiceHost:
 
     def _make_gains_query(self, node: Node):
         def q(query: zenoh.Query) -> None:
-            g = node.controller.get_gains() if node.controller is not None and hasattr(node.controller, "get_gains") else {}
+            c = node.controller
+            g = c.get_gains() if c is not None and hasattr(c, "get_gains") else {}
             ack = GainsAck(tick=0, t=0.0, src=node.name, node=node.name, gains=_plain(g))
             query.reply(keys.gains(self.robot, node.name), encode(ack))
 

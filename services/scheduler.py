@@ -80,7 +80,8 @@ class LockstepScheduler:
     def waiting_for(self) -> list[str]:
         """Streams (with tick) the next step still waits for: for watchdog logs."""
         k = self.next_k
-        return [f"{s}@{k - p.lag}" for s, p in self.ports.items() if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
+        return [f"{s}@{k - p.lag}" for s, p in self.ports.items()
+                if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
 
 
 class RealtimeScheduler:
@@ -157,8 +158,15 @@ class RealtimePlantClock:
         self.stale: dict[str, bool] = {s: False for s in answers}
         self._hold = None
         self.first_tick = {s: p.first for s, p in ((p.stream, p) for p in node.ports)}
+        import threading
+
+        self.lock = threading.Lock()  # commands arrive on zenoh threads; never held during a step
 
     def on_command(self, stream: str, msg: Message, now_ns: int) -> None:
+        with self.lock:
+            self._on_command(stream, msg, now_ns)
+
+    def _on_command(self, stream: str, msg: Message, now_ns: int) -> None:
         st = self.stats.get(stream)
         if st is None:
             return
@@ -179,11 +187,14 @@ class RealtimePlantClock:
 
     def step(self) -> list[tuple[str, Message]]:
         """Step tick k = current plant tick with the held commands; return the new state."""
-        k = self.node.tick
+        with self.lock:
+            k = self.node.tick
+            self.stepped = k
+            held = dict(self.latest)
         inputs: dict[str, Message | None] = {}
         stale_any = False
         for s, st in self.stats.items():
-            m = self.latest[s]
+            m = held[s]
             if m is None:
                 if k >= self.first_tick.get(s, 0) + self.stale_ticks:
                     stale_any = True
@@ -201,7 +212,6 @@ class RealtimePlantClock:
                 log.info("command stream fresh again, resuming", extra={"fields": {"stream": s}})
                 self.stale[s] = False
             inputs[s] = m
-        self.stepped = k
         if stale_any:
             return self._safe_step()
         self._hold = None

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from services.nodes import AdmittanceNode, ArmNode, NodeConfig, PlantNode, PlatformNode
+from services.nodes import DEFAULT_CONFIG, AdmittanceNode, ArmNode, NodeConfig, PlantNode, PlatformNode
 from vdc_core.signals import ArmOutput, PlatformOutput, VelocityElement
 
 DT = 1e-3
@@ -93,7 +93,7 @@ class DoubleAdmittance:
         return self.v.copy()
 
 
-def make_node(name: str, cfg: NodeConfig = NodeConfig(), **kw):
+def make_node(name: str, cfg: NodeConfig = DEFAULT_CONFIG, **kw):
     """`--node-factory tests.services.doubles:make_node`."""
     if name == "plant":
         node = PlantNode(cfg, plant=DoublePlant(), **kw)
