@@ -269,6 +269,10 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 }
 
 _HEADER = ("tick", "t", "stamp_ns", "src")
+# Per schema shape: the shape as msgpack returns it and the byte count (decode fast path).
+_SHAPES = {sh for m in MESSAGE_TYPES.values() for sh in m.ARRAYS.values() if sh is not None}
+_SHAPE_LISTS = {sh: list(sh) for sh in _SHAPES}
+_NBYTES = {sh: 8 * math.prod(sh) for sh in _SHAPES}
 
 
 # ---------------------------------------------------------------------------- encode / decode
@@ -360,9 +364,15 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
         raise MessageError(f"{mtype}.src: expected str, got {type(src).__name__}")
     values: dict[str, Any] = {}
     for name, shape in cls.ARRAYS.items():
-        if name not in d:
+        raw = d.get(name)
+        if raw is None:
             raise MessageError(f"{mtype}.{name}: missing")
-        values[name] = _unpack_array(mtype, name, d[name], shape)
+        # fast path for the well-formed case; anything else gets the detailed checks
+        if (shape is not None and type(raw) is list and len(raw) == 2 and type(raw[1]) is bytes
+                and raw[0] == _SHAPE_LISTS[shape] and len(raw[1]) == _NBYTES[shape]):
+            values[name] = np.frombuffer(raw[1], dtype=_F8).reshape(shape)
+        else:
+            values[name] = _unpack_array(mtype, name, raw, shape)
     for name, typ in cls.SCALARS.items():
         if name not in d:
             raise MessageError(f"{mtype}.{name}: missing")
@@ -381,7 +391,8 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
         raise MessageError(f"{mtype}.command: {values['command']!r} not one of {RunControl.RUN_COMMANDS}")
     arrays = list(values["arrays"].values()) if cls is Telemetry else [values[n] for n in cls.ARRAYS]
     if arrays:
-        flat = np.concatenate([a.ravel() for a in arrays]) if len(arrays) > 1 else arrays[0]
+        # one finiteness check over all arrays: their bytes joined into one float64 view
+        flat = np.frombuffer(b"".join([a.tobytes() for a in arrays]), dtype=_F8) if len(arrays) > 1 else arrays[0]
         if flat.size and not np.isfinite(flat).all():
             names = list(cls.ARRAYS or values.get("arrays", {}))
             bad = [n for n, a in zip(names, arrays, strict=True) if not np.isfinite(a).all()]

@@ -108,6 +108,11 @@ class Node:
     def __init__(self) -> None:
         self.telemetry: dict[str, np.ndarray] = {}
         self.step_us = 0.0
+        self.tel_every = 0  # set by the host: build telemetry on ticks k % tel_every == 0 (0: never)
+
+    def telemetry_due(self, k: int) -> bool:
+        """Telemetry is built only on the ticks that publish it (decimated, 50 Hz default)."""
+        return self.tel_every > 0 and k % self.tel_every == 0
 
     def start(self) -> list[tuple[str, Message]]:
         """Messages to publish before any tick (only the clock master has some)."""
@@ -304,7 +309,8 @@ class PlatformNode(Node):
         if k == 0 and self.cfg.pipeline:
             ve0 = self.controller.initial_velocity_element(meas)
             out.append((keys.VELOCITY, velocity_msg(-1, s.t, self.name, ve0)))
-        res = self.controller.step(meas, f.F_r if f is not None else self._zero_force)
+        res = self.controller.step(meas, f.F_r if f is not None else self._zero_force,
+                                   telemetry=self.telemetry_due(k))
         out.append((keys.VELOCITY, velocity_msg(k, s.t, self.name, res.velocity)))
         out.append((keys.WHEEL_TORQUE, WheelTorque.make(k, s.t, self.name, tau=res.tau_wheels)))
         self.telemetry = res.telemetry
@@ -349,7 +355,7 @@ class ArmNode(Node):
         t0 = time.perf_counter()
         s: PlantState = inputs[keys.STATE]  # type: ignore[assignment]
         v: VelocityElementMsg = inputs[keys.VELOCITY]  # type: ignore[assignment]
-        res = self.controller.step(arm_measurement(s), velocity_element(v))
+        res = self.controller.step(arm_measurement(s), velocity_element(v), telemetry=self.telemetry_due(k))
         out = [
             (keys.ARM_TORQUE, ArmTorque.make(k, s.t, self.name, tau=res.tau)),
             (keys.FORCE, ForceElementMsg.make(k, s.t, self.name, F_r=res.F_r_Pp)),
@@ -386,7 +392,7 @@ class AdmittanceNode(Node):
         t0 = time.perf_counter()
         m: WheelTorque = inputs[keys.WHEEL_TORQUE]  # type: ignore[assignment]
         omega = self.controller.step(m.tau)
-        self.telemetry = {"omega": np.asarray(omega, dtype=float), "tau_wheels": m.tau}
+        self.telemetry = {"omega": np.asarray(omega, dtype=float), "tau_wheels": m.tau} if self.telemetry_due(k) else {}
         k_out = k + self.offset
         out = [(keys.WHEEL_VELOCITY, WheelVelocity.make(k_out, m.t + self.offset * DT, self.name, omega=omega))]
         self.step_us = (time.perf_counter() - t0) * 1e6

@@ -216,6 +216,22 @@ class Watchdog:
 # ---------------------------------------------------------------------------- host
 
 
+SPIN_NS = 250_000  # the last 0.25 ms before a deadline is spun: sleep() overshoots ~0.1-0.4 ms here
+
+
+def _sleep_until(due_ns: int) -> None:
+    """Wake at `due_ns` (monotonic) within a few microseconds: sleep most of the way, then spin.
+
+    Measured on this project's VMs, time.sleep overshoots by ~0.36 ms at the median, which
+    alone made the real-time plant miss most 1 ms slots.
+    """
+    remaining = due_ns - time.monotonic_ns()
+    if remaining > SPIN_NS:
+        time.sleep((remaining - SPIN_NS) / 1e9)
+    while time.monotonic_ns() < due_ns:
+        pass
+
+
 def _pct(a: list[float] | np.ndarray) -> dict:
     a = np.asarray(a, dtype=float)
     if a.size == 0:
@@ -307,6 +323,8 @@ class ServiceHost:
         self.step_us: dict[str, list[float]] = {n.name: [] for n in nodes}
         self.tel_every = max(1, int(round(1.0 / (cfg.telemetry_hz * DT)))) if cfg.telemetry_hz > 0 else 0
         self.tel_count: dict[str, int] = {n.name: 0 for n in nodes}
+        for n in nodes:  # nodes build their telemetry only on the ticks that publish it
+            n.tel_every = self.tel_every
         self._gains_last: dict[str, float] = {}
         self._rate: dict[str, deque] = {n.name: deque(maxlen=8) for n in nodes}
         self.started_ns = 0
@@ -432,7 +450,7 @@ class ServiceHost:
         if not self.tel_every:
             return
         self.tel_count[node.name] += 1
-        if self.tel_count[node.name] % self.tel_every == 0 and node.telemetry:
+        if node.telemetry:
             pub = self.tel_pubs[node.name]
             try:
                 arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in node.telemetry.items()}
@@ -623,7 +641,7 @@ class ServiceHost:
             due = t0 + k * dt_ns
             now = time.monotonic_ns()
             if due > now:
-                time.sleep((due - now) / 1e9)
+                _sleep_until(due)
             else:
                 # The plant itself missed its slot: count it and re-anchor the clock (never
                 # run faster than real time to catch up); yield so command callbacks get the lock.

@@ -177,7 +177,7 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
                      g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
                      joint_gains=np.array((g.k_vq, g.k_vphi, chain.tau_limit), dtype=float),
                      out_layout=layout, out_offsets=np.array([v[0] for k, v in layout.items() if k != "_size"]),
-                     state_views=tuple(slice(layout[k][0], layout[k][0] + int(np.prod(layout[k][1])))
+                     state_views=tuple(slice(layout[k][0], layout[k][0] + layout[k][2])
                                        for k in ("theta", "x_f", "du_prev", "acc_meas")))
 
 
@@ -213,7 +213,7 @@ def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np
 
 
 def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[int, tuple[int, ...]]]:
-    """Offsets and shapes of one tick's outputs in the flat buffer the kernel fills."""
+    """Offsets, shapes and sizes of one tick's outputs in the flat buffer the kernel fills."""
     m = n + 1
     shapes = [("tau", (n,)), ("F_r_Pp", (6,)), ("V", (m, 6)), ("V_r", (m, 6)), ("dV_r", (m, 6)),
               ("F_star_r", (m, 6)), ("Fcut_r", (m, 6)), ("Fcut_hat", (m, 6)), ("V_root", (m, 6)),
@@ -223,9 +223,10 @@ def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[in
               ("x_f", (filter_order, 2 * n + 6)), ("du_prev", (n,))]
     out, off = {}, 0
     for name, shape in shapes:
-        out[name] = (off, shape)
-        off += int(np.prod(shape))
-    out["_size"] = (off, ())
+        size = int(np.prod(shape))
+        out[name] = (off, shape, size)
+        off += size
+    out["_size"] = (off, (), 0)
     return out
 
 
@@ -419,8 +420,8 @@ class ArmResult:
         self._buf, self._layout, self.U, self.f_e_hat = buf, layout, U, f_e_hat
 
     def _get(self, name: str) -> np.ndarray:
-        off, shape = self._layout[name]
-        return self._buf[off:off + int(np.prod(shape))].reshape(shape)
+        off, shape, size = self._layout[name]
+        return self._buf[off:off + size].reshape(shape)
 
     def __getattr__(self, name: str) -> np.ndarray:
         if name.startswith("_"):

@@ -57,7 +57,7 @@ class DoublePlatform:
         z = np.zeros(6)
         return VelocityElement(V=z, V_r=z, dV_r=z, q_r=np.asarray(meas.q).copy(), dq_r=np.zeros(7), ddq_r=np.zeros(7))
 
-    def step(self, meas, F):
+    def step(self, meas, F, telemetry=True):
         self.acc = 0.9 * self.acc + np.tanh(F) + 0.01 * meas.t
         V = np.r_[meas.twist, self.acc[:3]]
         ve = VelocityElement(V=V, V_r=V + 0.1 * self.acc, dV_r=np.sin(self.acc), q_r=np.cos(meas.q),
@@ -70,7 +70,7 @@ class DoubleArm:
     def __init__(self):
         self.i = np.zeros(7)
 
-    def step(self, meas, vel):
+    def step(self, meas, vel, telemetry=True):
         e = vel.q_r - meas.q
         self.i = self.i + DT * e
         tau = 20 * e - 2 * meas.dq + 5 * self.i + 0.3 * vel.V_r[0]
