@@ -26,6 +26,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 DEFAULT_PORT = 7447
 LOOPBACK = "127.0.0.1"
 
@@ -232,6 +234,53 @@ def stop_set(children: list[dict], timeout: float = 4.0) -> None:
             c["proc"].wait(timeout=1.0)
 
 
+def _track_monitor(robot: str, endpoint: str, stop: threading.Event, every_s: float = 2.0) -> None:
+    """Print the platform's tracking errors (its telemetry) every `every_s` seconds."""
+    from services import keys
+    from services.messages import MessageError, Telemetry, decode
+    from services.runtime import SessionConfig, open_session
+
+    last = {"wall": 0.0}
+
+    def on_tel(sample) -> None:
+        now = time.monotonic()
+        if now - last["wall"] < every_s:
+            return
+        try:
+            m = decode(sample.payload.to_bytes(), Telemetry)
+        except MessageError:
+            return
+        last["wall"] = now
+        a = m.arrays
+        parts = [f"t = {m.t:7.2f} s"]
+        if "e_q" in a:
+            parts.append(f"max|q_d - q| = {np.abs(a['e_q']).max():.2e} rad")
+        if "e_ee" in a:
+            parts.append(f"|x_d - x_ee| = {1e3 * np.linalg.norm(a['e_ee']):.3f} mm")
+        if "e_pose" in a:
+            parts.append(f"platform |e_xy| = {1e3 * np.linalg.norm(a['e_pose'][:2]):.3f} mm")
+        if "step_us" in a:
+            parts.append(f"platform step {a['step_us'][0]:.0f} us")
+        print("  " + "   ".join(parts), flush=True)
+
+    session, err = None, None
+    for _ in range(60):  # the plant may still be starting
+        try:
+            session = open_session(SessionConfig(mode="client", connect=(endpoint,)))
+            break
+        except Exception as e:  # the monitor is optional; the nodes keep running
+            err = e
+            if stop.wait(0.5):
+                return
+    if session is None:
+        print(f"wmm up: tracking monitor unavailable: {err}", file=sys.stderr)
+        return
+    sub = session.declare_subscriber(keys.telemetry(robot, "platform"), on_tel)
+    stop.wait()
+    sub.undeclare()
+    session.close()
+
+
 def up_main(argv: list[str]) -> int:
     """`wmm up`: start the set, print what runs where, stop everything on Ctrl-C."""
     args = _up_parser().parse_args(argv)
@@ -274,6 +323,9 @@ def up_main(argv: list[str]) -> int:
     for c in children:
         print(f"  {c['pid']:>7}  {c['listen']:<22}  {'+'.join(c['nodes'])}")
     print("  Ctrl-C (or `wmm down`) stops them all", flush=True)
+    if not args.quiet:
+        threading.Thread(target=_track_monitor, args=(args.robot, _endpoint(args.port_base), stop),
+                         daemon=True).start()
     rc = 0
     try:
         while not stop.is_set():
