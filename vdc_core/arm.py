@@ -18,8 +18,9 @@ One tick, `arm_step(params, state, meas, vel) -> (state, result)`:
 6. VPFs at every cutting point (eq. 52) with the actual forces estimated from the
    model and the filtered measured accelerations (telemetry; oracles use true forces).
 
-Cost is linear in n: every operation is a cumulative sum or a batched product over the
-bodies (Section IV-E).
+Cost is linear in n: one pass down and one pass up the chain, plus per-body and
+per-joint work (Section IV-E). Everything after pinocchio's kinematics runs in one
+compiled kernel (`_arm_tick`, numba; docs/decisions.md 11).
 """
 
 from __future__ import annotations
@@ -169,9 +170,10 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
     rho = np.concatenate([rho_body.ravel(), np.full(2 * n, g.rho_q), np.full(3 * n, g.rho_phi),
                           np.full(n, g.rho_kf), np.full(N_E, g.rho_e)])
     K = np.vstack([np.repeat(np.asarray(g.K_B, float)[:, None], 6, 1), np.asarray(g.K_EE, float)[None, :]])
-    layout = output_layout(n, lay.size, 5)
+    d1 = filtered_derivative(g.lp_cutoff_hz, dt, 4, 1)
+    layout = output_layout(n, lay.size, d1.order)
     return ArmParams(chain=chain, gains=g, dt=dt, layout=lay, theta0=theta0, rho=rho, lower=lower, upper=upper,
-                     K=K, d1=filtered_derivative(g.lp_cutoff_hz, dt, 4, 1),
+                     K=K, d1=d1,
                      U_last_ee=pin.SE3(chain.R_last_ee, chain.p_last_ee).dualAction.copy(),
                      slices={k: getattr(lay, k) for k in ("body", "q", "phi", "kf", "e")},
                      g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
@@ -212,7 +214,7 @@ def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np
     return U, data.J.reshape(6, n).T  # (eigenpy returns a (6,) vector when n = 1)
 
 
-def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[int, tuple[int, ...]]]:
+def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[int, tuple[int, ...], int]]:
     """Offsets, shapes and sizes of one tick's outputs in the flat buffer the kernel fills."""
     m = n + 1
     shapes = [("tau", (n,)), ("F_r_Pp", (6,)), ("V", (m, 6)), ("V_r", (m, 6)), ("dV_r", (m, 6)),

@@ -23,7 +23,7 @@ import pinocchio as pin
 from vdc_core.jit import dls as jit_dls
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import WmmModel, build_wmm_model
-from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0, ROBOT, RobotParams
+from vdc_core.robot_params import Q_PAPER0, ROBOT, RobotParams
 
 
 def smooth_step(t: float, T: float) -> tuple[float, float, float]:
@@ -139,11 +139,6 @@ def ee_pose(wmm: WmmModel, pose: np.ndarray, q: np.ndarray, data: pin.Data | Non
     pin.framesForwardKinematics(wmm.model, data, WmmModel.q_of(pose[0], pose[1], pose[2], q))
     M = data.oMf[wmm.ee_frame]
     return M.translation.copy(), M.rotation.copy()
-
-
-def paper_frame(x_world: np.ndarray) -> np.ndarray:
-    """World position -> the paper's coordinates (z from the arm base height)."""
-    return x_world - PAPER_FRAME_OFFSET
 
 
 def dls(J: np.ndarray, damping: float) -> np.ndarray:
