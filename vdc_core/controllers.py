@@ -90,7 +90,8 @@ class PlatformController:
         self.params = make_platform_params(robot, self._gains, dt)
         self.state = initial_platform_state(self.params)
         self.reference = make_reference(trajectory, trajectory_params, q0=q0, pose0=pose0)
-        self.task = TaskLevel(self.reference, self._gains.lambda_q, self._gains.lambda_x, self._gains.damping, robot)
+        self.task = TaskLevel(self.reference, self._gains.lambda_q, self._gains.lambda_x, self._gains.damping,
+                              self._gains.lambda_posture, robot)
         self.K = inverse_matrix(robot.platform)
         self.diff = filtered_derivative(self._gains.lp_cutoff_hz, dt, 4, 1)
         self._x_diff: np.ndarray | None = None
@@ -103,8 +104,8 @@ class PlatformController:
     def set_gains(self, overrides: dict) -> dict:
         self._gains = apply_overrides(self._gains, overrides)
         self.params = make_platform_params(self.robot, self._gains, self.dt)
-        self.task.lambda_q, self.task.lambda_x, self.task.damping = (
-            self._gains.lambda_q, self._gains.lambda_x, self._gains.damping)
+        self.task.lambda_q, self.task.lambda_x, self.task.damping, self.task.lambda_posture = (
+            self._gains.lambda_q, self._gains.lambda_x, self._gains.damping, self._gains.lambda_posture)
         return self.get_gains()
 
     def _required(self, meas: PlatformMeasurement):

@@ -18,6 +18,7 @@ GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_kf": (0.0, 1e9), "rho_e": (0.0, 1e4),
     "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
     "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
+    "lambda_posture": (0.0, 50.0),
 }
 
 
@@ -76,6 +77,7 @@ class PlatformGains:
         lambda_q: joint-space position feedback (required velocity, eq. 23 in joint space).
         lambda_x: task-space position feedback Lambda (eq. 23).
         damping: damped-least-squares factor of J^+ (eq. 35).
+        lambda_posture: null-space pull of the arm towards its start posture (task modes) [1/s].
         lp_cutoff_hz: Butterworth cutoff of the filtered derivatives.
     """
 
@@ -89,6 +91,7 @@ class PlatformGains:
     lambda_q: float = 5.0
     lambda_x: float = 5.0
     damping: float = 1e-3
+    lambda_posture: float = 1.0
     lp_cutoff_hz: float = 3.0
 
 

@@ -154,12 +154,14 @@ class TaskLevel:
         ref: the reference.
         lambda_q, lambda_x: position feedback gains (joint / task space) [1/s].
         damping: DLS damping.
+        lambda_posture: null-space pull towards the start posture (task modes) [1/s].
     """
 
     ref: Reference
     lambda_q: float = 5.0
     lambda_x: float = 5.0
     damping: float = 1e-3
+    lambda_posture: float = 1.0
     robot: RobotParams = ROBOT
 
     def __post_init__(self) -> None:
@@ -198,6 +200,7 @@ class TaskLevel:
         dx_r = np.concatenate([d.dx_ee + self.lambda_x * (d.x_ee - x), self.lambda_x * err_rot])  # eq. (23)
         Jp = dls(J, self.damping)
         v_r = Jp @ dx_r  # eq. (35)
+        J_all = J
         if d.mode == "dual":  # Section V-D: platform (x, y) in the null space of the EE task
             J2 = np.zeros((2, 11))
             J2[:, :4] = (Rz @ self.F)[:2]
@@ -205,4 +208,13 @@ class TaskLevel:
             dx_mp = d.dq_p[:2] + self.lambda_x * (d.q_p[:2] - pose[:2])
             J2N1 = J2 @ N1
             v_r = v_r + N1 @ dls(J2N1, self.damping) @ (dx_mp - J2 @ v_r)
+            J_all = np.vstack([J, J2])
+        if self.lambda_posture > 0.0:
+            # Lowest priority: pull the arm back towards its start posture in the null space
+            # of every task above. Without it the redundant joints drift (the DLS solution is
+            # only locally minimal) and, in the dual references, drive joint 4 into its limit.
+            z = np.zeros(11)
+            z[4:] = self.lambda_posture * (self.ref.q0 - q)
+            z = z - dls(J_all, self.damping) @ (J_all @ z)
+            v_r = v_r + z
         return self.F @ v_r[:4], v_r[4:], d, x
