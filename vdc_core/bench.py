@@ -115,14 +115,18 @@ def bench_scaling(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     dofs = [int(x) for x in a.dofs.split(",")]
     chains = {n: random_chain(n, seed=n) for n in dofs}
-    samples: dict[int, list[int]] = {n: [] for n in dofs}
-    rounds = 5
+    per_round: dict[int, list[float]] = {n: [] for n in dofs}
+    rounds = 9
+    rng = np.random.default_rng(0)
     for r in range(rounds):
-        for n in dofs:
-            samples[n] += time_arm(chains[n], a.iters // rounds, warmup=50)
+        # A shuffled order per round and the median over rounds of per-round medians: a
+        # burst of load from another process on this shared machine spoils one round of
+        # one size, not the fit.
+        for n in rng.permutation(dofs):
+            per_round[int(n)].append(float(np.median(time_arm(chains[int(n)], a.iters // rounds, warmup=50))))
         if not a.json:
             print(f"  round {r + 1}/{rounds}", file=sys.stderr)
-    med = np.array([np.median(samples[n]) / 1e3 for n in dofs])
+    med = np.array([np.median(per_round[n]) / 1e3 for n in dofs])
     x = np.array(dofs, dtype=float)
     slope, icpt = np.polyfit(x, med, 1)
     r2 = 1.0 - ((med - (slope * x + icpt)) ** 2).sum() / ((med - med.mean()) ** 2).sum()
