@@ -84,6 +84,26 @@ def _service_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _pin_cpus(names: list[str]) -> None:
+    """CPU affinity from WMM_CPUS, e.g. "plant:0,arm:0,platform:1,admittance:1".
+
+    Set before zenoh starts its threads, so every thread of the process inherits it.
+    """
+    spec = os.environ.get("WMM_CPUS", "")
+    if not spec:
+        return
+    cpus: set[int] = set()
+    for item in spec.split(","):
+        node, _, cpu = item.partition(":")
+        if node.strip() in names and cpu.strip().isdigit():
+            cpus.add(int(cpu))
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except (OSError, ValueError) as e:
+            print(f"wmm service: WMM_CPUS={spec!r} ignored: {e}", file=sys.stderr)
+
+
 def service_main(argv: list[str]) -> int:
     """`wmm service <nodes>`: host the nodes until SIGINT/SIGTERM (or the run's end)."""
     stop = threading.Event()
@@ -97,6 +117,7 @@ def service_main(argv: list[str]) -> int:
     names = parse_group(args.nodes)
     if args.nice:
         os.nice(args.nice)
+    _pin_cpus(names)
     setup_logging("+".join(names), args.log_level)
     import logging
 
