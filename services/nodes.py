@@ -24,6 +24,7 @@ path plant -> platform -> arm -> plant).
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -97,7 +98,7 @@ def _gains_for(scenario, node: str) -> dict | None:
     return dict(sub) if isinstance(sub, dict) else None
 
 
-class Node:
+class Node(ABC):
     """Base: name, ports, outputs; `start` for initial messages; `step` per tick."""
 
     name: str = ""
@@ -123,8 +124,9 @@ class Node:
         leaving this node's state untouched. Returns the time spent [s] (0 if skipped)."""
         return 0.0
 
+    @abstractmethod
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
-        raise NotImplementedError
+        """Consume tick k's inputs (tick k - lag of each port); return [(stream, message)]."""
 
     @property
     def done(self) -> bool:

@@ -56,7 +56,7 @@ class ArmController:
     def set_gains(self, overrides: dict) -> dict:
         """Validate and apply gain edits (takes effect at the next tick); returns the active set."""
         self._gains = apply_overrides(self._gains, overrides)
-        self.params = replace(make_arm_params(self.chain, self._gains, self.params.dt))
+        self.params = make_arm_params(self.chain, self._gains, self.params.dt)
         return self.get_gains()
 
     def step(self, meas: ArmMeasurement, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
@@ -102,8 +102,11 @@ class PlatformController:
         return gains_to_dict(self._gains)
 
     def set_gains(self, overrides: dict) -> dict:
+        old_cutoff = self._gains.lp_cutoff_hz
         self._gains = apply_overrides(self._gains, overrides)
         self.params = make_platform_params(self.robot, self._gains, self.dt)
+        if self._gains.lp_cutoff_hz != old_cutoff:  # same order: the filter state carries over
+            self.diff = filtered_derivative(self._gains.lp_cutoff_hz, self.dt, 4, 1)
         self.task.lambda_q, self.task.lambda_x, self.task.damping, self.task.lambda_posture = (
             self._gains.lambda_q, self._gains.lambda_x, self._gains.damping, self._gains.lambda_posture)
         return self.get_gains()

@@ -18,7 +18,7 @@ GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_kf": (0.0, 1e9), "rho_e": (0.0, 1e4),
     "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
     "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
-    "lambda_posture": (0.0, 50.0),
+    "lambda_posture": (0.0, 50.0), "lp_cutoff_hz": (0.1, 100.0),
 }
 
 

@@ -81,3 +81,23 @@ def test_gain_overrides_are_validated():
         apply_overrides(g, {"K_B": [1.0, 2.0]})
     with pytest.raises(ValueError, match="finite"):
         apply_overrides(g, {"rho_ee": float("nan")})
+
+
+def test_controllers_apply_and_reject_live_gain_edits():
+    from vdc_core.controllers import ArmController, PlatformController, WheelAdmittance
+
+    arm = ArmController()
+    active = arm.set_gains({"K_EE": 4.0, "k_vphi": [90.0] * 7})
+    assert active["K_EE"] == [4.0] * 6 and arm.params.joint_gains[1].tolist() == [90.0] * 7
+    with pytest.raises(ValueError, match="upper bound"):
+        arm.set_gains({"K_EE": 1e9})
+    assert arm.get_gains()["K_EE"] == [4.0] * 6  # a rejected edit changes nothing
+    plat = PlatformController("hold")
+    plat.set_gains({"lambda_q": 2.0, "lp_cutoff_hz": 5.0})
+    assert plat.task.lambda_q == 2.0
+    with pytest.raises(ValueError, match="valid gains"):
+        plat.set_gains({"nope": 1.0})
+    adm = WheelAdmittance()
+    assert adm.set_gains({"damping": 3.0})["damping"] == 3.0
+    with pytest.raises(ValueError, match="outside"):
+        adm.set_gains({"inertia": -1.0})
