@@ -84,13 +84,24 @@ def _service_parser() -> argparse.ArgumentParser:
     return p
 
 
+# On a 2-CPU machine the critical chain plant -> arm shares one CPU (they never compute at
+# the same time) and the nodes that answer in its shadow take the other. Measured with
+# four processes in lockstep: 0.42x real time unpinned, 0.62-0.64x with this placement
+# (and the keep-warm spinner of services.keepwarm).
+DEFAULT_CPUS_2 = "plant:0,arm:0,platform:1,admittance:1"
+
+
 def _pin_cpus(names: list[str]) -> None:
     """CPU affinity from WMM_CPUS, e.g. "plant:0,arm:0,platform:1,admittance:1".
 
-    Set before zenoh starts its threads, so every thread of the process inherits it.
+    Unset on a 2-CPU machine: DEFAULT_CPUS_2; on larger machines the OS places the
+    processes. WMM_CPUS=none disables pinning. Set before zenoh starts its threads, so
+    every thread of the process inherits it.
     """
-    spec = os.environ.get("WMM_CPUS", "")
-    if not spec:
+    spec = os.environ.get("WMM_CPUS")
+    if spec is None:
+        spec = DEFAULT_CPUS_2 if os.cpu_count() == 2 else ""
+    if not spec or spec == "none":
         return
     cpus: set[int] = set()
     for item in spec.split(","):
@@ -118,6 +129,12 @@ def service_main(argv: list[str]) -> int:
     if args.nice:
         os.nice(args.nice)
     _pin_cpus(names)
+    if not (args.mode == "realtime" and "plant" in names):
+        # The real-time plant master spins its own deadline wait (holding the GIL); a second
+        # spinner would only contend with it.
+        from services.keepwarm import start_keep_warm
+
+        start_keep_warm(stop)
     setup_logging("+".join(names), args.log_level)
     import logging
 

@@ -1,0 +1,45 @@
+"""Keep a node's CPU from going idle between ticks (a SCHED_IDLE spinner).
+
+Measured on this project's VMs: a MuJoCo plant tick costs 150 us of CPU when ticks
+run back to back. With a 0.6 ms idle gap between ticks, which is what a node waiting for
+its peers sees, the same tick costs ~400 us, because the vCPU halts and wakes with cold
+caches and clocks. A thread that spins at SCHED_IDLE priority uses only cycles nobody else
+wants, so the vCPU never halts. With it the gapped tick costs ~170 us.
+
+The spinner holds no GIL: it loops in compiled code (numba, nogil). Switch it off with
+WMM_KEEP_WARM=0, e.g. on battery-powered hardware; the cost is one core's idle cycles.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+from numba import njit
+
+
+@njit(nogil=True, cache=True)
+def _spin(n: int) -> float:
+    x = 0.0
+    for i in range(n):
+        x += 1e-9 * i
+    return x
+
+
+def _loop(stop: threading.Event) -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # this thread only
+    except (AttributeError, OSError):
+        return  # no SCHED_IDLE here: better no spinner than one that competes
+    while not stop.is_set():
+        _spin(200_000)  # ~0.1 ms per call without the GIL
+
+
+def start_keep_warm(stop: threading.Event) -> threading.Thread | None:
+    """Start the spinner unless WMM_KEEP_WARM=0; it ends when `stop` is set."""
+    if os.environ.get("WMM_KEEP_WARM", "1") == "0":
+        return None
+    _spin(10)  # compile (or load from the cache) before the loop starts
+    t = threading.Thread(target=_loop, args=(stop,), name="keep-warm", daemon=True)
+    t.start()
+    return t
