@@ -86,7 +86,7 @@ def _service_parser() -> argparse.ArgumentParser:
 
 # On a 2-CPU machine the critical chain plant -> arm shares one CPU (they never compute at
 # the same time) and the nodes that answer in its shadow take the other. Measured with
-# four processes in lockstep: 0.42x real time unpinned, 0.62-0.64x with this placement
+# four processes in lockstep: 0.42x real time unpinned, 0.72-0.85x with this placement
 # (and the keep-warm spinner of services.keepwarm).
 DEFAULT_CPUS_2 = "plant:0,arm:0,platform:1,admittance:1"
 

@@ -17,6 +17,8 @@ import threading
 
 from numba import njit
 
+SPIN_N = int(os.environ.get("WMM_KEEP_WARM_N", "2000000"))  # loop count of one GIL-free spin call
+
 
 @njit(nogil=True, cache=True)
 def _spin(n: int) -> float:
@@ -32,7 +34,7 @@ def _loop(stop: threading.Event) -> None:
     except (AttributeError, OSError):
         return  # no SCHED_IDLE here: better no spinner than one that competes
     while not stop.is_set():
-        _spin(200_000)  # ~0.1 ms per call without the GIL
+        _spin(SPIN_N)  # ~1 ms per call without the GIL
 
 
 def start_keep_warm(stop: threading.Event) -> threading.Thread | None:
