@@ -122,7 +122,20 @@ class Node(ABC):
     def warmup(self) -> float:
         """Run one step on a deep copy of the controller (first calls build caches/JIT code),
         leaving this node's state untouched. Returns the time spent [s] (0 if skipped)."""
-        return 0.0
+        if self.controller is None:
+            return 0.0
+        import copy
+
+        t0 = time.perf_counter()
+        try:
+            self._warmup_step(copy.deepcopy(self.controller))
+        except Exception:  # best effort only
+            return 0.0
+        return time.perf_counter() - t0
+
+    def _warmup_step(self, controller: Any) -> None:
+        """One representative step of `controller` at rest; by default nothing to warm up."""
+        del controller
 
     @abstractmethod
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
@@ -289,18 +302,10 @@ class PlatformNode(Node):
         self.controller = controller
         self._zero_force = np.zeros(6)
 
-    def warmup(self) -> float:
-        import copy
-
-        t0 = time.perf_counter()
-        try:
-            c = copy.deepcopy(self.controller)
-            meas = platform_measurement(_rest_state())
-            c.initial_velocity_element(meas)
-            c.step(meas, np.zeros(6))
-        except Exception:  # best effort only
-            return 0.0
-        return time.perf_counter() - t0
+    def _warmup_step(self, c: Any) -> None:
+        meas = platform_measurement(_rest_state())
+        c.initial_velocity_element(meas)
+        c.step(meas, np.zeros(6))
 
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         t0 = time.perf_counter()
@@ -338,20 +343,12 @@ class ArmNode(Node):
             controller = ArmController(gains_overrides=_gains_for(sc, "arm"))
         self.controller = controller
 
-    def warmup(self) -> float:
-        import copy
-
-        t0 = time.perf_counter()
-        try:
-            c = copy.deepcopy(self.controller)
-            s = _rest_state()
-            z = np.zeros(6)
-            ve = velocity_element(VelocityElementMsg.make(-1, 0.0, "", V=z, V_r=z, dV_r=z, q_r=s.q,
-                                                          dq_r=np.zeros(7), ddq_r=np.zeros(7)))
-            c.step(arm_measurement(s), ve)
-        except Exception:  # best effort only
-            return 0.0
-        return time.perf_counter() - t0
+    def _warmup_step(self, c: Any) -> None:
+        s = _rest_state()
+        z = np.zeros(6)
+        ve = velocity_element(VelocityElementMsg.make(-1, 0.0, "", V=z, V_r=z, dV_r=z, q_r=s.q,
+                                                      dq_r=np.zeros(7), ddq_r=np.zeros(7)))
+        c.step(arm_measurement(s), ve)
 
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         t0 = time.perf_counter()

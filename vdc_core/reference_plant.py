@@ -65,6 +65,9 @@ class ReferencePlant:
         self.F = forward_matrix(platform)
         self.fr = friction
         self.mount = platform.arm_mount
+        self._qq = np.zeros(7 + self.chain.n)  # free-flyer q at the identity, then the arm
+        self._qq[6] = 1.0
+        self._chain_data = self.chain.pin_model.createData()
 
     def reset(self, q0=None, pose0=None) -> RefPlantState:
         """At rest; motor side pre-loaded so the arm starts in static equilibrium."""
@@ -78,8 +81,8 @@ class ReferencePlant:
 
     def _bias(self, q, dq, V_base, A_base) -> np.ndarray:
         """Link-side torques for zero joint acceleration (gravity, Coriolis, base motion)."""
-        qq = np.concatenate([[0, 0, 0, 0, 0, 0, 1.0], q])
-        return pin.rnea(self.model, self.data, qq, np.concatenate([V_base, dq]),
+        self._qq[7:] = q
+        return pin.rnea(self.model, self.data, self._qq, np.concatenate([V_base, dq]),
                         np.concatenate([A_base, np.zeros_like(q)]))[6:]
 
     def base_twist(self, wheel_rate: np.ndarray) -> np.ndarray:
@@ -88,27 +91,30 @@ class ReferencePlant:
         v = V_pc[:3] + np.cross(V_pc[3:], self.mount)
         return np.concatenate([v, V_pc[3:]])
 
+    def _derivatives(self, q, dq, phi, dphi, w, tau, wheel_cmd, f_ext_ee=None):
+        """ddq, ddphi, dw, base twist and base acceleration at one instant (eqs. 10, 2)."""
+        ch = self.chain
+        dw = (wheel_cmd - w) / self.wheel_tau
+        V_b = self.base_twist(w)
+        A_b = self.base_twist(dw)  # d/dt of ^Pp V: a constant, linear map of the wheel rates
+        tau_t = ch.k_f * (phi - q)  # eq. (10b)
+        f_q = self.fr * (ch.f_vq * dq + ch.f_cq * np.tanh(dq / 0.01))
+        f_p = self.fr * (ch.f_vphi * dphi + ch.f_cphi * np.tanh(dphi / 0.01))
+        bias = self._bias(q, dq, V_b, A_b)
+        if f_ext_ee is not None:
+            bias = bias - self._ee_jacobian(q).T @ f_ext_ee
+        M = pin.crba(self.model, self.data, self._qq)[6:, 6:]  # _bias set _qq to q
+        ddq = np.linalg.solve(M, tau_t - f_q - bias)  # link side, eq. (10a)
+        ddphi = (tau - tau_t - f_p) / ch.rotor_inertia  # motor side, eq. (10c)
+        return ddq, ddphi, dw, V_b, A_b
+
     def step(self, tau: np.ndarray, wheel_cmd: np.ndarray, f_ext_ee: np.ndarray | None = None) -> RefPlantState:
         """Advance one control tick with motor torques tau (n,) and wheel commands (4,)."""
-        s, ch, h = self.state, self.chain, self.dt / self.substeps
+        s, h = self.state, self.dt / self.substeps
         q, dq, phi, dphi = s.q.copy(), s.dq.copy(), s.phi.copy(), s.dphi.copy()
         w, ang, pose = s.wheel_rate.copy(), s.wheel_angle.copy(), s.pose.copy()
-        qq = np.empty(7 + q.size)
-        qq[:7] = [0, 0, 0, 0, 0, 0, 1.0]
         for _ in range(self.substeps):
-            dw = (wheel_cmd - w) / self.wheel_tau
-            V_b = self.base_twist(w)
-            A_b = self.base_twist(dw)  # d/dt of ^Pp V: a constant, linear map of the wheel rates
-            tau_t = ch.k_f * (phi - q)
-            f_q = self.fr * (ch.f_vq * dq + ch.f_cq * np.tanh(dq / 0.01))
-            f_p = self.fr * (ch.f_vphi * dphi + ch.f_cphi * np.tanh(dphi / 0.01))
-            qq[7:] = q
-            bias = pin.rnea(self.model, self.data, qq, np.concatenate([V_b, dq]), np.concatenate([A_b, 0 * dq]))[6:]
-            if f_ext_ee is not None:
-                bias = bias - self._ee_jacobian(q).T @ f_ext_ee
-            M = pin.crba(self.model, self.data, qq)[6:, 6:]
-            ddq = np.linalg.solve(M, tau_t - f_q - bias)
-            ddphi = (tau - tau_t - f_p) / ch.rotor_inertia
+            ddq, ddphi, dw, _, A_b = self._derivatives(q, dq, phi, dphi, w, tau, wheel_cmd, f_ext_ee)
             dq, dphi, w = dq + h * ddq, dphi + h * ddphi, w + h * dw
             q, phi, ang = q + h * dq, phi + h * dphi, ang + h * w
             xi = self.F @ w
@@ -120,21 +126,14 @@ class ReferencePlant:
     def accelerations(self, tau: np.ndarray, wheel_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """True ddq (n,), base twist ^Pp V and its derivative (6,) at the current state
         under the given commands (what the first substep of `step` integrates)."""
-        s, ch = self.state, self.chain
-        dw = (wheel_cmd - s.wheel_rate) / self.wheel_tau
-        V_b, A_b = self.base_twist(s.wheel_rate), self.base_twist(dw)
-        tau_t = ch.k_f * (s.phi - s.q)
-        f_q = self.fr * (ch.f_vq * s.dq + ch.f_cq * np.tanh(s.dq / 0.01))
-        qq = np.concatenate([[0, 0, 0, 0, 0, 0, 1.0], s.q])
-        bias = pin.rnea(self.model, self.data, qq, np.concatenate([V_b, s.dq]), np.concatenate([A_b, 0 * s.dq]))[6:]
-        M = pin.crba(self.model, self.data, qq)[6:, 6:]
-        return np.linalg.solve(M, tau_t - f_q - bias), V_b, A_b
+        s = self.state
+        ddq, _, _, V_b, A_b = self._derivatives(s.q, s.dq, s.phi, s.dphi, s.wheel_rate, tau, wheel_cmd)
+        return ddq, V_b, A_b
 
     def _ee_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Linear EE Jacobian of the arm in P_p axes (3, n)."""
-        cm = self.chain.pin_model
-        d = cm.createData()
-        J = pin.computeFrameJacobian(cm, d, q, self.chain.ee_frame, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(self.chain.pin_model, self._chain_data, q, self.chain.ee_frame,
+                                     pin.LOCAL_WORLD_ALIGNED)
         return J[:3]
 
     # --- measurements in the controllers' types ------------------------------------
