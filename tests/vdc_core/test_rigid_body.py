@@ -66,3 +66,15 @@ def test_mass_matrix_matches_pinocchio_spatial_inertia():
     rng = np.random.default_rng(3)
     inertia, theta = _random_body(rng)
     np.testing.assert_allclose(mass_matrix(theta), inertia.matrix(), atol=1e-12)
+
+
+def test_U_of_eq_3_is_pinocchio_dual_action_and_transforms_consistently():
+    from vdc_core.spatial import U
+
+    M = pin.SE3.Random()
+    U_AB = U(M.rotation, M.translation)
+    np.testing.assert_allclose(U_AB, M.dualAction, atol=1e-12)  # the matrix the arm kernel reads
+    V_A, F_B = np.random.default_rng(1).normal(size=(2, 6))
+    # power is frame-invariant: (^B V)^T ^B F = (^A V)^T ^A F with ^B V = U^T ^A V, ^A F = U ^B F
+    assert abs((U_AB.T @ V_A) @ F_B - V_A @ (U_AB @ F_B)) < 1e-12
+    np.testing.assert_allclose(U_AB.T @ V_A, M.actInv(pin.Motion(V_A)).vector, atol=1e-12)
