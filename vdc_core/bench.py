@@ -1,8 +1,10 @@
 """Benchmarks of the control law (commands, not timed tests): `wmm bench control|scaling`.
 
 Both print one JSON object measured in one run. Timings are per call with
-`time.perf_counter_ns`, medians (p50) and 99th percentiles over many calls after a
-warm-up; inputs change every call (a slow joint sweep) so nothing is cached.
+`time.perf_counter_ns` after a warm-up; inputs change every call (a slow joint sweep) so
+nothing is cached. `control` reports medians (p50) and 99th percentiles; `scaling`
+reports per chain size the smallest of 9 per-round medians (rounds in shuffled order),
+which keeps other tenants' load on this shared machine out of the linear fit.
 """
 
 from __future__ import annotations
@@ -119,14 +121,14 @@ def bench_scaling(argv: list[str] | None = None) -> int:
     rounds = 9
     rng = np.random.default_rng(0)
     for r in range(rounds):
-        # A shuffled order per round and the median over rounds of per-round medians: a
-        # burst of load from another process on this shared machine spoils one round of
-        # one size, not the fit.
+        # A shuffled order per round, and per size the smallest of the per-round medians:
+        # load from other tenants of this shared machine only ever adds time, so the
+        # least-disturbed round estimates the cost itself and bursts do not bend the fit.
         for n in rng.permutation(dofs):
             per_round[int(n)].append(float(np.median(time_arm(chains[int(n)], a.iters // rounds, warmup=50))))
         if not a.json:
             print(f"  round {r + 1}/{rounds}", file=sys.stderr)
-    med = np.array([np.median(per_round[n]) / 1e3 for n in dofs])
+    med = np.array([min(per_round[n]) / 1e3 for n in dofs])
     x = np.array(dofs, dtype=float)
     slope, icpt = np.polyfit(x, med, 1)
     r2 = 1.0 - ((med - (slope * x + icpt)) ** 2).sum() / ((med - med.mean()) ** 2).sum()
