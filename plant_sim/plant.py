@@ -109,6 +109,18 @@ STATE_SHAPES: dict[str, tuple[int, ...]] = {
 }
 
 
+SQRT2 = math.sqrt(2.0)
+
+
+def _field_slices(fields: tuple[tuple[str, int], ...]) -> tuple[tuple[str, slice], ...]:
+    """(name, size) in order -> (name, slice into the flat vector)."""
+    out, i = [], 0
+    for name, n in fields:
+        out.append((name, slice(i, i + n)))
+        i += n
+    return tuple(out)
+
+
 def yaw_of_quat(quat: np.ndarray) -> float:
     """Yaw (rotation about world z, ZYX convention) of a (w, x, y, z) quaternion [rad]."""
     w, x, y, z = quat
@@ -197,7 +209,20 @@ class Plant:
         if self.wheels == "rollers":
             self._wheel_qpos0 = d.qpos[ix.wheel_qpos].copy()
         self.rng = np.random.default_rng(self.seed)
+        self._prepare_sensing()
         return self._measure()
+
+    def _prepare_sensing(self) -> None:
+        """Index arrays for the per-tick gathers (one fancy index per MuJoCo array)."""
+        m, ix = self.model, self.index
+        self._ix_arm_qpos = np.concatenate([ix.q_qpos, ix.phi_qpos]).astype(np.intp)
+        self._ix_arm_dof = np.concatenate([ix.q_dof, ix.phi_dof]).astype(np.intp)
+        self._ix_ft = np.r_[ix.ft_force_adr:ix.ft_force_adr + 3, ix.ft_torque_adr:ix.ft_torque_adr + 3].astype(np.intp)
+        self._free_body = int(m.jnt_bodyid[m.dof_jntid[ix.free_dof]])
+        self._ball_drive = np.ascontiguousarray(ix.ball_qpos[:, 0], dtype=np.intp)
+        self._ball_all = np.ascontiguousarray(ix.ball_qpos.ravel(), dtype=np.intp)
+        self._arm_act = np.asarray(ix.arm_act, dtype=np.intp)
+        self._wheel_act = np.asarray(ix.wheel_act, dtype=np.intp)
 
     def _hold_arm(self, q: np.ndarray) -> None:
         """Put the arm at rest at q with the motors at the gravity-balancing preload."""
@@ -226,10 +251,10 @@ class Plant:
         if tau.shape != (7,) or wv.shape != (4,):
             raise ValueError(f"PlantCommand shapes: tau_arm {tau.shape} (want (7,)), "
                              f"wheel_velocity {wv.shape} (want (4,))")
-        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(wv))):
+        if not (np.isfinite(tau).all() and np.isfinite(wv).all()):
             raise ValueError("PlantCommand has non-finite values")
-        d.ctrl[ix.arm_act] = np.clip(tau, -ix.tau_limit, ix.tau_limit)
-        d.ctrl[ix.wheel_act] = np.clip(wv, -WHEEL_RATE_LIMIT, WHEEL_RATE_LIMIT)
+        d.ctrl[self._arm_act] = np.minimum(np.maximum(tau, -ix.tau_limit), ix.tau_limit)
+        d.ctrl[self._wheel_act] = np.minimum(np.maximum(wv, -WHEEL_RATE_LIMIT), WHEEL_RATE_LIMIT)
         if self.scenario.ee_force:
             self._apply_ee_wrench(self.tick * CONTROL_DT)
         mujoco.mj_step(m, d, nstep=SUBSTEPS)
@@ -248,9 +273,9 @@ class Plant:
         keeps the free (roller) axis in the ground plane (it tilts by the drive angle,
         at most 0.015 rad within one tick at the wheel rate limit).
         """
-        d, qa = self.data, self.index.ball_qpos
-        self._wheel_angle += math.sqrt(2.0) * d.qpos[qa[:, 0]]  # wheel spin = sqrt(2) x drive hinge
-        d.qpos[qa.ravel()] = 0.0
+        qpos = self.data.qpos
+        self._wheel_angle += SQRT2 * qpos[self._ball_drive]  # wheel spin = sqrt(2) x drive hinge
+        qpos[self._ball_all] = 0.0
 
     def _apply_ee_wrench(self, t: float) -> None:
         """External wrench at the EE origin (world axes), held over the tick."""
@@ -269,35 +294,48 @@ class Plant:
     # --- sensing ---------------------------------------------------------------------
     def exact_state(self) -> PlantState:
         """Noise-free measurement of the current state."""
+        return self._state_from(self._exact_flat())
+
+    # The measured fields in the order of the flat vectors (name, size); the first ten get
+    # noise, ee_pose (last) does not.
+    _NOISY = (("pose", 3), ("twist", 3), ("wheel_angle", 4), ("wheel_rate", 4), ("q", 7), ("dq", 7),
+              ("phi", 7), ("dphi", 7), ("tau_t", 7), ("ft_pp", 6))
+    _N_NOISY = 55
+    _SLICES = _field_slices(_NOISY + (("ee_pose", 7),))
+
+    def _exact_flat(self) -> np.ndarray:
+        """Every measured field, exact, in `_SLICES` order (one fresh float64 vector)."""
         d, ix = self.data, self.index
         a, v = ix.free_qpos, ix.free_dof
-        quat = d.qpos[a + 3:a + 7]
-        R = d.xmat[self.model.jnt_bodyid[self.model.dof_jntid[v]]].reshape(3, 3)
-        v_body = R.T @ d.qvel[v:v + 3]  # MuJoCo free joint: linear velocity in world axes
-        w_body = d.qvel[v + 3:v + 6]  # angular velocity in body axes [ROBOT_FACTS 4]
-        q, phi = d.qpos[ix.q_qpos].copy(), d.qpos[ix.phi_qpos].copy()
+        qpos, qvel = d.qpos, d.qvel
+        out = np.empty(self._N_NOISY + 7)
+        w, x, y, z = qpos[a + 3:a + 7]
+        out[0], out[1], out[2] = qpos[a], qpos[a + 1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        R = d.xmat[self._free_body].reshape(3, 3)
+        v_body = R.T @ qvel[v:v + 3]  # MuJoCo free joint: linear velocity in world axes
+        out[3], out[4] = v_body[0], v_body[1]
+        out[5] = qvel[v + 5]  # angular velocity in body axes [ROBOT_FACTS 4]
         if self.wheels == "ideal":
-            wheel_angle = self._wheel_angle.copy()
+            out[6:10] = self._wheel_angle
         else:
-            wheel_angle = d.qpos[ix.wheel_qpos] - self._wheel_qpos0
-        ft = np.concatenate([d.sensordata[ix.ft_force_adr:ix.ft_force_adr + 3],
-                             d.sensordata[ix.ft_torque_adr:ix.ft_torque_adr + 3]])
+            out[6:10] = qpos[ix.wheel_qpos] - self._wheel_qpos0
+        out[10:14] = self._wheel_rate
+        qa = qpos[self._ix_arm_qpos]
+        va = qvel[self._ix_arm_dof]
+        out[14:21], out[28:35] = qa[:7], qa[7:]  # q, phi
+        out[21:28], out[35:42] = va[:7], va[7:]  # dq, dphi
+        out[42:49] = ix.k_f * (qa[7:] - qa[:7])  # tau_t = k_f (phi - q)
         # MuJoCo's force/torque sensors give the wrench the parent (platform) applies to
         # the site's body subtree (links 1..7), in site (P_p) axes, torque about the site
         # origin (sign checked against statics in the tests).
-        ee = np.concatenate([d.site_xpos[ix.ee_site], mat_to_quat(d.site_xmat[ix.ee_site].reshape(3, 3))])
-        return PlantState(
-            tick=self.tick, t=self.tick * CONTROL_DT,
-            pose=np.array([d.qpos[a], d.qpos[a + 1], yaw_of_quat(quat)]),
-            twist=np.array([v_body[0], v_body[1], w_body[2]]),
-            wheel_angle=wheel_angle, wheel_rate=self._wheel_rate.copy(),
-            q=q, dq=d.qvel[ix.q_dof].copy(), phi=phi, dphi=d.qvel[ix.phi_dof].copy(),
-            tau_t=ix.k_f * (phi - q), ft_pp=ft, ee_pose=ee,
-        )
+        out[49:55] = d.sensordata[self._ix_ft]
+        out[55:58] = d.site_xpos[ix.ee_site]
+        mujoco.mju_mat2Quat(out[58:62], d.site_xmat[ix.ee_site])
+        return out
 
-    # Noisy fields in the order of the flat noise vectors (name, size).
-    _NOISY = (("pose", 3), ("twist", 3), ("wheel_angle", 4), ("wheel_rate", 4), ("q", 7), ("dq", 7),
-              ("phi", 7), ("dphi", 7), ("tau_t", 7), ("ft_pp", 6))
+    def _state_from(self, flat: np.ndarray) -> PlantState:
+        """A PlantState whose arrays are views of `flat` (owned by the state alone)."""
+        return PlantState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
 
     def _noise_vectors(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-element std and quantum, flattened in `_NOISY` order (one rng call per tick)."""
@@ -310,22 +348,18 @@ class Plant:
         return std, quantum
 
     def _measure(self) -> PlantState:
-        s = self.exact_state()
-        if not self.noise.enabled:
-            return s
-        if getattr(self, "_noise_cfg", None) is not self.noise:
-            self._noise_cfg = self.noise
-            self._std, self._quantum = self._noise_vectors()
-            self._qmask = self._quantum > 0
-            self._qsafe = np.where(self._qmask, self._quantum, 1.0)
-        flat = np.concatenate([getattr(s, name) for name, _ in self._NOISY])
-        flat += self._std * self.rng.standard_normal(flat.size)
-        flat = np.where(self._qmask, np.round(flat / self._qsafe) * self._qsafe, flat)
-        i = 0
-        for name, n in self._NOISY:
-            setattr(s, name, flat[i:i + n].copy())
-            i += n
-        return s
+        flat = self._exact_flat()
+        if self.noise.enabled:
+            if getattr(self, "_noise_cfg", None) is not self.noise:
+                self._noise_cfg = self.noise
+                self._std, quantum = self._noise_vectors()
+                self._qidx = np.flatnonzero(quantum > 0)
+                self._qval = quantum[self._qidx]
+            noisy = flat[:self._N_NOISY]
+            noisy += self._std * self.rng.standard_normal(self._N_NOISY)
+            qi, qv = self._qidx, self._qval
+            noisy[qi] = np.round(noisy[qi] / qv) * qv
+        return self._state_from(flat)
 
     # --- dashboard helpers -----------------------------------------------------------
     def geoms(self) -> list[dict[str, object]]:

@@ -148,18 +148,19 @@ def _r(x):
     return None if x is None else round(float(x), 1)
 
 
-def bench_inprocess(duration: float, pipeline: bool = True) -> dict:
+def bench_inprocess(duration: float, schedule: str) -> dict:
     from services.inprocess import run_lockstep
-    from services.nodes import NodeConfig
+    from services.nodes import NodeConfig, schedule_fields
 
     ticks = int(round(duration / 1e-3))
-    r = run_lockstep(NodeConfig(pipeline=pipeline), ticks=ticks, wire=True)
+    r = run_lockstep(NodeConfig(**schedule_fields(schedule)), ticks=ticks, wire=True)
     tps = ticks / r["wall_s"]
     return {"ticks_per_s": round(tps, 1), "rt_factor": round(tps * 1e-3, 3), "hop_latency_us": {"p50": 0, "p99": 0},
             "ticks": ticks, "processes": 1, "topology": "inprocess (no zenoh, wire encode/decode)"}
 
 
 def bench_loop(argv: list[str]) -> int:
+    from services.cli_services import DEFAULT_SCHEDULE, SCHEDULE_HELP
     from services.nodes import parse_topology
 
     p = argparse.ArgumentParser(prog="wmm bench loop")
@@ -167,7 +168,8 @@ def bench_loop(argv: list[str]) -> int:
     p.add_argument("--topology", default="separate",
                    help="separate | all | inprocess | groups like 'plant+arm+platform,admittance'")
     p.add_argument("--duration", type=float, default=10.0, help="lockstep: sim seconds; realtime: wall seconds")
-    p.add_argument("--no-pipeline", action="store_true")
+    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
+                   help=SCHEDULE_HELP)
     p.add_argument("--json", action="store_true", help="print one JSON line (always on)")
     p.add_argument("--nice", type=int, default=0,
                    help="niceness of processes holding neither plant nor arm (off the critical path)")
@@ -176,18 +178,19 @@ def bench_loop(argv: list[str]) -> int:
         if args.mode != "lockstep":
             print("wmm bench loop: inprocess runs lockstep only", file=sys.stderr)
             return 2
-        print(json.dumps(bench_inprocess(args.duration, not args.no_pipeline)))
+        print(json.dumps(bench_inprocess(args.duration, args.schedule)))
         return 0
     try:
         groups = parse_topology(args.topology)
     except ValueError as e:
         print(f"wmm bench loop: {e}", file=sys.stderr)
         return 2
-    extra = ["--no-pipeline"] if args.no_pipeline else []
+    extra = ["--schedule", args.schedule]
     res = run_set(groups, args.mode, args.duration, extra, nice=args.nice)
     summ = (summarize_lockstep if args.mode == "lockstep" else summarize_realtime)(res["reports"], len(groups))
     summ["topology"] = args.topology
     summ["mode"] = args.mode
+    summ["schedule"] = args.schedule
     if "error" in summ:
         summ["log"] = str(Path(res["dir"]) / "children.log")
     print(json.dumps(summ))

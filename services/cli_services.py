@@ -45,6 +45,8 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     g.add_argument("--zenoh-config", default=None, help="JSON5 zenoh config file (flags override it)")
     g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
+    g.add_argument("--no-lowlatency", action="store_true",
+                   help="zenoh's standard unicast transport (default in peer mode: the low-latency one)")
 
 
 def session_config(args, default_listen: list[str] | None = None, default_connect: list[str] | None = None):
@@ -53,10 +55,16 @@ def session_config(args, default_listen: list[str] | None = None, default_connec
     listen = args.listen or ([] if args.zenoh_config else (default_listen or []))
     connect = args.connect or ([] if args.zenoh_config else (default_connect or []))
     return SessionConfig(mode=args.zenoh_mode, listen=tuple(listen), connect=tuple(connect),
-                         config_file=args.zenoh_config, multicast=args.multicast)
+                         config_file=args.zenoh_config, multicast=args.multicast,
+                         lowlatency=False if args.no_lowlatency else None)
 
 
 # ---------------------------------------------------------------------------- wmm service
+
+DEFAULT_SCHEDULE = "pipelined"
+SCHEDULE_HELP = ("lockstep schedule: serial (every command answers state k before the plant steps k), "
+                 "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
+                 "torque one tick late: a one-sample computation delay); default %(default)s")
 
 
 def _service_parser() -> argparse.ArgumentParser:
@@ -67,7 +75,8 @@ def _service_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="scenario file (default plant_sim/scenarios/default.toml)")
     p.add_argument("--duration", type=float, default=None,
                    help="run length [s] (default: the scenario's; 0: forever)")
-    p.add_argument("--no-pipeline", action="store_true", help="serial schedule (no one-tick pipelining)")
+    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
+                   help=SCHEDULE_HELP)
     p.add_argument("--no-noise", action="store_true", help="plant without sensor noise")
     p.add_argument("--telemetry-hz", type=float, default=50.0, help="telemetry rate per node [Hz] (0: off)")
     p.add_argument("--expect", default="plant,platform,arm,admittance",
@@ -89,6 +98,26 @@ def _service_parser() -> argparse.ArgumentParser:
 # four processes in lockstep: 0.42x real time unpinned, 0.72-0.85x with this placement
 # (and the keep-warm spinner of services.keepwarm).
 DEFAULT_CPUS_2 = "plant:0,arm:0,platform:1,admittance:1"
+PIN_PRIORITY = ("plant", "arm", "platform", "admittance")  # a group follows its first node here
+
+
+def cpu_for(names: list[str], spec: str) -> int | None:
+    """The one CPU a process hosting `names` is pinned to under `spec` (None: not pinned).
+
+    A process always gets a single CPU: one that floats between two vCPUs lets both halt
+    and wake cold. Measured, real time, all four nodes in one process: 6457 of 8000 plant
+    slots overrun when free to move, 29-1627 when pinned (with the keep-warm spinner).
+    A group follows the CPU of its most critical node (plant, then arm, platform, admittance).
+    """
+    table: dict[str, int] = {}
+    for item in spec.split(","):
+        node, _, cpu = item.partition(":")
+        if cpu.strip().isdigit():
+            table[node.strip()] = int(cpu)
+    for n in sorted(names, key=lambda x: PIN_PRIORITY.index(x) if x in PIN_PRIORITY else len(PIN_PRIORITY)):
+        if n in table:
+            return table[n]
+    return None
 
 
 def _pin_cpus(names: list[str]) -> None:
@@ -103,14 +132,10 @@ def _pin_cpus(names: list[str]) -> None:
         spec = DEFAULT_CPUS_2 if os.cpu_count() == 2 else ""
     if not spec or spec == "none":
         return
-    cpus: set[int] = set()
-    for item in spec.split(","):
-        node, _, cpu = item.partition(":")
-        if node.strip() in names and cpu.strip().isdigit():
-            cpus.add(int(cpu))
-    if cpus:
+    cpu = cpu_for(names, spec)
+    if cpu is not None:
         try:
-            os.sched_setaffinity(0, cpus)
+            os.sched_setaffinity(0, {cpu})
         except (OSError, ValueError) as e:
             print(f"wmm service: WMM_CPUS={spec!r} ignored: {e}", file=sys.stderr)
 
@@ -122,19 +147,16 @@ def service_main(argv: list[str]) -> int:
 
     install_signal_handlers(stop)
     args = _service_parser().parse_args(argv)
-    from services.nodes import NodeConfig, make_node, parse_group
+    from services.nodes import NodeConfig, make_node, parse_group, schedule_fields
     from services.runtime import HostConfig, ServiceHost, open_session, setup_logging
 
     names = parse_group(args.nodes)
     if args.nice:
         os.nice(args.nice)
     _pin_cpus(names)
-    if not (args.mode == "realtime" and "plant" in names):
-        # The real-time plant master spins its own deadline wait (holding the GIL); a second
-        # spinner would only contend with it.
-        from services.keepwarm import start_keep_warm
+    from services.keepwarm import start_keep_warm
 
-        start_keep_warm(stop)
+    start_keep_warm(stop)
     setup_logging("+".join(names), args.log_level)
     import logging
 
@@ -143,8 +165,8 @@ def service_main(argv: list[str]) -> int:
         sc = session_config(args, [_endpoint(DEFAULT_PORT)], [])
     else:
         sc = session_config(args, [_endpoint(0)], [_endpoint(DEFAULT_PORT)])
-    ncfg = NodeConfig(scenario=args.scenario, pipeline=not args.no_pipeline, duration=args.duration,
-                      noise=False if args.no_noise else None)
+    ncfg = NodeConfig(scenario=args.scenario, duration=args.duration, noise=False if args.no_noise else None,
+                      **schedule_fields(args.schedule))
     factory = make_node
     if args.node_factory:
         import importlib
@@ -210,7 +232,8 @@ def _up_parser() -> argparse.ArgumentParser:
     p.add_argument("--port-base", type=int, default=DEFAULT_PORT, help="process i listens on port base+i")
     p.add_argument("--pid-file", default=None)
     p.add_argument("--telemetry-hz", type=float, default=50.0)
-    p.add_argument("--no-pipeline", action="store_true")
+    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
+                   help=SCHEDULE_HELP)
     p.add_argument("--exit-at-end", action="store_true")
     p.add_argument("--report-dir", default=None, help="each process writes <dir>/<group>.json at exit")
     p.add_argument("--record", default=None, help="plant states .npz path")
@@ -304,7 +327,7 @@ def _track_monitor(robot: str, endpoint: str, stop: threading.Event, every_s: fl
     session, err = None, None
     for _ in range(60):  # the plant may still be starting
         try:
-            session = open_session(SessionConfig(mode="client", connect=(endpoint,)))
+            session = open_session(SessionConfig(mode="client", connect=(endpoint,), lowlatency=True))
             break
         except Exception as e:  # the monitor is optional; the nodes keep running
             err = e
@@ -341,8 +364,7 @@ def up_main(argv: list[str]) -> int:
         extra += ["--scenario", args.scenario]
     if args.pace and args.mode == "lockstep":
         extra += ["--pace", str(args.pace)]
-    if args.no_pipeline:
-        extra.append("--no-pipeline")
+    extra += ["--schedule", args.schedule]
     if args.exit_at_end:
         extra.append("--exit-at-end")
     if args.quiet:

@@ -68,6 +68,9 @@ class NodeConfig:
     Attributes:
         scenario: scenario file (None: plant_sim/scenarios/default.toml).
         pipeline: one-tick pipelining of velocity element and wheel velocity (default).
+        torque_delay: the arm torque answering state k is applied from tick k + 1 (a
+            one-sample computation delay, as on a real 1 kHz robot); takes the arm off
+            the plant's critical path. Needs ``pipeline``.
         duration: run length [s] for the plant (None: the scenario's; <= 0: forever).
         noise: plant sensor noise (None: the scenario's).
         trajectory: override the scenario's trajectory name.
@@ -75,9 +78,34 @@ class NodeConfig:
 
     scenario: str | None = None
     pipeline: bool = True
+    torque_delay: bool = False
     duration: float | None = None
     noise: bool | None = None
     trajectory: str | None = None
+
+
+    @property
+    def schedule(self) -> str:
+        return "delayed" if self.torque_delay else ("pipelined" if self.pipeline else "serial")
+
+
+# The lockstep schedules by name (docs/services.md, "The lockstep schedule"):
+#   serial     every command answers state k before the plant steps k (four hops per tick);
+#   pipelined  velocity element and wheel velocity one tick late (two hops: plant -> arm -> plant);
+#   delayed    also the arm torque one tick late: nothing answers state k on the plant's
+#              critical path (the one-sample computation delay of a real 1 kHz robot).
+SCHEDULES: dict[str, dict[str, bool]] = {
+    "serial": {"pipeline": False, "torque_delay": False},
+    "pipelined": {"pipeline": True, "torque_delay": False},
+    "delayed": {"pipeline": True, "torque_delay": True},
+}
+
+
+def schedule_fields(name: str) -> dict[str, bool]:
+    """NodeConfig fields of a named schedule (an unknown name lists the valid ones)."""
+    if name not in SCHEDULES:
+        raise ValueError(f"unknown schedule {name!r}; valid: {', '.join(SCHEDULES)}")
+    return dict(SCHEDULES[name])
 
 
 DEFAULT_CONFIG = NodeConfig()
@@ -334,7 +362,10 @@ class ArmNode(Node):
     def __init__(self, cfg: NodeConfig = NodeConfig(), controller: Any = None) -> None:
         super().__init__()
         self.cfg = cfg
+        if cfg.torque_delay and not cfg.pipeline:
+            raise ValueError("torque_delay needs the pipelined schedule (pipeline=True)")
         vel = Port(keys.VELOCITY, 1, -1) if cfg.pipeline else Port(keys.VELOCITY, 0, 0)
+        self.delay = 1 if cfg.torque_delay else 0  # torque of state k is labelled with the tick it drives
         self.ports = (Port(keys.STATE, 0, 0), vel)
         if controller is None:
             from vdc_core.controllers import ArmController
@@ -355,8 +386,11 @@ class ArmNode(Node):
         s: PlantState = inputs[keys.STATE]  # type: ignore[assignment]
         v: VelocityElementMsg = inputs[keys.VELOCITY]  # type: ignore[assignment]
         res = self.controller.step(arm_measurement(s), velocity_element(v), telemetry=self.telemetry_due(k))
-        out = [
-            (keys.ARM_TORQUE, ArmTorque.make(k, s.t, self.name, tau=res.tau)),
+        out = []
+        if self.delay and k == 0:  # boundary: tick 0 is also driven by the answer to state 0
+            out.append((keys.ARM_TORQUE, ArmTorque.make(0, s.t, self.name, tau=res.tau)))
+        out += [
+            (keys.ARM_TORQUE, ArmTorque.make(k + self.delay, s.t + self.delay * DT, self.name, tau=res.tau)),
             (keys.FORCE, ForceElementMsg.make(k, s.t, self.name, F_r=res.F_r_Pp)),
         ]
         self.telemetry = res.telemetry

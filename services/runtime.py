@@ -101,6 +101,8 @@ class SessionConfig:
         connect: endpoints to connect to.
         config_file: a JSON5 zenoh config file; the fields above override it only when set.
         multicast: multicast scouting (off by default: explicit endpoints on loopback).
+        lowlatency: zenoh's low-latency unicast transport; None: on in peer mode without a
+            config file (the embedded mesh), off otherwise. Both ends of a link must agree.
     """
 
     mode: str = "peer"
@@ -108,6 +110,7 @@ class SessionConfig:
     connect: tuple[str, ...] = ()
     config_file: str | None = None
     multicast: bool = False
+    lowlatency: bool | None = None
 
 
 def zenoh_config(sc: SessionConfig) -> zenoh.Config:
@@ -121,6 +124,14 @@ def zenoh_config(sc: SessionConfig) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps(list(sc.connect)))
     if not sc.config_file or sc.multicast:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(sc.multicast)))
+    low = sc.lowlatency if sc.lowlatency is not None else (sc.mode == "peer" and not sc.config_file)
+    if low:
+        # zenoh's low-latency unicast transport: no TX pipeline thread, no QoS lanes.
+        # Measured ping-pong between two processes: CPU per round trip 168 -> 114 us per
+        # side, RTT p50 280 -> 200 us. Both ends of a link must agree on it: on by default
+        # for the embedded peer mesh only (a router's clients and config files choose).
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+        conf.insert_json5("transport/unicast/qos/enabled", "false")
     return conf
 
 
@@ -229,7 +240,7 @@ def _sleep_until(due_ns: int) -> None:
     if remaining > SPIN_NS:
         time.sleep((remaining - SPIN_NS) / 1e9)
     while time.monotonic_ns() < due_ns:
-        pass
+        time.sleep(0)  # releases the GIL: command callbacks run during the spin
 
 
 def _pct(a: list[float] | np.ndarray) -> dict:
@@ -293,6 +304,9 @@ class ServiceHost:
         self.lock = threading.RLock()
         self.stop = threading.Event()
         self.closing = False
+        self.paused = False
+        self._resume_pending = False
+        self._paused_at = 0
         self.lockstep = cfg.mode == "lockstep"
         if cfg.mode not in ("lockstep", "realtime"):
             raise ValueError(f"unknown mode {cfg.mode!r}; valid: lockstep, realtime")
@@ -301,7 +315,8 @@ class ServiceHost:
         self.consumers: dict[str, Any] = {}
         for n in nodes:
             if n is self.plant and not self.lockstep:
-                answers = {keys.ARM_TORQUE: 0, keys.WHEEL_VELOCITY: 1 if n.cfg.pipeline else 0}
+                answers = {keys.ARM_TORQUE: 1 if n.cfg.torque_delay else 0,
+                           keys.WHEEL_VELOCITY: 1 if n.cfg.pipeline else 0}
                 self.clock = RealtimePlantClock(n, answers, stale_ticks=int(cfg.extra.get("stale_ticks", 50)))
                 self.consumers[n.name] = _ClockAdapter(self.clock)
             else:
@@ -469,6 +484,32 @@ class ServiceHost:
         if m.command == "stop":
             log.info("run stop received", extra={"fields": {"from": m.src}})
             self.stop.set()
+        elif self.plant is not None:  # pause/resume act on the clock master only
+            self.set_paused(m.command == "pause", m.src)
+
+    def set_paused(self, paused: bool, src: str = "") -> None:
+        """Pause/resume the plant between ticks. Lockstep: the plant stops stepping (inputs keep
+        buffering) and resumes exactly where it was. Real time: the clock stops, sim time is
+        frozen, and the wall clock re-anchors on resume (no catch-up).
+
+        No lock here: with every node in this process the whole run is one dispatch chain
+        holding the step lock, so the flag is read between ticks and the master thread
+        restarts the chain on resume (`_lockstep_master`)."""
+        if paused == self.paused:
+            return
+        now = time.monotonic_ns()
+        if paused:
+            self._paused_at = now
+        elif self.started_ns:
+            self.started_ns += now - self._paused_at  # pacing restarts from here, no catch-up
+        self.paused = paused
+        c = self.consumers[self.plant.name]
+        if isinstance(c, LockstepScheduler):
+            if paused:
+                c.paused = True
+            else:
+                self._resume_pending = True
+        log.info("run paused" if paused else "run resumed", extra={"fields": {"from": src, "tick": self.plant.tick}})
 
     def _make_gains_cb(self, node: Node):
         def cb(sample: zenoh.Sample) -> None:
@@ -531,6 +572,7 @@ class ServiceHost:
             "received": int(sum(self.received.values())),
             "sent": int(sum(self.sent.values())),
             "tick": int(getattr(c, "next_k", getattr(node, "tick", 0))),
+            "paused": int(self.paused and node is self.plant),
         }
         return NodeStatus(tick=counters["tick"], t=counters["tick"] * DT, src=node.name, node=node.name,
                           mode=self.cfg.mode, rate_hz=float(rate), pid=os.getpid(), host=socket.gethostname(),
@@ -607,7 +649,14 @@ class ServiceHost:
                                                            "wall_s": round(self.t1_wall - self.t0_wall, 3)}})
                 self._end_run()
                 return 0
-            if self.plant.tick != last_tick:
+            if self._resume_pending:
+                self._resume_pending = False
+                with self.lock:
+                    out = sched.set_paused(False)
+                    self._publish(out)
+                    for s, m in out:
+                        self._dispatch(s, m)
+            if self.plant.tick != last_tick or self.paused:
                 last_tick, last_change = self.plant.tick, now
             elif now - last_change > self.cfg.stale_s:
                 with self.lock:
@@ -628,7 +677,7 @@ class ServiceHost:
         first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
         deadline = time.monotonic() + 15.0
         while not self.stop.is_set() and time.monotonic() < deadline:
-            if all(clock.latest[s] is not None for s in first):
+            if all(clock.latest[s] is not None or clock.pending[s] for s in first):
                 break
             self.stop.wait(0.001)
         t0 = time.monotonic_ns()
@@ -637,6 +686,10 @@ class ServiceHost:
         self.overruns = 0
         self.wake_late_us: list[float] = []
         while not self.stop.is_set() and not self.plant.done:
+            if self.paused:  # sim time frozen; the slots restart from now on resume
+                self.stop.wait(0.001)
+                t0 = time.monotonic_ns() - k * dt_ns
+                continue
             k += 1
             due = t0 + k * dt_ns
             now = time.monotonic_ns()
@@ -649,7 +702,7 @@ class ServiceHost:
                 if now - due > dt_ns:
                     t0 = now - k * dt_ns
                     due = now
-                time.sleep(20e-6)
+                time.sleep(0)
             woke = time.monotonic_ns()
             if len(self.wake_late_us) < self.cfg.max_samples:
                 self.wake_late_us.append((woke - due) / 1e3)

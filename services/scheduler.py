@@ -39,6 +39,7 @@ class LockstepScheduler:
         self.steps = 0
         self.duplicates = 0
         self.overflow = 0
+        self.paused = False
 
     def offer(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
         port = self.ports.get(stream)
@@ -55,8 +56,16 @@ class LockstepScheduler:
             self.overflow += 1
             return []
         b[msg.tick] = msg
+        return self._run()
+
+    def set_paused(self, paused: bool) -> list[tuple[str, Message]]:
+        """Pause between ticks (inputs keep buffering); resuming steps whatever is ready."""
+        self.paused = paused
+        return [] if paused else self._run()
+
+    def _run(self) -> list[tuple[str, Message]]:
         out: list[tuple[str, Message]] = []
-        while not self.node.done and self._ready():
+        while not self.node.done and not self.paused and self._ready():
             k = self.next_k
             inputs: dict[str, Message | None] = {}
             for s, p in self.ports.items():
@@ -85,31 +94,48 @@ class LockstepScheduler:
 
 
 class RealtimeScheduler:
-    """Steps on every new message of the trigger (first) port with the latest value of
-    each other port (zero-order hold). A port whose latest value is missing gets None;
-    the arm cannot run without a velocity element and skips such ticks."""
+    """Steps on every new message of the trigger (first) port with, for each other port,
+    the newest message of tick <= k - lag (the one lockstep would use; an older one is held
+    when that has not arrived: zero-order hold). A port with nothing yet gets None; the arm
+    cannot run without a velocity element and skips such ticks."""
 
     REQUIRED = {keys.VELOCITY}
+    KEEP = 8  # messages kept per port (newer than the trigger, pipelined)
 
     def __init__(self, node: Node) -> None:
         self.node = node
         self.trigger = node.ports[0].stream
-        self.latest: dict[str, Message | None] = {p.stream: None for p in node.ports[1:]}
+        self.lag = {p.stream: p.lag for p in node.ports[1:]}
+        self.recent: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports[1:]}
         self.last_k = -(10**9)
         self.steps = 0
         self.skipped = 0
 
+    def _held(self, stream: str, k: int) -> Message | None:
+        r = self.recent[stream]
+        ok = [j for j in r if j <= k - self.lag[stream]]
+        if not ok:
+            return None
+        j = max(ok)
+        for i in ok:
+            if i < j:
+                del r[i]
+        return r[j]
+
     def offer(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
         if stream != self.trigger:
-            if stream in self.latest:
-                old = self.latest[stream]
-                if old is None or msg.tick >= old.tick:
-                    self.latest[stream] = msg
+            r = self.recent.get(stream)
+            if r is not None:
+                r[msg.tick] = msg
+                if len(r) > self.KEEP:
+                    r.pop(min(r))
             return []
         if msg.tick <= self.last_k:
             return []
         self.last_k = msg.tick
-        inputs: dict[str, Message | None] = {self.trigger: msg, **self.latest}
+        inputs: dict[str, Message | None] = {self.trigger: msg}
+        for s in self.recent:
+            inputs[s] = self._held(s, msg.tick)
         if any(inputs.get(s) is None for s in self.REQUIRED if s in inputs):
             self.skipped += 1
             return []
@@ -138,6 +164,10 @@ class StreamStats:
 class RealtimePlantClock:
     """Real-time plant: at each wall-clock tick, step with the latest commands (ZOH).
 
+    At tick k the plant uses, per stream, the newest command whose tick is <= k, exactly the
+    command lockstep would use when it is on time (a pipelined command labelled k + 1 waits
+    for tick k + 1). So a real-time run without late commands steps like the lockstep run.
+
     Args:
         node: the plant node.
         answers: stream -> how many ticks before its own tick the answered state is
@@ -145,13 +175,19 @@ class RealtimePlantClock:
         stale_ticks: a command stream older than this brings the plant to a safe stop
             (wheels to zero, arm held by plant_sim.control.HoldController); fresh
             commands resume it.
+        resume_ticks: after a safe stop, the applied commands blend linearly from the hold
+            command to the fresh ones over this many ticks (DESIGN 7: no jump on resume).
     """
 
-    def __init__(self, node: PlantNode, answers: dict[str, int], stale_ticks: int = 50) -> None:
+    def __init__(self, node: PlantNode, answers: dict[str, int], stale_ticks: int = 50,
+                 resume_ticks: int = 50) -> None:
         self.node = node
+        self.resume_ticks = max(1, int(resume_ticks))
+        self._ramp = 0  # ticks since fresh commands resumed after a safe stop
         self.answers = answers
         self.stale_ticks = stale_ticks
         self.latest: dict[str, Message | None] = {s: None for s in answers}
+        self.pending: dict[str, dict[int, Message]] = {s: {} for s in answers}
         self.stats = {s: StreamStats() for s in answers}
         self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
         self.stepped = -1  # highest tick stepped
@@ -177,9 +213,28 @@ class RealtimePlantClock:
         pub = self.pub_ns.get(msg.tick - self.answers[stream])
         if pub is not None:
             st.latency_ns.append(now_ns - pub)
-        old = self.latest[stream]
-        if old is None or msg.tick > old.tick:
-            self.latest[stream] = msg
+        if msg.tick <= self.stepped:  # its tick is past: it can only replace an older hold
+            old = self.latest[stream]
+            if old is None or msg.tick > old.tick:
+                self.latest[stream] = msg
+        else:  # for a tick still to come (pipelined streams): held back until that tick
+            self.pending[stream][msg.tick] = msg
+            if len(self.pending[stream]) > 64:  # a producer far ahead of the plant: keep the newest
+                self.pending[stream].pop(min(self.pending[stream]))
+
+    def _take(self, k: int) -> dict[str, Message | None]:
+        """For each stream, the newest command with tick <= k (never one meant for a later tick)."""
+        for s, pend in self.pending.items():
+            due = [j for j in pend if j <= k]
+            if due:
+                j = max(due)
+                m = pend[j]
+                for i in due:
+                    del pend[i]
+                old = self.latest[s]
+                if old is None or m.tick > old.tick:
+                    self.latest[s] = m
+        return dict(self.latest)
 
     def published(self, tick: int, now_ns: int) -> None:
         self.pub_ns[tick] = now_ns
@@ -190,7 +245,7 @@ class RealtimePlantClock:
         with self.lock:
             k = self.node.tick
             self.stepped = k
-            held = dict(self.latest)
+            held = self._take(k)
         inputs: dict[str, Message | None] = {}
         stale_any = False
         for s, st in self.stats.items():
@@ -213,29 +268,51 @@ class RealtimePlantClock:
                 self.stale[s] = False
             inputs[s] = m
         if stale_any:
+            self._ramp = 0
             return self._safe_step()
-        self._hold = None
+        if self._hold is not None:
+            return self._resume_step(k, inputs)
         return self.node.step(k, inputs)
 
-    def _safe_step(self) -> list[tuple[str, Message]]:
-        node = self.node
-        state = node.last_state
-        try:
-            from plant_sim.control import HoldController
+    def _hold_torque(self) -> np.ndarray:
+        """Arm hold command at the last state (HoldController), started on the first safe tick."""
+        state = self.node.last_state
+        if self._hold is None and state is not None:
+            try:
+                from plant_sim.control import HoldController
 
-            if self._hold is None and state is not None:
                 self._hold = HoldController(phi0=np.array(state.phi), tau0=np.array(state.tau_t))
-        except ImportError:
-            self._hold = None
-        if self._hold is not None and state is not None:
-            tau = self._hold.tau0 + self._hold.kp * (self._hold.phi0 - state.phi) - self._hold.kd * state.dphi
-        else:
-            tau = np.zeros(7)
+            except ImportError:
+                self._hold = False  # no plant_sim: zero torque, still "holding"
+        if self._hold and state is not None:
+            return self._hold.tau0 + self._hold.kp * (self._hold.phi0 - state.phi) - self._hold.kd * state.dphi
+        return np.zeros(7)
+
+    def _safe_step(self) -> list[tuple[str, Message]]:
         from services.messages import ArmTorque, WheelVelocity
 
-        k = node.tick
-        return node.step(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
-                             keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
+        tau = self._hold_torque()
+        if self._hold is None:
+            self._hold = False
+        k = self.node.tick
+        return self.node.step(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
+                                  keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
+
+    def _resume_step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
+        """Fresh commands after a safe stop: blend from the hold command over resume_ticks."""
+        from services.messages import ArmTorque, WheelVelocity
+
+        self._ramp += 1
+        a = min(1.0, self._ramp / self.resume_ticks)
+        tau_hold = self._hold_torque()
+        tau_cmd = inputs[keys.ARM_TORQUE].tau if inputs.get(keys.ARM_TORQUE) is not None else tau_hold
+        w_cmd = inputs[keys.WHEEL_VELOCITY].omega if inputs.get(keys.WHEEL_VELOCITY) is not None else np.zeros(4)
+        if a >= 1.0:
+            self._hold, self._ramp = None, 0
+            log.info("resume ramp complete", extra={"fields": {"ticks": self.resume_ticks}})
+        blended = {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "resume", tau=tau_hold + a * (tau_cmd - tau_hold)),
+                   keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "resume", omega=a * np.asarray(w_cmd))}
+        return self.node.step(k, blended)
 
     def summary(self) -> dict:
         ticks = max(self.stepped + 1, 0)

@@ -61,3 +61,25 @@ def test_dual_tracking_scenario_1_meets_table_iv():
     late = np.abs(E[500:])
     assert late[:, 0].max() <= 2.56e-3 and late[:, 1].max() <= 1.08e-3  # e_M, EE x and y
     assert late[:, 3].max() <= 1.89e-3 and late[:, 4].max() <= 1.57e-3  # e_M, platform x and y
+
+
+@pytest.mark.slow
+def test_schedule_tracking_cost_is_small():
+    """The lockstep schedules through the service nodes (MuJoCo plant, noise on), eq. (87)
+    for 6 s: pipelining (velocity element, wheel velocity one tick late) and the delayed
+    schedule (also the arm torque) cost at most 10 % / 30 % of joint RMS error over the
+    serial schedule, and all stay inside the paper's VDC row of Table III."""
+    from services.inprocess import run_lockstep
+    from services.nodes import NodeConfig, schedule_fields
+
+    rms = {}
+    for name in ("serial", "pipelined", "delayed"):
+        r = run_lockstep(NodeConfig(duration=6.0, **schedule_fields(name)))
+        ref = r["nodes"][1].controller.reference
+        E = np.array([ref.desired(s.t).q - s.q for s in r["states"]])
+        rms[name] = np.sqrt((E**2).mean(axis=0))
+        assert np.all(np.isfinite(E))
+    assert np.all(rms["pipelined"] <= 1.10 * rms["serial"] + 1e-6), rms
+    assert np.all(rms["delayed"] <= 1.30 * rms["serial"] + 1e-6), rms
+    for name, e in rms.items():
+        assert e[1] <= 1.2e-3 and e[3] <= 7e-4 and e[5] <= 9e-4, (name, e)

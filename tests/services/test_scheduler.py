@@ -1,0 +1,199 @@
+"""Transport-free scheduling: lockstep matching and pause, the real-time plant clock
+(on-time / late / missed, hold-back of pipelined commands, safe stop and the resume ramp),
+the real-time controller trigger, and the delayed schedule's one-tick torque delay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services import keys
+from services.inprocess import InProcessBus, run_lockstep
+from services.messages import ArmTorque, VelocityElementMsg, WheelTorque, WheelVelocity
+from services.nodes import NodeConfig, PlantNode, schedule_fields
+from services.scheduler import LockstepScheduler, RealtimePlantClock, RealtimeScheduler
+
+from .doubles import DoublePlant, make_node
+
+DT = 1e-3
+
+
+def _nodes(cfg: NodeConfig):
+    return [make_node("plant", cfg, record=True)] + [make_node(n, cfg) for n in ("platform", "arm", "admittance")]
+
+
+class _Recorder:
+    """Wraps a DoublePlant and keeps every command it was stepped with."""
+
+    def __init__(self) -> None:
+        self.p = DoublePlant()
+        self.tau: list[np.ndarray] = []
+        self.omega: list[np.ndarray] = []
+
+    def reset(self):
+        return self.p.reset()
+
+    def step(self, cmd):
+        self.tau.append(np.array(cmd.tau_arm))
+        self.omega.append(np.array(cmd.wheel_velocity))
+        return self.p.step(cmd)
+
+
+def test_lockstep_result_does_not_depend_on_arrival_order():
+    """Deliver every message in a random order (seeded): the plant states are identical."""
+    cfg = NodeConfig(duration=0.2)
+    ref = run_lockstep(cfg, nodes=_nodes(cfg))["states"]
+    nodes = _nodes(cfg)
+    bus = InProcessBus(nodes)
+    rng = np.random.default_rng(3)
+    bus.publish(nodes[0].start())
+    while bus.queue:  # pop a random pending message each time instead of FIFO
+        i = int(rng.integers(len(bus.queue)))
+        bus.queue.rotate(-i)
+        stream, m = bus.queue.popleft()
+        for sched in bus.routes.get(stream, ()):
+            out = sched.offer(stream, m)
+            if out:
+                bus.publish(out)
+    got = nodes[0].states
+    assert [s.tick for s in got] == [s.tick for s in ref]
+    assert all(a.q.tobytes() == b.q.tobytes() for a, b in zip(got, ref, strict=True))
+
+
+def test_lockstep_pause_buffers_inputs_and_resume_continues_identically():
+    cfg = NodeConfig(duration=0.1)
+    ref = run_lockstep(cfg, nodes=_nodes(cfg))["states"]
+    nodes = _nodes(cfg)
+    bus = InProcessBus(nodes)
+    plant_sched = bus.scheds["plant"]
+    bus.publish(nodes[0].start())
+    bus.run(until=lambda: nodes[0].tick >= 40)
+    assert plant_sched.set_paused(True) == []
+    bus.run()  # everything pending is delivered, but the plant does not step
+    assert nodes[0].tick == 40 or nodes[0].tick == 41
+    paused_at = nodes[0].tick
+    bus.run()
+    assert nodes[0].tick == paused_at
+    bus.publish(plant_sched.set_paused(False))
+    bus.run()
+    got = nodes[0].states
+    assert len(got) == len(ref)
+    assert all(a.q.tobytes() == b.q.tobytes() for a, b in zip(got, ref, strict=True))
+
+
+@pytest.mark.parametrize("schedule", ["serial", "pipelined", "delayed"])
+def test_schedules_apply_the_documented_command_ticks(schedule):
+    """Record the torque the plant applies at tick k and compare with the arm's answer to
+    each state: same tick (serial, pipelined) or the previous one (delayed)."""
+    cfg = NodeConfig(duration=0.05, **schedule_fields(schedule))
+    rec = _Recorder()
+    nodes = [PlantNode(cfg, plant=rec, record=True)] + [make_node(n, cfg) for n in ("platform", "arm", "admittance")]
+    answers: dict[int, np.ndarray] = {}
+    arm = nodes[2]
+    step = arm.step
+
+    def spy(k, inputs):
+        out = step(k, inputs)
+        answers[k] = next(m.tau for s, m in out if s == keys.ARM_TORQUE and m.tick >= k)
+        return out
+
+    arm.step = spy
+    run_lockstep(cfg, nodes=nodes)
+    delay = 1 if schedule == "delayed" else 0
+    for k in range(5, 50):
+        np.testing.assert_array_equal(rec.tau[k], answers[k - delay])
+    if delay:
+        np.testing.assert_array_equal(rec.tau[0], answers[0])  # tick 0: the boundary answer
+
+
+def _clock(answers=None, stale_ticks=5, resume_ticks=10):
+    cfg = NodeConfig(duration=1.0)
+    rec = _Recorder()
+    node = PlantNode(cfg, plant=rec)
+    node.start()
+    return RealtimePlantClock(node, answers or {keys.ARM_TORQUE: 0, keys.WHEEL_VELOCITY: 1},
+                              stale_ticks=stale_ticks, resume_ticks=resume_ticks), rec
+
+
+def _tau(k, v):
+    return ArmTorque.make(k, k * DT, "t", tau=np.full(7, float(v)))
+
+
+def _omega(k, v):
+    return WheelVelocity.make(k, k * DT, "t", omega=np.full(4, float(v)))
+
+
+def test_realtime_clock_counts_on_time_late_missed_and_holds_back_future_commands():
+    clock, rec = _clock()
+    clock.on_command(keys.ARM_TORQUE, _tau(0, 1.0), 0)
+    clock.on_command(keys.WHEEL_VELOCITY, _omega(1, 9.0), 0)  # pipelined: meant for tick 1
+    clock.step()  # tick 0
+    np.testing.assert_array_equal(rec.tau[0], 1.0)
+    np.testing.assert_array_equal(rec.omega[0], 0.0)  # the tick-1 command is not used early
+    clock.on_command(keys.ARM_TORQUE, _tau(1, 2.0), 0)
+    clock.step()  # tick 1
+    np.testing.assert_array_equal(rec.omega[1], 9.0)
+    np.testing.assert_array_equal(rec.tau[1], 2.0)
+    clock.step()  # tick 2: no arm torque for 2 -> held (ZOH), and it arrives late afterwards
+    np.testing.assert_array_equal(rec.tau[2], 2.0)
+    clock.on_command(keys.ARM_TORQUE, _tau(2, 3.0), 0)
+    clock.step()  # tick 3: never arrives -> missed
+    summ = clock.summary()[keys.ARM_TORQUE]
+    assert (summ["on_time"], summ["late"], summ["missed"]) == (2, 1, 1)
+    np.testing.assert_array_equal(rec.tau[3], 3.0)  # the late command still beats an older hold
+
+
+def test_realtime_clock_safe_stop_and_ramped_resume():
+    """A stale arm stream brings the hold command; fresh commands are blended in over
+    resume_ticks, so no tick-to-tick jump exceeds the step / resume_ticks (plus the hold's
+    own motion), and the fresh command is applied exactly at the end of the ramp."""
+    clock, rec = _clock(stale_ticks=5, resume_ticks=10)
+    for k in range(3):
+        clock.on_command(keys.ARM_TORQUE, _tau(k, 0.5), 0)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 2.0), 0)
+        clock.step()
+    for _ in range(10):  # silence: stale after 5 ticks of age
+        clock.step()
+    assert clock.summary()[keys.ARM_TORQUE]["stale_events"] == 1
+    np.testing.assert_array_equal(rec.omega[-1], 0.0)  # wheels stopped
+    k0 = clock.node.tick
+    hold = rec.tau[-1].copy()
+    for j in range(15):
+        k = k0 + j
+        clock.on_command(keys.ARM_TORQUE, _tau(k, 20.0), 0)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 4.0), 0)
+        clock.step()
+    applied = np.array(rec.tau[-16:])
+    jumps = np.abs(np.diff(applied, axis=0)).max()
+    assert jumps <= np.abs(20.0 - hold).max() / 10 + 0.5, jumps
+    np.testing.assert_array_equal(rec.tau[-1], 20.0)  # ramp done: the command itself
+    # wheels: still stopped at k0 (their pipelined command for k0 + 1 is not due yet), then
+    # ramped in over the same 10 ticks
+    w = np.array(rec.omega[-15:])[:, 0]
+    np.testing.assert_allclose(w[:12], [0.0] + [0.4 * i for i in range(1, 11)] + [4.0], atol=1e-12)
+
+
+def test_realtime_trigger_uses_the_lagged_velocity_element_even_when_a_newer_one_is_there():
+    cfg = NodeConfig(duration=1.0)
+    arm = make_node("arm", cfg)
+    seen: list[int] = []
+    step = arm.step
+    arm.step = lambda k, inputs: (seen.append(inputs[keys.VELOCITY].tick), step(k, inputs))[1]
+    sched = RealtimeScheduler(arm)
+    plant = PlantNode(cfg, plant=DoublePlant())
+    state = plant.start()[0][1]
+    z6, z7 = np.zeros(6), np.zeros(7)
+    for j in (-1, 0, 1):
+        sched.offer(keys.VELOCITY, VelocityElementMsg.make(j, 0.0, "p", V=z6, V_r=z6, dV_r=z6, q_r=z7, dq_r=z7,
+                                                           ddq_r=z7))
+    sched.offer(keys.STATE, state)  # tick 0 -> velocity -1 (lag 1), although 0 and 1 are there
+    assert seen == [-1]
+
+
+def test_lockstep_scheduler_resends_last_outputs_on_a_duplicate_trigger():
+    cfg = NodeConfig(duration=1.0)
+    adm = make_node("admittance", cfg)
+    sched = LockstepScheduler(adm)
+    first = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "p", tau=np.ones(4)))
+    again = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "p", tau=np.ones(4)))
+    assert len(first) == 1 and again == first and sched.steps == 1
