@@ -105,8 +105,8 @@ def cpu_for(names: list[str], spec: str) -> int | None:
     """The one CPU a process hosting `names` is pinned to under `spec` (None: not pinned).
 
     A process always gets a single CPU: one that floats between two vCPUs lets both halt
-    and wake cold. Measured, real time, all four nodes in one process: 6457 of 8000 plant
-    slots overrun when free to move, 29-1627 when pinned (with the keep-warm spinner).
+    and wake cold. Measured, real time, all four nodes in one process, keep-warm on: 6364
+    of 8000 plant slots overrun when free to move, 29-1627 when pinned.
     A group follows the CPU of its most critical node (plant, then arm, platform, admittance).
     """
     table: dict[str, int] = {}

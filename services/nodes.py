@@ -16,9 +16,11 @@ The lockstep schedule (DESIGN 5, pipelined; docs/services.md):
 so the plant waits on one path only (state@k -> arm -> torque@k); the platform and the
 admittance answer in the shadow of that path. Boundary values: force@-1 = 0; velocity@-1
 = PlatformController.initial_velocity_element(state@0) (published by the platform with
-its tick-0 answer); wheels/velocity@0 = 0 (the platform starts at rest). With
-``pipeline=False`` the arm uses velocity@k and the plant wheels/velocity@k (the serial
-path plant -> platform -> arm -> plant).
+its tick-0 answer); wheels/velocity@0 = 0 (the platform starts at rest). The named
+schedules (SCHEDULES below): ``serial`` (pipeline=False: the arm uses velocity@k and the
+plant wheels/velocity@k, path plant -> platform -> arm -> plant), ``pipelined`` (the
+above, default) and ``delayed`` (torque_delay=True: the arm's answer to state k is
+labelled and applied at tick k + 1).
 """
 
 from __future__ import annotations
