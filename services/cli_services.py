@@ -295,7 +295,7 @@ def stop_set(children: list[dict], timeout: float = 4.0) -> None:
             c["proc"].wait(timeout=1.0)
 
 
-def _track_monitor(robot: str, endpoint: str, stop: threading.Event, every_s: float = 2.0) -> None:
+def _track_monitor(robot: str, endpoints: list[str], stop: threading.Event, every_s: float = 2.0) -> None:
     """Print the platform's tracking errors (its telemetry) every `every_s` seconds."""
     from services import keys
     from services.messages import MessageError, Telemetry, decode
@@ -327,7 +327,9 @@ def _track_monitor(robot: str, endpoint: str, stop: threading.Event, every_s: fl
     session, err = None, None
     for _ in range(60):  # the plant may still be starting
         try:
-            session = open_session(SessionConfig(mode="client", connect=(endpoint,), lowlatency=True))
+            # a peer of the mesh (like `wmm status`): same transport, no routing through the plant
+            session = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=tuple(endpoints),
+                                                 connect_timeout_ms=1000))
             break
         except Exception as e:  # the monitor is optional; the nodes keep running
             err = e
@@ -384,7 +386,7 @@ def up_main(argv: list[str]) -> int:
         print(f"  {c['pid']:>7}  {c['listen']:<22}  {'+'.join(c['nodes'])}")
     print("  Ctrl-C (or `wmm down`) stops them all", flush=True)
     if not args.quiet:
-        threading.Thread(target=_track_monitor, args=(args.robot, _endpoint(args.port_base), stop),
+        threading.Thread(target=_track_monitor, args=(args.robot, [c["listen"] for c in children], stop),
                          daemon=True).start()
     rc = 0
     try:
@@ -485,11 +487,15 @@ def status_main(argv: list[str]) -> int:
         except (OSError, ValueError, KeyError):
             connect = [_endpoint(DEFAULT_PORT)]
     args.connect = connect
+    import dataclasses
+
     from services import keys
     from services.messages import MessageError, NodeStatus, decode
     from services.runtime import live_nodes, open_session
 
-    session = open_session(session_config(args, [_endpoint(0)], connect))
+    # bounded: a node that is still starting (not yet listening) must not hang `wmm status`
+    sc = dataclasses.replace(session_config(args, [_endpoint(0)], connect), connect_timeout_ms=1000)
+    session = open_session(sc)
     try:
         names: list[str] = []
         deadline = time.monotonic() + args.timeout

@@ -103,6 +103,8 @@ class SessionConfig:
         multicast: multicast scouting (off by default: explicit endpoints on loopback).
         lowlatency: zenoh's low-latency unicast transport; None: on in peer mode without a
             config file (the embedded mesh), off otherwise. Both ends of a link must agree.
+        connect_timeout_ms: how long `open` waits for every connect endpoint (None: zenoh's
+            default, forever for peers); tools that only look (`wmm status`) bound it.
     """
 
     mode: str = "peer"
@@ -111,6 +113,7 @@ class SessionConfig:
     config_file: str | None = None
     multicast: bool = False
     lowlatency: bool | None = None
+    connect_timeout_ms: int | None = None
 
 
 def zenoh_config(sc: SessionConfig) -> zenoh.Config:
@@ -122,6 +125,8 @@ def zenoh_config(sc: SessionConfig) -> zenoh.Config:
         conf.insert_json5("listen/endpoints", json.dumps(list(sc.listen) or ["tcp/127.0.0.1:0"]))
     if sc.connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(sc.connect)))
+    if sc.connect_timeout_ms is not None:
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(sc.connect_timeout_ms)))
     if not sc.config_file or sc.multicast:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(sc.multicast)))
     low = sc.lowlatency if sc.lowlatency is not None else (sc.mode == "peer" and not sc.config_file)
