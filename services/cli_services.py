@@ -61,7 +61,7 @@ def session_config(args, default_listen: list[str] | None = None, default_connec
 
 # ---------------------------------------------------------------------------- wmm service
 
-DEFAULT_SCHEDULE = "pipelined"
+DEFAULT_SCHEDULE = "delayed"  # = NodeConfig() (services.nodes)
 SCHEDULE_HELP = ("lockstep schedule: serial (every command answers state k before the plant steps k), "
                  "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
                  "torque one tick late: a one-sample computation delay); default %(default)s")
@@ -154,10 +154,12 @@ def service_main(argv: list[str]) -> int:
     if args.nice:
         os.nice(args.nice)
     _pin_cpus(names)
+    setup_logging("+".join(names), args.log_level)
+    from services.cpu_latency import hold_cpu_latency
     from services.keepwarm import start_keep_warm
 
+    latency_us = hold_cpu_latency()
     start_keep_warm(stop)
-    setup_logging("+".join(names), args.log_level)
     import logging
 
     log = logging.getLogger("wmm.service")
@@ -196,7 +198,8 @@ def service_main(argv: list[str]) -> int:
         host = ServiceHost(nodes, session, hcfg)
         host.stop = stop
         log.info("serving", extra={"fields": {"listen": list(sc.listen), "connect": list(sc.connect),
-                                              "zid": str(session.zid())}})
+                                              "zid": str(session.zid()), "cpu_latency_us": latency_us,
+                                              "cpus": sorted(os.sched_getaffinity(0))}})
         rc = host.run()
     except Exception:
         log.exception("service failed")

@@ -6,8 +6,9 @@ its peers sees, the same tick costs ~400 us, because the vCPU halts and wakes wi
 caches and clocks. A thread that spins at SCHED_IDLE priority uses only cycles nobody else
 wants, so the vCPU never halts. With it the gapped tick costs ~170 us.
 
-The spinner holds no GIL: it loops in compiled code (numba, nogil). Switch it off with
-WMM_KEEP_WARM=0, e.g. on battery-powered hardware; the cost is one core's idle cycles.
+The spinner holds no GIL: it loops in compiled code (numba, nogil). It is off by default
+(WMM_KEEP_WARM=1 turns it on): the kernel-side PM QoS request of services.cpu_latency
+keeps the CPUs polling without it, measured faster, and without starving other processes.
 """
 
 from __future__ import annotations
@@ -38,8 +39,13 @@ def _loop(stop: threading.Event) -> None:
 
 
 def start_keep_warm(stop: threading.Event) -> threading.Thread | None:
-    """Start the spinner unless WMM_KEEP_WARM=0; it ends when `stop` is set."""
-    if os.environ.get("WMM_KEEP_WARM", "1") == "0":
+    """Start the spinner if WMM_KEEP_WARM=1 (off by default); it ends when `stop` is set.
+
+    Off by default since services.cpu_latency does the same job in the kernel: with the
+    spinners of four busy node processes on two CPUs, an unrelated process (`wmm status`,
+    a shell's `python -c "import numpy"`) was measured starved for up to 36 s.
+    """
+    if os.environ.get("WMM_KEEP_WARM", "0") != "1":
         return None
     _spin(10)  # compile (or load from the cache) before the loop starts
     t = threading.Thread(target=_loop, args=(stop,), name="keep-warm", daemon=True)

@@ -6,7 +6,7 @@ returns ``[(stream, message), ...]``. `services.scheduler` decides *when* to cal
 (lockstep: every input of tick k present; real time: on the trigger port with the
 latest other inputs); `services.inprocess` and `services.runtime` move the messages.
 
-The lockstep schedule (DESIGN 5, pipelined; docs/services.md):
+The `pipelined` lockstep schedule (DESIGN 5; docs/services.md):
 
     plant      tick k: consumes cmd/arm/torque@k, cmd/wheels/velocity@k  -> plant/state@k+1
     platform   tick k: consumes plant/state@k, vcp/Pp/force@k-1           -> vcp/Pp/velocity@k, cmd/wheels/torque@k
@@ -19,7 +19,7 @@ admittance answer in the shadow of that path. Boundary values: force@-1 = 0; vel
 its tick-0 answer); wheels/velocity@0 = 0 (the platform starts at rest). The named
 schedules (SCHEDULES below): ``serial`` (pipeline=False: the arm uses velocity@k and the
 plant wheels/velocity@k, path plant -> platform -> arm -> plant), ``pipelined`` (the
-above, default) and ``delayed`` (torque_delay=True: the arm's answer to state k is
+above) and ``delayed`` (torque_delay=True, the default: the arm's answer to state k is
 labelled and applied at tick k + 1).
 """
 
@@ -71,8 +71,8 @@ class NodeConfig:
         scenario: scenario file (None: plant_sim/scenarios/default.toml).
         pipeline: one-tick pipelining of velocity element and wheel velocity (default).
         torque_delay: the arm torque answering state k is applied from tick k + 1 (a
-            one-sample computation delay, as on a real 1 kHz robot); takes the arm off
-            the plant's critical path. Needs ``pipeline``.
+            one-sample computation delay, as on a real 1 kHz robot; default); takes the
+            arm off the plant's critical path. Needs ``pipeline``.
         duration: run length [s] for the plant (None: the scenario's; <= 0: forever).
         noise: plant sensor noise (None: the scenario's).
         trajectory: override the scenario's trajectory name.
@@ -80,7 +80,7 @@ class NodeConfig:
 
     scenario: str | None = None
     pipeline: bool = True
-    torque_delay: bool = False
+    torque_delay: bool = True
     duration: float | None = None
     noise: bool | None = None
     trajectory: str | None = None
@@ -95,7 +95,7 @@ class NodeConfig:
 #   serial     every command answers state k before the plant steps k (four hops per tick);
 #   pipelined  velocity element and wheel velocity one tick late (two hops: plant -> arm -> plant);
 #   delayed    also the arm torque one tick late: nothing answers state k on the plant's
-#              critical path (the one-sample computation delay of a real 1 kHz robot).
+#              critical path (the one-sample computation delay of a real 1 kHz robot; default).
 SCHEDULES: dict[str, dict[str, bool]] = {
     "serial": {"pipeline": False, "torque_delay": False},
     "pipelined": {"pipeline": True, "torque_delay": False},
