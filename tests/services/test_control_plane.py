@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from services import keys
 from services.bench_loop import free_port_base
 from services.messages import GainsAck, GainsUpdate, NodeStatus, RunControl, decode, encode
@@ -71,11 +73,13 @@ def test_gain_updates_over_zenoh_are_validated_acknowledged_and_queryable(procs)
         s.close()
 
 
-def test_pause_freezes_the_lockstep_clock_and_resume_continues(procs):
-    """All four (double) nodes in one process, paced at 1x: while paused the plant tick
-    stays put; after resume it advances again."""
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_pause_freezes_the_clock_and_resume_continues(procs, mode):
+    """All four (double) nodes in one process, lockstep paced at 1x or real time: while
+    paused the plant tick stays put; after resume it advances again."""
     port, robot = free_port_base(1), unique_robot()
-    procs.start(service_cmd("all", robot, _ep(port), [], "--node-factory", DOUBLES, "--pace", "1",
+    pace = ["--pace", "1"] if mode == "lockstep" else []
+    procs.start(service_cmd("all", robot, _ep(port), [], "--node-factory", DOUBLES, "--mode", mode, *pace,
                             "--duration", "0", "--expect", "plant"))
     assert "plant" in wait_live(robot, _ep(port), {"plant"}, timeout=60)
     s = _session(port)
