@@ -300,37 +300,38 @@ class Plant:
     # noise, ee_pose (last) does not.
     _NOISY = (("pose", 3), ("twist", 3), ("wheel_angle", 4), ("wheel_rate", 4), ("q", 7), ("dq", 7),
               ("phi", 7), ("dphi", 7), ("tau_t", 7), ("ft_pp", 6))
-    _N_NOISY = 55
     _SLICES = _field_slices(_NOISY + (("ee_pose", 7),))
+    _N_NOISY = _SLICES[len(_NOISY)][1].start  # size of the noisy part (ee_pose excluded)
+    _N_ALL = _SLICES[-1][1].stop
 
     def _exact_flat(self) -> np.ndarray:
         """Every measured field, exact, in `_SLICES` order (one fresh float64 vector)."""
         d, ix = self.data, self.index
         a, v = ix.free_qpos, ix.free_dof
         qpos, qvel = d.qpos, d.qvel
-        out = np.empty(self._N_NOISY + 7)
-        w, x, y, z = qpos[a + 3:a + 7]
-        out[0], out[1], out[2] = qpos[a], qpos[a + 1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        out = np.empty(self._N_ALL)
+        f = {n: out[sl] for n, sl in self._SLICES}  # named views into `out`
+        f["pose"][:] = qpos[a], qpos[a + 1], yaw_of_quat(qpos[a + 3:a + 7])
         R = d.xmat[self._free_body].reshape(3, 3)
         v_body = R.T @ qvel[v:v + 3]  # MuJoCo free joint: linear velocity in world axes
-        out[3], out[4] = v_body[0], v_body[1]
-        out[5] = qvel[v + 5]  # angular velocity in body axes [ROBOT_FACTS 4]
+        f["twist"][:] = v_body[0], v_body[1], qvel[v + 5]  # angular velocity in body axes [ROBOT_FACTS 4]
         if self.wheels == "ideal":
-            out[6:10] = self._wheel_angle
+            f["wheel_angle"][:] = self._wheel_angle
         else:
-            out[6:10] = qpos[ix.wheel_qpos] - self._wheel_qpos0
-        out[10:14] = self._wheel_rate
-        qa = qpos[self._ix_arm_qpos]
-        va = qvel[self._ix_arm_dof]
-        out[14:21], out[28:35] = qa[:7], qa[7:]  # q, phi
-        out[21:28], out[35:42] = va[:7], va[7:]  # dq, dphi
-        out[42:49] = ix.k_f * (qa[7:] - qa[:7])  # tau_t = k_f (phi - q)
+            f["wheel_angle"][:] = qpos[ix.wheel_qpos] - self._wheel_qpos0
+        f["wheel_rate"][:] = self._wheel_rate
+        qa = qpos[self._ix_arm_qpos]  # q, phi
+        va = qvel[self._ix_arm_dof]  # dq, dphi
+        f["q"][:], f["phi"][:] = qa[:7], qa[7:]
+        f["dq"][:], f["dphi"][:] = va[:7], va[7:]
+        f["tau_t"][:] = ix.k_f * (qa[7:] - qa[:7])  # tau_t = k_f (phi - q)
         # MuJoCo's force/torque sensors give the wrench the parent (platform) applies to
         # the site's body subtree (links 1..7), in site (P_p) axes, torque about the site
         # origin (sign checked against statics in the tests).
-        out[49:55] = d.sensordata[self._ix_ft]
-        out[55:58] = d.site_xpos[ix.ee_site]
-        mujoco.mju_mat2Quat(out[58:62], d.site_xmat[ix.ee_site])
+        f["ft_pp"][:] = d.sensordata[self._ix_ft]
+        ee = f["ee_pose"]
+        ee[:3] = d.site_xpos[ix.ee_site]
+        mujoco.mju_mat2Quat(ee[3:], d.site_xmat[ix.ee_site])
         return out
 
     def _state_from(self, flat: np.ndarray) -> PlantState:
