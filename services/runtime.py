@@ -630,11 +630,12 @@ class ServiceHost:
         return 0
 
     def _publish_start(self) -> None:
-        out = self.plant.start()
+        self._emit(self.plant.start())
+
+    def _emit(self, out: list[tuple[str, Message]]) -> None:
+        """Publish a step's outputs and deliver them to this process's own consumers."""
         self._publish(out)
-        local = deque(out)
-        while local:
-            s, m = local.popleft()
+        for s, m in out:
             self._dispatch(s, m)
 
     def _lockstep_master(self) -> int:
@@ -657,10 +658,7 @@ class ServiceHost:
             if self._resume_pending:
                 self._resume_pending = False
                 with self.lock:
-                    out = sched.set_paused(False)
-                    self._publish(out)
-                    for s, m in out:
-                        self._dispatch(s, m)
+                    self._emit(sched.set_paused(False))
             if self.plant.tick != last_tick or self.paused:
                 last_tick, last_change = self.plant.tick, now
             elif now - last_change > self.cfg.stale_s:
@@ -712,12 +710,7 @@ class ServiceHost:
             if len(self.wake_late_us) < self.cfg.max_samples:
                 self.wake_late_us.append((woke - due) / 1e3)
             with self.lock:
-                out = clock.step()
-                self._publish(out)
-                q = deque(out)
-                while q:
-                    s, m = q.popleft()
-                    self._dispatch(s, m)
+                self._emit(clock.step())
                 self._after_step(self.plant)
             if woke / 1e9 >= next_rate:
                 next_rate = woke / 1e9 + 0.5

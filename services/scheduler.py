@@ -20,6 +20,19 @@ log = logging.getLogger("wmm.scheduler")
 MAX_BUFFERED = 4096  # per stream; a producer further ahead than this is a bug
 
 
+def newest_due(msgs: dict[int, Message], k: int) -> Message | None:
+    """The newest message of tick <= k in `msgs` (tick -> message), dropping the older
+    due ones; messages for later ticks stay. None when nothing is due yet."""
+    due = [j for j in msgs if j <= k]
+    if not due:
+        return None
+    j = max(due)
+    for i in due:
+        if i != j:
+            del msgs[i]
+    return msgs[j]
+
+
 class LockstepScheduler:
     """Steps `node` at tick k exactly once, when the message of tick k - lag of every port is
     present (ports before their first tick get None). Arrival order never matters, so
@@ -111,17 +124,6 @@ class RealtimeScheduler:
         self.steps = 0
         self.skipped = 0
 
-    def _held(self, stream: str, k: int) -> Message | None:
-        r = self.recent[stream]
-        ok = [j for j in r if j <= k - self.lag[stream]]
-        if not ok:
-            return None
-        j = max(ok)
-        for i in ok:
-            if i < j:
-                del r[i]
-        return r[j]
-
     def offer(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
         if stream != self.trigger:
             r = self.recent.get(stream)
@@ -135,7 +137,7 @@ class RealtimeScheduler:
         self.last_k = msg.tick
         inputs: dict[str, Message | None] = {self.trigger: msg}
         for s in self.recent:
-            inputs[s] = self._held(s, msg.tick)
+            inputs[s] = newest_due(self.recent[s], msg.tick - self.lag[s])
         if any(inputs.get(s) is None for s in self.REQUIRED if s in inputs):
             self.skipped += 1
             return []
@@ -192,7 +194,8 @@ class RealtimePlantClock:
         self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
         self.stepped = -1  # highest tick stepped
         self.stale: dict[str, bool] = {s: False for s in answers}
-        self._hold = None
+        self.holding = False  # in a safe stop, or ramping out of one
+        self._hold = None  # plant_sim.control.HoldController of the current safe stop
         self.first_tick = {s: p.first for s, p in ((p.stream, p) for p in node.ports)}
         import threading
 
@@ -225,12 +228,9 @@ class RealtimePlantClock:
     def _take(self, k: int) -> dict[str, Message | None]:
         """For each stream, the newest command with tick <= k (never one meant for a later tick)."""
         for s, pend in self.pending.items():
-            due = [j for j in pend if j <= k]
-            if due:
-                j = max(due)
-                m = pend[j]
-                for i in due:
-                    del pend[i]
+            m = newest_due(pend, k)
+            if m is not None:
+                del pend[m.tick]
                 old = self.latest[s]
                 if old is None or m.tick > old.tick:
                     self.latest[s] = m
@@ -270,7 +270,7 @@ class RealtimePlantClock:
         if stale_any:
             self._ramp = 0
             return self._safe_step()
-        if self._hold is not None:
+        if self.holding:
             return self._resume_step(k, inputs)
         return self.node.step(k, inputs)
 
@@ -282,18 +282,17 @@ class RealtimePlantClock:
                 from plant_sim.control import HoldController
 
                 self._hold = HoldController(phi0=np.array(state.phi), tau0=np.array(state.tau_t))
-            except ImportError:
-                self._hold = False  # no plant_sim: zero torque, still "holding"
-        if self._hold and state is not None:
+            except ImportError:  # no plant_sim: hold with zero torque
+                pass
+        if self._hold is not None and state is not None:
             return self._hold.tau0 + self._hold.kp * (self._hold.phi0 - state.phi) - self._hold.kd * state.dphi
         return np.zeros(7)
 
     def _safe_step(self) -> list[tuple[str, Message]]:
         from services.messages import ArmTorque, WheelVelocity
 
+        self.holding = True
         tau = self._hold_torque()
-        if self._hold is None:
-            self._hold = False
         k = self.node.tick
         return self.node.step(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
                                   keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
@@ -308,7 +307,7 @@ class RealtimePlantClock:
         tau_cmd = inputs[keys.ARM_TORQUE].tau if inputs.get(keys.ARM_TORQUE) is not None else tau_hold
         w_cmd = inputs[keys.WHEEL_VELOCITY].omega if inputs.get(keys.WHEEL_VELOCITY) is not None else np.zeros(4)
         if a >= 1.0:
-            self._hold, self._ramp = None, 0
+            self.holding, self._hold, self._ramp = False, None, 0
             log.info("resume ramp complete", extra={"fields": {"ticks": self.resume_ticks}})
         blended = {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "resume", tau=tau_hold + a * (tau_cmd - tau_hold)),
                    keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "resume", omega=a * np.asarray(w_cmd))}
