@@ -160,7 +160,7 @@ def bench_inprocess(duration: float, schedule: str) -> dict:
 
 
 def bench_loop(argv: list[str]) -> int:
-    from services.cli_services import DEFAULT_SCHEDULE, SCHEDULE_HELP
+    from services.cli_services import add_schedule_arg
     from services.nodes import parse_topology
 
     p = argparse.ArgumentParser(prog="wmm bench loop")
@@ -168,8 +168,7 @@ def bench_loop(argv: list[str]) -> int:
     p.add_argument("--topology", default="separate",
                    help="separate | all | inprocess | groups like 'plant+arm+platform,admittance'")
     p.add_argument("--duration", type=float, default=10.0, help="lockstep: sim seconds; realtime: wall seconds")
-    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
-                   help=SCHEDULE_HELP)
+    add_schedule_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON line (always on)")
     p.add_argument("--nice", type=int, default=0,
                    help="niceness of processes holding neither plant nor arm (off the critical path)")

@@ -61,10 +61,14 @@ def session_config(args, default_listen: list[str] | None = None, default_connec
 
 # ---------------------------------------------------------------------------- wmm service
 
-DEFAULT_SCHEDULE = "delayed"  # = NodeConfig() (services.nodes)
-SCHEDULE_HELP = ("lockstep schedule: serial (every command answers state k before the plant steps k), "
-                 "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
-                 "torque one tick late: a one-sample computation delay); default %(default)s")
+def add_schedule_arg(p: argparse.ArgumentParser) -> None:
+    """`--schedule` (services.nodes.SCHEDULES), defaulting to NodeConfig's."""
+    from services.nodes import SCHEDULES, NodeConfig
+
+    p.add_argument("--schedule", choices=tuple(SCHEDULES), default=NodeConfig().schedule,
+                   help="lockstep schedule: serial (every command answers state k before the plant steps k), "
+                        "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
+                        "torque one tick late: a one-sample computation delay); default %(default)s")
 
 
 def _service_parser() -> argparse.ArgumentParser:
@@ -75,8 +79,7 @@ def _service_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="scenario file (default plant_sim/scenarios/default.toml)")
     p.add_argument("--duration", type=float, default=None,
                    help="run length [s] (default: the scenario's; 0: forever)")
-    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
-                   help=SCHEDULE_HELP)
+    add_schedule_arg(p)
     p.add_argument("--no-noise", action="store_true", help="plant without sensor noise")
     p.add_argument("--telemetry-hz", type=float, default=50.0, help="telemetry rate per node [Hz] (0: off)")
     p.add_argument("--expect", default="plant,platform,arm,admittance",
@@ -235,8 +238,7 @@ def _up_parser() -> argparse.ArgumentParser:
     p.add_argument("--port-base", type=int, default=DEFAULT_PORT, help="process i listens on port base+i")
     p.add_argument("--pid-file", default=None)
     p.add_argument("--telemetry-hz", type=float, default=50.0)
-    p.add_argument("--schedule", choices=("serial", "pipelined", "delayed"), default=DEFAULT_SCHEDULE,
-                   help=SCHEDULE_HELP)
+    add_schedule_arg(p)
     p.add_argument("--exit-at-end", action="store_true")
     p.add_argument("--report-dir", default=None, help="each process writes <dir>/<group>.json at exit")
     p.add_argument("--record", default=None, help="plant states .npz path")
