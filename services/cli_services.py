@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_PORT = 7447
+DASHBOARD_PORT = 8800  # HTTP (FastAPI); the viser scene listens on DASHBOARD_PORT + 1
 LOOPBACK = "127.0.0.1"
 
 
@@ -145,6 +146,10 @@ def _pin_cpus(names: list[str]) -> None:
 
 def service_main(argv: list[str]) -> int:
     """`wmm service <nodes>`: host the nodes until SIGINT/SIGTERM (or the run's end)."""
+    if argv and argv[0] == "dashboard":  # the dashboard is a zenoh node with its own flags
+        from dashboard.app import main as dashboard_main
+
+        return int(dashboard_main(argv[1:]) or 0)
     stop = threading.Event()
     from services.runtime import install_signal_handlers
 
@@ -243,6 +248,9 @@ def _up_parser() -> argparse.ArgumentParser:
     p.add_argument("--report-dir", default=None, help="each process writes <dir>/<group>.json at exit")
     p.add_argument("--record", default=None, help="plant states .npz path")
     p.add_argument("--quiet", action="store_true", help="children log warnings only")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--dashboard-port", type=int, default=DASHBOARD_PORT,
+                   help="dashboard HTTP port (the 3-D scene uses the next one); default %(default)s")
     return p
 
 
@@ -377,6 +385,14 @@ def up_main(argv: list[str]) -> int:
     if args.quiet:
         extra += ["--log-level", "WARNING"]
     children = spawn_set(groups, args.port_base, extra, args.robot, args.report_dir, args.record)
+    if not args.no_dashboard:
+        cmd = [sys.executable, "-m", "services.cli", "service", "dashboard", "--robot", args.robot,
+               "--http-port", str(args.dashboard_port), "--viser-port", str(args.dashboard_port + 1)]
+        for c in children:
+            cmd += ["--connect", c["listen"]]
+        proc = subprocess.Popen(cmd)
+        children.append({"pid": proc.pid, "nodes": ["dashboard"], "listen": "", "proc": proc,
+                         "url": f"http://{LOOPBACK}:{args.dashboard_port}/"})
     pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
     info = {"pid": os.getpid(), "pgid": os.getpgid(0), "robot": args.robot, "mode": args.mode,
             "connect": _endpoint(args.port_base),
@@ -389,9 +405,12 @@ def up_main(argv: list[str]) -> int:
     print(f"  {'pid':>7}  {'listen':<22}  nodes")
     for c in children:
         print(f"  {c['pid']:>7}  {c['listen']:<22}  {'+'.join(c['nodes'])}")
+    for c in children:
+        if "url" in c:
+            print(f"  dashboard: {c['url']}")
     print("  Ctrl-C (or `wmm down`) stops them all", flush=True)
     if not args.quiet:
-        threading.Thread(target=_track_monitor, args=(args.robot, [c["listen"] for c in children], stop),
+        threading.Thread(target=_track_monitor, args=(args.robot, [c["listen"] for c in children if c["listen"]], stop),
                          daemon=True).start()
     rc = 0
     try:
@@ -488,7 +507,7 @@ def status_main(argv: list[str]) -> int:
         pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
         try:
             info = json.loads(pid_file.read_text())
-            connect = [c["listen"] for c in info.get("children", [])] or [info["connect"]]
+            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
         except (OSError, ValueError, KeyError):
             connect = [_endpoint(DEFAULT_PORT)]
     args.connect = connect

@@ -222,10 +222,15 @@ class GainsAck(Message):
 
 @dataclass(frozen=True)
 class RunControl(Message):
-    """Run control, key ``ctl/run``: command is one of RUN_COMMANDS."""
+    """Run control, key ``ctl/run``: command is one of RUN_COMMANDS.
+
+    stop: end the run (every node exits); pause / resume: freeze and continue the clock
+    master between ticks; estop: latch the plant's safe stop (wheels to zero, arm held)
+    until ``reset``; reset: release a latched safe stop.
+    """
 
     TYPE: ClassVar[str] = "run_control"
-    RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume")
+    RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume", "estop", "reset")
     SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"command": str}
     command: str = "stop"
 
