@@ -222,17 +222,19 @@ class GainsAck(Message):
 
 @dataclass(frozen=True)
 class RunControl(Message):
-    """Run control, key ``ctl/run``: command is one of RUN_COMMANDS.
+    """Run control, key ``ctl/run``: command is one of RUN_COMMANDS, arg its argument.
 
     stop: end the run (every node exits); pause / resume: freeze and continue the clock
     master between ticks; estop: latch the plant's safe stop (wheels to zero, arm held)
-    until ``reset``; reset: release a latched safe stop.
+    until ``reset``; reset: release a latched safe stop; restart: every node goes back to
+    the scenario's initial state (arg: optional trajectory name to run from there).
     """
 
     TYPE: ClassVar[str] = "run_control"
-    RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume", "estop", "reset")
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"command": str}
+    RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume", "estop", "reset", "restart")
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"command": str, "arg": str}
     command: str = "stop"
+    arg: str = ""
 
 
 @dataclass(frozen=True)
