@@ -1,0 +1,169 @@
+"""FastAPI routes: landing page, status, plots, gains (get / put / log / file), run control.
+
+OpenAPI is served at ``/docs``. Reads are open; writes (PUT, POST) need the token when
+one is configured (always when the server binds anything but loopback), sent as
+``Authorization: Bearer <token>`` or ``X-WMM-Token: <token>``. No CORS middleware: the
+browser's same-origin policy applies.
+"""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from fastapi import Body, Depends, FastAPI, Header, HTTPException
+from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel
+
+from dashboard import gainfile
+from dashboard.series import cut_vpf, estimates, panels
+from dashboard.state import Hub
+
+STATIC = Path(__file__).with_name("static")
+GAIN_NODES = ("platform", "arm", "admittance")
+TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
+GainValue = float | list[float]
+
+
+class RunRequest(BaseModel):
+    """A run-control request. start is resume (a paused run continues); restart goes back to
+    the scenario's initial state, with arg = the reference to run from there (or "")."""
+
+    command: Literal["start", "pause", "resume", "stop", "estop", "reset", "restart"]
+    arg: str = ""
+
+
+def _plain(v):
+    return np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
+
+
+def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Callable[[], dict]) -> FastAPI:
+    """Build the app.
+
+    Args:
+        hub: the zenoh side.
+        token: required for writes when set (None: writes are open, loopback only).
+        viser_port: port of the viser server (the landing page embeds it).
+        scene_snapshot: returns what the 3-D scene currently shows (tick, poses).
+    """
+    app = FastAPI(title="wmm-vdc dashboard", description="Status, plots, live gains and run control of one robot.")
+
+    def require_token(authorization: str | None = Header(None), x_wmm_token: str | None = Header(None)) -> None:
+        if token is None:
+            return
+        given = x_wmm_token or (authorization or "").removeprefix("Bearer ").strip()
+        if not hmac.compare_digest(given.encode(), token.encode()):
+            raise HTTPException(401, "this dashboard needs its token for writes (Authorization: Bearer <token>)")
+
+    def check_node(node: str) -> None:
+        if node not in GAIN_NODES:
+            raise HTTPException(404, f"unknown node {node!r}; nodes with gains: {', '.join(GAIN_NODES)}")
+
+    def apply(node: str, gains: dict, origin: str) -> dict:
+        ack = hub.put_gains(node, gains, origin)
+        if ack is None:
+            raise HTTPException(504, f"node {node!r} did not acknowledge the update")
+        if not ack.ok:
+            raise HTTPException(429 if ack.error.startswith("rate limited") else 422, ack.error)
+        return dict(ack.gains)
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html")
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/api/config")
+    def config() -> dict:
+        """What the landing page needs: robot, viser port, whether writes need the token."""
+        return {"robot": hub.robot, "viser_port": viser_port, "token_required": token is not None,
+                "trajectories": list(TRAJECTORIES), "gain_nodes": list(GAIN_NODES)}
+
+    @app.get("/api/status")
+    def status() -> dict:
+        """Every node's liveness, rate [Hz] and counters, and per-stream message statistics."""
+        hub.state()  # refresh the state stream's statistics
+        return {"robot": hub.robot, "nodes": hub.status(),
+                "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())}}
+
+    @app.get("/api/state")
+    def state() -> dict:
+        """The newest plant state (arrays as lists; see services.messages.PlantState)."""
+        m = hub.state()
+        if m is None:
+            raise HTTPException(503, "no plant state received yet")
+        return {k: _plain(v) for k, v in asdict(m).items()}
+
+    @app.get("/api/scene")
+    def scene() -> dict:
+        """What the 3-D scene shows: the tick it was posed from and world poses of bodies."""
+        return scene_snapshot()
+
+    @app.get("/api/plots")
+    def plots() -> dict:
+        """Decimated plot panels per node, estimates against bounds, newest VPF per cut."""
+        hist = dict(hub.history)
+        return {
+            "panels": [p for n in sorted(hist) for p in panels(n, hist[n])],
+            "estimates": [{k: _plain(v) for k, v in asdict(e).items()}
+                          for n in sorted(hist) for e in estimates(n, hist[n].latest)],
+            "vpf": cut_vpf(hub.latest_telemetry()),
+            "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())},
+        }
+
+    @app.get("/api/gains/log")
+    def gains_log() -> list[dict]:
+        """Every gain change requested through the dashboard: time, origin, node, name, old, new."""
+        return [asdict(c) for c in hub.gain_log]
+
+    @app.get("/api/gains/file", response_class=PlainTextResponse)
+    def gains_file() -> str:
+        """The active sets of all nodes as a scenario-compatible TOML ([gains.<node>] tables)."""
+        sets = {n: g for n in GAIN_NODES if (g := hub.get_gains(n)) is not None}
+        return gainfile.dumps(sets)
+
+    @app.post("/api/gains/file", dependencies=[Depends(require_token)])
+    def load_gains_file(text: str = Body(..., media_type="text/plain")) -> dict:
+        """Apply the [gains.<node>] tables of a scenario or saved file; returns the active sets."""
+        try:
+            tables = gainfile.loads(text)
+        except ValueError as e:
+            raise HTTPException(422, str(e)) from e
+        for node in tables:
+            check_node(node)
+        return {node: apply(node, g, "file") for node, g in tables.items() if g}
+
+    @app.get("/api/gains/{node}")
+    def get_gains(node: str) -> dict:
+        """The node's active gain set."""
+        check_node(node)
+        g = hub.get_gains(node)
+        if g is None:
+            raise HTTPException(503, f"node {node!r} does not answer")
+        return g
+
+    @app.put("/api/gains/{node}", dependencies=[Depends(require_token)])
+    def put_gains(node: str, gains: dict[str, GainValue]) -> dict:
+        """Change gains (name -> number or list). The node validates and applies them between
+        ticks; a value it rejects gets a 422 naming the broken bound. Returns the active set."""
+        check_node(node)
+        if not gains:
+            raise HTTPException(422, "no gains given")
+        return apply(node, gains, "rest")
+
+    @app.post("/api/run", dependencies=[Depends(require_token)])
+    def run(req: RunRequest) -> dict:
+        """Run control on ``ctl/run``: start (= resume), pause, resume, stop, estop (latches the
+        plant's safe stop), reset (releases it), restart (initial state; arg = reference)."""
+        if req.command == "restart" and req.arg and req.arg not in TRAJECTORIES:
+            raise HTTPException(422, f"unknown reference {req.arg!r}; one of {', '.join(TRAJECTORIES)}")
+        command = "resume" if req.command == "start" else req.command
+        hub.run(command, req.arg)
+        return {"sent": command, "arg": req.arg}
+
+    return app

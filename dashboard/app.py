@@ -1,0 +1,166 @@
+"""`wmm service dashboard`: the dashboard node (FastAPI + viser) of one robot.
+
+FastAPI (uvicorn, in a thread) serves the landing page and REST API on --http-port; viser
+serves the 3-D scene and its GUI on --viser-port; the main thread poses the scene from
+the newest plant state at ~40 Hz. Both servers bind --host (127.0.0.1 by default). When
+the host is not loopback, writes need a token (--token, WMM_DASHBOARD_TOKEN, or one
+generated and printed at start). SIGINT/SIGTERM stop it within 2 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import logging
+import os
+import secrets
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import uvicorn
+import viser
+
+from dashboard.api import make_app
+from dashboard.gui import DashboardGui
+from dashboard.scene import RobotScene
+from dashboard.series import cut_vpf
+from dashboard.state import Hub
+from services.session import SessionConfig
+
+log = logging.getLogger("dashboard")
+
+SCENE_HZ = 40.0  # scene pose updates [Hz] (at most one per new plant tick)
+PATH_EVERY = 8  # redraw the paths every this many scene updates (5 Hz)
+HARD_EXIT_S = 1.8  # a stalled shutdown ends the process after this [s]
+
+
+@dataclass(frozen=True)
+class DashboardCfg:
+    """Command-line configuration (see `parser`)."""
+
+    robot: str
+    connect: tuple[str, ...]
+    listen: str
+    host: str
+    http_port: int
+    viser_port: int
+    token: str | None
+    log_level: str
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="wmm service dashboard", description=__doc__.split("\n\n")[0])
+    p.add_argument("--robot", default="default", help="robot name (keys wmm/<robot>/...); default %(default)s")
+    p.add_argument("--connect", action="append", default=None,
+                   help="zenoh endpoint of a node (repeatable); default tcp/127.0.0.1:7447")
+    p.add_argument("--listen", default="tcp/127.0.0.1:0", help="zenoh listen endpoint; default %(default)s")
+    p.add_argument("--host", default="127.0.0.1", help="HTTP and viser bind address; default %(default)s")
+    p.add_argument("--http-port", type=int, default=8800, help="FastAPI port; default %(default)s")
+    p.add_argument("--viser-port", type=int, default=8801, help="viser (3-D scene) port; default %(default)s")
+    p.add_argument("--token", default=None,
+                   help="token for writes (env WMM_DASHBOARD_TOKEN); generated and printed when --host is "
+                        "not loopback and none is given")
+    p.add_argument("--log-level", default="INFO", help="default %(default)s")
+    return p
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def parse(argv: list[str]) -> DashboardCfg:
+    a = parser().parse_args(argv)
+    token = a.token or os.environ.get("WMM_DASHBOARD_TOKEN") or None
+    if token is None and not is_loopback(a.host):
+        token = secrets.token_urlsafe(18)
+    return DashboardCfg(robot=a.robot, connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), listen=a.listen,
+                        host=a.host, http_port=a.http_port, viser_port=a.viser_port, token=token,
+                        log_level=a.log_level)
+
+
+def _install_signals(stop: threading.Event) -> None:
+    def handler(signum, frame):  # noqa: ARG001
+        if stop.is_set():
+            os._exit(130)
+        stop.set()
+        t = threading.Timer(HARD_EXIT_S, os._exit, (0,))
+        t.daemon = True
+        t.start()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _build_gui_until(gui: DashboardGui, stop: threading.Event) -> None:
+    """Add gain editors as nodes come up (their queryables answer), then return."""
+    while not stop.is_set() and len(gui.fields) < 3:
+        gui.build_missing()
+        stop.wait(1.0)
+
+
+def run(cfg: DashboardCfg, stop: threading.Event) -> int:
+    """Serve until `stop` is set. Returns the exit code."""
+    hub = Hub(cfg.robot, SessionConfig(listen=(cfg.listen,), connect=cfg.connect, connect_timeout_ms=3000))
+    viser_server = viser.ViserServer(host=cfg.host, port=cfg.viser_port, label=f"wmm {cfg.robot}", verbose=False)
+    scene = RobotScene(viser_server)
+    gui = DashboardGui(viser_server, hub, scene, read_only=cfg.token is not None)
+    app = make_app(hub, cfg.token, cfg.viser_port, scene.snapshot)
+    http = uvicorn.Server(uvicorn.Config(app, host=cfg.host, port=cfg.http_port, log_level="warning",
+                                         lifespan="off", access_log=False))
+    http_thread = threading.Thread(target=http.run, name="uvicorn", daemon=True)
+    http_thread.start()
+    threading.Thread(target=_build_gui_until, args=(gui, stop), name="gui-build", daemon=True).start()
+    deadline = time.monotonic() + 10.0
+    while not http.started and http_thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    rc = 0
+    if not http.started:
+        print(f"dashboard: cannot serve HTTP on {cfg.host}:{cfg.http_port}", file=sys.stderr)
+        stop.set()
+        rc = 1
+    else:
+        query = f"?token={cfg.token}" if cfg.token else ""
+        print(f"dashboard: http://{cfg.host}:{cfg.http_port}/{query} (3-D scene: port {cfg.viser_port})", flush=True)
+        if cfg.token:
+            print(f"dashboard: writes need the token {cfg.token}", flush=True)
+    n, last_tick = 0, None
+    while not stop.is_set():
+        t0 = time.monotonic()
+        st = hub.state()
+        if st is not None and st.tick != last_tick:
+            last_tick = st.tick
+            try:
+                tel = hub.latest_telemetry()
+                scene.update(st, tel.get("platform"), cut_vpf(tel))
+                n += 1
+                if n % PATH_EVERY == 0:
+                    scene.draw_paths()
+            except Exception:  # a bad value never ends the dashboard
+                log.exception("scene update failed at tick %s", st.tick)
+        stop.wait(max(0.0, 1.0 / SCENE_HZ - (time.monotonic() - t0)))
+    http.should_exit = True
+    http_thread.join(timeout=1.0)
+    viser_server.stop()
+    hub.close()
+    return rc
+
+
+def main(argv: list[str]) -> int:
+    cfg = parse(argv)
+    logging.basicConfig(level=cfg.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    stop = threading.Event()
+    _install_signals(stop)
+    return run(cfg, stop)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,172 @@
+"""The 3-D scene: the WMM drawn from the plant's own MuJoCo model, posed from plant/state.
+
+Every geom of `plant_sim.mjcf.build_model` becomes a viser primitive (box, cylinder,
+sphere, capsule mesh; the floor plane becomes a grid). `RobotScene.update` writes the
+state into its own MjData (free joint at Pc: x, y, z = wheel radius, yaw quaternion
+w-first; link joints q; motor joints phi), runs `mujoco.mj_kinematics` and moves each
+geom to its world pose, so the scene is the sim's geometry by construction.
+
+Paths (world frame, [m]): the actual EE (plant ee_pose), the desired EE (actual plus
+the platform's task error e_ee, or in joint mode the forward kinematics of q + e_q at
+pose + e_pose) and the MP path (Pc). Cutting-point frames (Pc, Pp, B1..B7, EE) can be
+toggled; a frame's origin is green for a positive VPF, red for a negative one.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+
+import mujoco
+import numpy as np
+import trimesh
+import viser
+
+from plant_sim.mjcf import build_model
+from services.messages import PlantState
+from vdc_core.robot_params import PLATFORM
+
+ARM_LINKS = ("shoulder_link", "half_arm_1_link", "half_arm_2_link", "forearm_link",
+             "spherical_wrist_1_link", "spherical_wrist_2_link", "bracelet_link")  # B1..B7
+PATH_POINTS = 600  # samples kept per path (20 s at the 30 Hz scene rate)
+VPF_COLOURS = {1: (40, 180, 60), -1: (220, 40, 40), 0: (150, 150, 150)}
+
+
+def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
+    return tuple(int(round(255 * c)) for c in rgba[:3])
+
+
+def _quat(mat9: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, mat9)
+    return q
+
+
+class RobotScene:
+    """Scene handles and the MjData they are posed from.
+
+    Args:
+        server: the viser server.
+    """
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        self.model, self.index = build_model(wheels="ideal")
+        self.data = mujoco.MjData(self.model)
+        self._desired = mujoco.MjData(self.model)
+        self._lock = threading.Lock()
+        self.tick = -1
+        self.paths = {k: deque(maxlen=PATH_POINTS) for k in ("ee", "ee_desired", "mp")}
+        m = self.model
+        server.scene.set_up_direction("+z")
+        server.initial_camera.position = (1.6, -2.4, 1.6)
+        server.initial_camera.look_at = (0.5, 0.0, 0.6)
+        server.scene.add_grid("/floor", width=6.0, height=6.0, cell_size=0.25)
+        self.geoms: list[tuple[int, object]] = []
+        for g in range(m.ngeom):
+            h = self._add_geom(g)
+            if h is not None:
+                self.geoms.append((g, h))
+        self._cuts = self._cut_frames()
+        self.frames = {name: server.scene.add_frame(f"/cuts/{name}", axes_length=0.12, axes_radius=0.006,
+                                                    origin_radius=0.025, origin_color=VPF_COLOURS[0])
+                       for name in self._cuts}
+        self.path_handles: dict[str, object] = {}
+        self._path_colours = {"ee": (30, 110, 230), "ee_desired": (240, 150, 20), "mp": (120, 60, 200)}
+        self.update(None)
+
+    def _add_geom(self, g: int):
+        m, s = self.model, self.server.scene
+        kind = mujoco.mjtGeom(int(m.geom_type[g]))
+        size, colour, name = m.geom_size[g], _rgb(m.geom_rgba[g]), f"/robot/geom_{g}"
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            return s.add_box(name, color=colour, dimensions=2 * size)
+        if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            return s.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=colour)
+        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            return s.add_icosphere(name, radius=float(size[0]), color=colour, subdivisions=2)
+        if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # along local z, half-length size[1]
+            mesh = trimesh.creation.capsule(height=float(2 * size[1]), radius=float(size[0]), count=[12, 12])
+            return s.add_mesh_simple(name, vertices=np.asarray(mesh.vertices, np.float32),
+                                     faces=np.asarray(mesh.faces, np.uint32), color=colour)
+        return None  # plane (drawn as the grid) and types the model does not use
+
+    def _cut_frames(self) -> dict[str, tuple[str, int]]:
+        """Cut name -> (kind "site"/"body", id) of its frame in the model."""
+        m = self.model
+        cuts = {"Pc": ("site", mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "Pc")),
+                "Pp": ("site", self.index.pp_site)}
+        for i, body in enumerate(ARM_LINKS):
+            cuts[f"B{i + 1}"] = ("body", mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body))
+        cuts["EE"] = ("site", self.index.ee_site)
+        return cuts
+
+    def _set_qpos(self, d: mujoco.MjData, pose: np.ndarray, q: np.ndarray, phi: np.ndarray | None) -> None:
+        ix = self.index
+        x, y, yaw = (float(v) for v in pose)
+        a = ix.free_qpos
+        d.qpos[a:a + 3] = (x, y, PLATFORM.wheel_radius)
+        d.qpos[a + 3:a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        d.qpos[ix.q_qpos] = q
+        if phi is not None:
+            d.qpos[ix.phi_qpos] = phi
+        mujoco.mj_kinematics(self.model, d)
+
+    def _desired_ee(self, st: PlantState, tel: dict[str, np.ndarray]) -> np.ndarray | None:
+        if "e_ee" in tel and np.size(tel["e_ee"]) >= 3:
+            return st.ee_pose[:3] + np.ravel(tel["e_ee"])[:3]
+        if "e_q" in tel and "e_pose" in tel:
+            self._set_qpos(self._desired, st.pose + np.ravel(tel["e_pose"])[:3], st.q + np.ravel(tel["e_q"])[:7], None)
+            return self._desired.site_xpos[self.index.ee_site].copy()
+        return None
+
+    def update(self, st: PlantState | None, platform_tel: dict | None = None, vpf: dict | None = None) -> None:
+        """Pose every geom from `st` (None: the model's initial pose) and colour the cuts by VPF."""
+        m, d = self.model, self.data
+        with self._lock:
+            if st is None:
+                mujoco.mj_kinematics(m, d)
+            else:
+                self._set_qpos(d, st.pose, st.q, st.phi)
+                self.tick = st.tick
+                self.paths["ee"].append(st.ee_pose[:3].copy())
+                self.paths["mp"].append(np.array([st.pose[0], st.pose[1], 0.01]))
+                des = self._desired_ee(st, platform_tel or {})
+                if des is not None:
+                    self.paths["ee_desired"].append(des)
+            with self.server.atomic():
+                for g, h in self.geoms:
+                    h.position = d.geom_xpos[g]
+                    h.wxyz = _quat(d.geom_xmat[g])
+                for name, (kind, i) in self._cuts.items():
+                    f = self.frames[name]
+                    if kind == "site":
+                        f.position, f.wxyz = d.site_xpos[i], _quat(d.site_xmat[i])
+                    else:
+                        f.position, f.wxyz = d.xpos[i], d.xquat[i]
+                    v = (vpf or {}).get(name)
+                    f.origin_color = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
+
+    def draw_paths(self) -> None:
+        """Redraw the three paths as line segments (call at a few Hz)."""
+        with self._lock:
+            pts = {k: np.array(p) for k, p in self.paths.items() if len(p) >= 2}
+        for k, p in pts.items():
+            segs = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)
+            self.path_handles[k] = self.server.scene.add_line_segments(
+                f"/paths/{k}", points=segs, colors=self._path_colours[k], thickness=0.004)
+
+    def show_cuts(self, visible: bool) -> None:
+        for f in self.frames.values():
+            f.visible = visible
+
+    def snapshot(self) -> dict:
+        """World poses the scene shows: tick, platform body, Pc, EE [m] (for tests and the API)."""
+        with self._lock:
+            d, m = self.data, self.model
+            pc = self._cuts["Pc"][1]
+            return {"tick": self.tick, "Pc": d.site_xpos[pc].tolist(),
+                    "EE": d.site_xpos[self.index.ee_site].tolist(),
+                    "geoms": len(self.geoms), "bodies": m.nbody,
+                    "paths": {k: len(v) for k, v in self.paths.items()}}

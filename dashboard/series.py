@@ -1,0 +1,173 @@
+"""Telemetry history and its grouping into plot panels.
+
+Nodes publish named float64 arrays (services.messages.Telemetry) at ~50 Hz. The
+dashboard keeps the last `History.capacity` samples per node and groups the names into
+panels by what they mean, recognising both today's names (``vpf_B``, ``theta_hat`` with
+``theta_lower`` / ``theta_upper``, ``e_*``, ``step_us``) and the prefixed ones
+(``vpf/<cut>``, ``nu/<subsystem>``, ``diss/<subsystem>``, ``vs_margin/<subsystem>``,
+``theta_hat/<group>`` with ``theta_lo/<group>``, ``theta_hi/<group>``, ``pinned/<group>``).
+Names that match no rule are still shown, in an "other" panel of their node.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+# Panel kinds in display order: (kind, title).
+PANEL_KINDS = (
+    ("vpf", "virtual power flow at the cuts [W]"),
+    ("nu", "accompanying function nu"),
+    ("diss", "dissipation"),
+    ("vs_margin", "virtual-stability margin (red: violated)"),
+    ("error", "tracking errors"),
+    ("timing", "loop timing [us]"),
+    ("other", "other"),
+)
+MAX_LINES = 8  # components drawn per name (the rest are summarised by the norm of all)
+PIN_TOL = 1e-9  # relative distance to a bound counted as pinned
+
+
+def kind_of(name: str) -> str | None:
+    """Panel kind of a telemetry name, or None for the estimate/bound names (own view)."""
+    head = name.split("/", 1)[0]
+    if head in ("theta_hat", "theta_lo", "theta_hi", "pinned", "theta_lower", "theta_upper"):
+        return None
+    if head.startswith("vpf"):
+        return "vpf"
+    if head in ("nu", "diss", "vs_margin"):
+        return head
+    if head.startswith("e_"):
+        return "error"
+    if head == "step_us":
+        return "timing"
+    return "other"
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One group of adaptive estimates against its projection bounds (eqs. 27-28).
+
+    Attributes:
+        node: producing node. group: "theta_hat" or the ``<group>`` of ``theta_hat/<group>``.
+        value, lower, upper: estimates and their bounds, shape (n,).
+        pinned: True where the estimate sits on a bound, shape (n,).
+    """
+
+    node: str
+    group: str
+    value: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    pinned: np.ndarray
+
+
+def estimates(node: str, latest: dict[str, np.ndarray]) -> list[Estimate]:
+    """Pair every theta_hat array with its bounds (both naming schemes)."""
+    out = []
+    pairs = [("theta_hat", "theta_lower", "theta_upper", None)]
+    pairs += [(n, f"theta_lo/{n[10:]}", f"theta_hi/{n[10:]}", f"pinned/{n[10:]}")
+              for n in sorted(latest) if n.startswith("theta_hat/")]
+    for name, lo_name, hi_name, pin_name in pairs:
+        if name not in latest or lo_name not in latest or hi_name not in latest:
+            continue
+        v, lo, hi = (np.ravel(latest[k]) for k in (name, lo_name, hi_name))
+        if not (v.shape == lo.shape == hi.shape):
+            continue
+        if pin_name and pin_name in latest and np.ravel(latest[pin_name]).shape == v.shape:
+            pinned = np.ravel(latest[pin_name]) > 0.5
+        else:
+            tol = PIN_TOL * np.maximum(1.0, np.abs(hi - lo))
+            pinned = (v <= lo + tol) | (v >= hi - tol)
+        out.append(Estimate(node, name if pin_name is None else name[10:], v, lo, hi, pinned))
+    return out
+
+
+class History:
+    """Ring buffer of one node's telemetry: sim time [s] and every named array.
+
+    A name that appears later (or changes size) starts its own history; the arrays are
+    aligned on the most recent samples. Thread-safe: zenoh callbacks append, HTTP reads.
+    """
+
+    def __init__(self, capacity: int = 300) -> None:
+        self.capacity = capacity
+        self._lock = threading.Lock()
+        self._t: deque[float] = deque(maxlen=capacity)
+        self._data: dict[str, deque[np.ndarray]] = {}
+        self.latest: dict[str, np.ndarray] = {}
+
+    def append(self, t: float, arrays: dict[str, np.ndarray]) -> None:
+        with self._lock:
+            self._t.append(float(t))
+            for name, a in arrays.items():
+                flat = np.ravel(a)
+                buf = self._data.get(name)
+                if buf is None or (buf and buf[-1].shape != flat.shape):
+                    buf = self._data[name] = deque(maxlen=self.capacity)
+                buf.append(flat)
+            self.latest = dict(arrays)
+
+    def series(self, every: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(t, {name: samples x components}) of the newest samples, every `every`-th one."""
+        with self._lock:
+            t = np.fromiter(self._t, float)
+            data = {n: np.array(b) for n, b in self._data.items() if b}
+        out = {n: d[::-1][::every][::-1] for n, d in data.items()}
+        return t[::-1][::every][::-1], out
+
+
+def panels(node: str, hist: History, every: int = 2) -> list[dict]:
+    """JSON-ready plot panels of a node: one per panel kind present.
+
+    Each panel: ``{"kind", "title", "node", "red", "lines": [{"label", "t", "y"}]}``;
+    ``red`` is set for a virtual-stability margin whose newest value is negative.
+    """
+    t, data = hist.series(every)
+    by_kind: dict[str, list[dict]] = {}
+    red: dict[str, bool] = {}
+    for name in sorted(data):
+        kind = kind_of(name)
+        if kind is None:
+            continue
+        d = data[name]
+        tt = t[-len(d):]
+        lines = by_kind.setdefault(kind, [])
+        if d.shape[1] <= MAX_LINES:
+            for j in range(d.shape[1]):
+                label = name if d.shape[1] == 1 else f"{name}[{j}]"
+                lines.append({"label": label, "t": tt.tolist(), "y": d[:, j].tolist()})
+        else:
+            lines.append({"label": f"|{name}|", "t": tt.tolist(), "y": np.linalg.norm(d, axis=1).tolist()})
+        if kind == "vs_margin" and len(d) and np.any(d[-1] < 0):
+            red[kind] = True
+    titles = dict(PANEL_KINDS)
+    return [{"kind": k, "title": f"{node}: {titles[k]}", "node": node, "red": red.get(k, False),
+             "lines": by_kind[k]} for k, _ in PANEL_KINDS if k in by_kind]
+
+
+def cut_vpf(latest: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
+    """Newest VPF per cutting point [W], keyed Pc, Pp, B1..B7, EE (frames of the scene).
+
+    Today's names: platform vpf_Pc; arm vpf_Pp, vpf_B (one per joint), vpf_TEE.
+    Prefixed names ``vpf/<cut>`` use the cut's name directly (B arrays are split).
+    """
+    out: dict[str, float] = {}
+    for tel in latest.values():
+        for name, a in tel.items():
+            v = np.ravel(a)
+            if not v.size:
+                continue
+            cut = name[4:] if name.startswith(("vpf_", "vpf/")) else None
+            if cut is None:
+                continue
+            if cut == "TEE":
+                cut = "EE"
+            if cut == "B" or (v.size > 1 and cut.startswith("B")):
+                out.update({f"B{i + 1}": float(x) for i, x in enumerate(v)})
+            elif v.size == 1:
+                out[cut] = float(v[0])
+    return out
