@@ -1,0 +1,113 @@
+"""A live stack for the dashboard's process tests: `wmm up` with a unique robot and ports.
+
+One stack per test session (started on first use): plant, platform, arm, admittance and
+the dashboard, lockstep paced at 1x, loopback only. Teardown signals only the `wmm up`
+process this fixture started (it stops its own children), then SIGKILLs that process
+group if anything is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from services.bench_loop import free_port_base
+from tests.services.conftest import ROOT, unique_robot
+
+NODES = ("plant", "platform", "arm", "admittance")
+ARTIFACTS = ROOT / "runs" / "dashboard-artifacts"  # gitignored (runs/)
+
+
+@dataclass
+class Stack:
+    robot: str
+    base: str  # http://127.0.0.1:<port>
+    viser_port: int
+    proc: subprocess.Popen
+
+    def request(self, method: str, path: str, body=None, timeout: float = 10.0, headers=None):
+        """(status code, decoded JSON or text)."""
+        data = None
+        hdrs = dict(headers or {})
+        if body is not None:
+            data = body.encode() if isinstance(body, str) else json.dumps(body).encode()
+            hdrs.setdefault("Content-Type", "text/plain" if isinstance(body, str) else "application/json")
+        req = urllib.request.Request(self.base + path, data=data, method=method, headers=hdrs)
+        try:
+            with urllib.request.urlopen(req, timeout=timeout) as r:
+                code, raw, ctype = r.status, r.read(), r.headers.get("content-type", "")
+        except urllib.error.HTTPError as e:
+            code, raw, ctype = e.code, e.read(), e.headers.get("content-type", "")
+        return code, (json.loads(raw) if "json" in ctype else raw.decode())
+
+    def get(self, path: str):
+        code, body = self.request("GET", path)
+        assert code == 200, (path, code, body)
+        return body
+
+    def tick(self) -> int:
+        return int(self.get("/api/status")["nodes"]["plant"]["counters"]["tick"])
+
+
+def start_stack(pace: str = "1", timeout: float = 90.0) -> Stack:
+    robot = unique_robot()
+    zbase = free_port_base(4)
+    http = free_port_base(2)
+    cmd = [sys.executable, "-m", "services.cli", "up", "--robot", robot, "--port-base", str(zbase),
+           "--dashboard-port", str(http), "--pace", pace, "--quiet", "--pid-file", f"/tmp/wmm-{robot}.json"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    st = Stack(robot, f"http://127.0.0.1:{http}", http + 1, proc)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"wmm up exited with {proc.returncode}"
+        try:
+            nodes = st.get("/api/status")["nodes"]
+            if all(nodes.get(n, {}).get("live") and nodes[n].get("counters", {}).get("tick", 0) > 100
+                   for n in NODES):
+                return st
+        except (OSError, AssertionError):
+            pass
+        time.sleep(0.5)
+    stop_stack(st)
+    raise AssertionError(f"the stack did not come up within {timeout} s")
+
+
+def stop_stack(st: Stack) -> None:
+    if st.proc.poll() is None:
+        st.proc.send_signal(signal.SIGTERM)
+    try:
+        st.proc.wait(timeout=8)
+    except subprocess.TimeoutExpired:
+        st.proc.kill()
+        st.proc.wait(timeout=2)
+    try:  # the group this fixture created: anything its children left behind
+        os.killpg(st.proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    Path(f"/tmp/wmm-{st.robot}.json").unlink(missing_ok=True)
+
+
+@pytest.fixture(scope="session")
+def stack():
+    st = start_stack()
+    yield st
+    stop_stack(st)
+
+
+@pytest.fixture(scope="session")
+def artifacts() -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    print(f"\ndashboard test artifacts: {ARTIFACTS}")
+    return ARTIFACTS

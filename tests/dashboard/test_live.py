@@ -1,0 +1,139 @@
+"""The REST API against the real services over zenoh (`wmm up` subprocess, loopback)."""
+
+from __future__ import annotations
+
+import time
+import tomllib
+
+import numpy as np
+import pytest
+
+from tests.dashboard.conftest import NODES
+
+pytestmark = pytest.mark.slow
+
+
+def _wait(pred, timeout: float, every: float = 0.2):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(every)
+    return pred()
+
+
+def _omega_after(stack, t0: float) -> np.ndarray:
+    """Admittance telemetry omega [rad/s] of the samples with sim time > t0, shape (n, 4)."""
+    (panel,) = [p for p in stack.get("/api/plots")["panels"] if p["node"] == "admittance" and p["kind"] == "other"]
+    lines = [ln for ln in panel["lines"] if ln["label"].startswith("omega[")]
+    keep = [i for i, t in enumerate(lines[0]["t"]) if t > t0]
+    return np.array([[ln["y"][i] for ln in lines] for i in keep])
+
+
+def test_status_names_every_live_node_with_rate_and_counters(stack):
+    def rates_known():  # each node measures its rate over its last seconds
+        st = stack.get("/api/status")
+        return st if all(st["nodes"][n].get("rate_hz", 0) > 100 for n in NODES) else None
+
+    st = _wait(rates_known, 10.0) or stack.get("/api/status")
+    for n in NODES:
+        assert st["nodes"][n]["live"], n
+        assert st["nodes"][n]["rate_hz"] > 100, (n, st["nodes"][n])
+        assert {"tick", "bad_messages"} <= set(st["nodes"][n]["counters"])
+    assert st["streams"]["plant/state"]["received"] > 0
+    assert st["streams"]["telemetry/arm"]["received"] > 0
+
+
+def test_accepted_gain_is_acknowledged_logged_and_changes_behaviour(stack):
+    before = stack.get("/api/gains/admittance")
+    assert np.abs(_omega_after(stack, -1.0)).max() > 1e-3  # the wheels are commanded
+    code, active = stack.request("PUT", "/api/gains/admittance", {"v_limit": 1e-4})
+    assert code == 200 and active["v_limit"] == pytest.approx(1e-4)
+    t_ack = stack.get("/api/state")["t"]
+    try:
+        assert stack.get("/api/gains/admittance")["v_limit"] == pytest.approx(1e-4)
+        assert _wait(lambda: _omega_after(stack, t_ack + 0.05).shape[0] >= 10, 10.0)
+        assert np.abs(_omega_after(stack, t_ack + 0.05)).max() <= 1e-4 + 1e-12  # saturated at the new limit
+        log = [c for c in stack.get("/api/gains/log") if c["node"] == "admittance" and c["name"] == "v_limit"]
+        assert log[-1]["old"] == before["v_limit"] and log[-1]["new"] == pytest.approx(1e-4)
+        assert log[-1]["origin"] == "rest" and log[-1]["ok"]
+    finally:
+        time.sleep(0.15)  # the node rate-limits updates to 10/s
+        assert stack.request("PUT", "/api/gains/admittance", {"v_limit": before["v_limit"]})[0] == 200
+
+
+def test_arm_gain_change_shows_in_its_torque(stack):
+    def tau_spread():
+        (p,) = [p for p in stack.get("/api/plots")["panels"] if p["node"] == "arm" and p["kind"] == "other"]
+        ys = [ln["y"][-25:] for ln in p["lines"] if ln["label"].startswith("tau[")]
+        return float(np.mean(np.std(np.array(ys), axis=1)))
+
+    base = tau_spread()
+    assert stack.request("PUT", "/api/gains/arm", {"k_vphi": 2000.0})[0] == 200
+    try:
+        high = _wait(lambda: (s := tau_spread()) > 1.5 * base and s, 6.0)
+        assert high, f"motor torque noise did not grow with k_vphi (base {base})"
+    finally:
+        time.sleep(0.15)
+        assert stack.request("PUT", "/api/gains/arm", {"k_vphi": [100, 200, 100, 100, 100, 100, 100]})[0] == 200
+
+
+def test_rejected_gain_gets_422_naming_the_bound_and_leaves_the_set(stack):
+    before = stack.get("/api/gains/arm")
+    time.sleep(0.15)
+    code, body = stack.request("PUT", "/api/gains/arm", {"k_vphi": -5})
+    assert code == 422 and "k_vphi" in body["detail"] and "lower bound" in body["detail"]
+    assert stack.get("/api/gains/arm") == before
+    assert stack.get("/api/gains/log")[-1]["ok"] is False
+
+
+def test_gain_file_saves_and_loads_back(stack):
+    text = stack.get("/api/gains/file")
+    doc = tomllib.loads(text)["gains"]
+    assert doc["arm"] == stack.get("/api/gains/arm") and set(doc) == {"platform", "arm", "admittance"}
+    time.sleep(0.15)
+    code, applied = stack.request("POST", "/api/gains/file", text)
+    assert code == 200 and applied["platform"] == doc["platform"]
+
+
+def test_pause_stops_the_plant_tick_and_resume_advances_it(stack):
+    assert stack.request("POST", "/api/run", {"command": "pause"})[0] == 200
+    try:
+        assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"]["paused"] == 1, 3.0)
+        t1 = stack.tick()
+        time.sleep(0.6)
+        assert stack.tick() == t1
+    finally:
+        assert stack.request("POST", "/api/run", {"command": "resume"})[0] == 200
+    t2 = stack.tick()
+    assert _wait(lambda: stack.tick() > t2 + 100, 5.0)
+
+
+def test_scene_is_posed_from_the_newest_state(stack):
+    a = stack.get("/api/scene")
+    s = stack.get("/api/state")
+    assert a["geoms"] >= 13 and abs(s["tick"] - a["tick"]) < 500
+    assert np.allclose(a["Pc"][:2], s["pose"][:2], atol=0.02)
+    assert _wait(lambda: stack.get("/api/scene")["tick"] > a["tick"], 2.0)
+
+
+@pytest.mark.xfail(reason="needs plant-side estop (services)", strict=False)
+def test_estop_latches_the_safe_stop_until_reset(stack):
+    assert stack.request("POST", "/api/run", {"command": "estop"})[0] == 200
+    try:
+        assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 1, 3.0)
+        time.sleep(0.5)
+        assert np.abs(stack.get("/api/state")["wheel_rate"]).max() < 1e-2
+    finally:
+        assert stack.request("POST", "/api/run", {"command": "reset"})[0] == 200
+    assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 0, 3.0)
+
+
+@pytest.mark.xfail(reason="needs plant-side restart (services)", strict=False)
+def test_restart_with_a_reference_goes_back_to_the_initial_state(stack):
+    t_before = stack.tick()
+    assert t_before > 2000
+    assert stack.request("POST", "/api/run", {"command": "restart", "arg": "hold"})[0] == 200
+    assert _wait(lambda: stack.tick() < t_before - 1000, 5.0)
+    assert stack.request("POST", "/api/run", {"command": "restart", "arg": "circle"})[0] == 422

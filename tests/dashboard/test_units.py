@@ -1,0 +1,184 @@
+"""Fast tests of the dashboard's pure parts: panels, estimates, VPF per cut, gain files,
+CLI/token rules, and the REST routes over a stand-in hub (no zenoh)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from dashboard import gainfile
+from dashboard.api import make_app
+from dashboard.app import is_loopback, parse
+from dashboard.series import History, cut_vpf, estimates, panels
+from services.messages import GainsAck
+
+
+def _hist(samples: list[dict]) -> History:
+    h = History(capacity=50)
+    for i, s in enumerate(samples):
+        h.append(0.02 * i, {k: np.atleast_1d(np.asarray(v, float)) for k, v in s.items()})
+    return h
+
+
+def test_panels_group_todays_and_prefixed_names():
+    h = _hist([{"vpf_B": np.arange(7.0), "vpf/Pp": 1.0, "nu/arm": 2.0, "vs_margin/arm": 0.5, "e_q": [1, 2],
+                "step_us": 30.0, "tau": np.zeros(3), "theta_hat": [1.0], "theta_lower": [0.0],
+                "theta_upper": [2.0]}] * 3)
+    kinds = {p["kind"]: p for p in panels("arm", h, every=1)}
+    assert set(kinds) == {"vpf", "nu", "vs_margin", "error", "timing", "other"}
+    assert {ln["label"] for ln in kinds["vpf"]["lines"]} == {f"vpf_B[{i}]" for i in range(7)} | {"vpf/Pp"}
+    assert len(kinds["vpf"]["lines"][0]["t"]) == 3
+    assert not kinds["vs_margin"]["red"]
+    assert all("theta" not in ln["label"] for p in kinds.values() for ln in p["lines"])
+
+
+def test_margin_panel_is_red_only_while_violated():
+    h = _hist([{"vs_margin/platform": 0.1}, {"vs_margin/platform": -0.2}])
+    assert panels("platform", h, every=1)[0]["red"]
+    h.append(1.0, {"vs_margin/platform": np.array([0.3])})
+    assert not panels("platform", h, every=1)[0]["red"]
+
+
+def test_wide_arrays_are_drawn_as_their_norm():
+    h = _hist([{"theta_like": np.full(20, 2.0)}])
+    (p,) = panels("arm", h, every=1)
+    assert p["lines"][0]["label"] == "|theta_like|" and np.isclose(p["lines"][0]["y"][0], np.sqrt(20) * 2)
+
+
+def test_estimates_flag_pinned_with_both_naming_schemes():
+    latest = {"theta_hat": np.array([0.0, 0.5, 1.0]), "theta_lower": np.zeros(3), "theta_upper": np.ones(3),
+              "theta_hat/links": np.array([0.2, 0.3]), "theta_lo/links": np.zeros(2),
+              "theta_hi/links": np.ones(2), "pinned/links": np.array([0.0, 1.0])}
+    a, b = estimates("arm", latest)
+    assert a.group == "theta_hat" and a.pinned.tolist() == [True, False, True]
+    assert b.group == "links" and b.pinned.tolist() == [False, True]  # the node's own flag wins
+    assert estimates("arm", {"theta_hat": np.ones(2)}) == []  # no bounds, nothing to compare
+
+
+def test_cut_vpf_maps_names_to_scene_frames():
+    v = cut_vpf({"arm": {"vpf_B": np.arange(1.0, 8.0), "vpf_Pp": np.array([-1.0]), "vpf_TEE": np.array([2.0])},
+                 "platform": {"vpf_Pc": np.array([3.0]), "vpf/A1": np.array([-4.0])}})
+    assert v == {**{f"B{i}": float(i) for i in range(1, 8)}, "Pp": -1.0, "EE": 2.0, "Pc": 3.0, "A1": -4.0}
+
+
+def test_gain_file_round_trips_and_reads_scenario_tables():
+    sets = {"arm": {"k_vphi": [100.0, 200.0], "rho_ee": 0.05}, "admittance": {"damping": 3.0}}
+    assert gainfile.loads(gainfile.dumps(sets)) == sets
+    scenario = 'name = "x"\n[trajectory]\nname = "ee"\n[gains]\narm = { rho_ee = 0.05 }\n'
+    assert gainfile.loads(scenario) == {"arm": {"rho_ee": 0.05}}
+    with pytest.raises(ValueError, match="no \\[gains\\]"):
+        gainfile.loads('name = "x"\n')
+    with pytest.raises(ValueError, match="not finite"):
+        gainfile.dumps({"arm": {"k": float("nan")}})
+
+
+def test_token_is_generated_off_loopback_only(monkeypatch):
+    monkeypatch.delenv("WMM_DASHBOARD_TOKEN", raising=False)
+    assert parse([]).token is None and parse([]).host == "127.0.0.1"
+    assert parse([]).connect == ("tcp/127.0.0.1:7447",)
+    assert len(parse(["--host", "0.0.0.0"]).token) > 16
+    monkeypatch.setenv("WMM_DASHBOARD_TOKEN", "s3cret")
+    assert parse(["--host", "0.0.0.0"]).token == "s3cret"
+    assert is_loopback("localhost") and is_loopback("::1") and not is_loopback("192.168.1.4")
+
+
+class FakeHub:
+    """A stand-in for dashboard.state.Hub: one node 'arm' with gain k in [0, 10]."""
+
+    robot = "fake"
+
+    def __init__(self) -> None:
+        self.active = {"k": 1.0}
+        self.sent: list[tuple[str, str]] = []
+        self.history, self.stats, self.gain_log = {}, {}, []
+        self.rate_limited = False
+
+    def get_gains(self, node, timeout=1.0):
+        return dict(self.active) if node == "arm" else None
+
+    def put_gains(self, node, gains, origin):
+        if self.rate_limited:
+            return GainsAck(tick=0, t=0.0, node=node, ok=False, error="rate limited: at most 10 updates/s",
+                            gains=dict(self.active))
+        if node != "arm":
+            return None
+        v = gains.get("k")
+        if v is None or v < 0:
+            return GainsAck(tick=0, t=0.0, node=node, ok=False, error=f"gain 'k' = {v} is below its lower bound 0.0",
+                            gains=dict(self.active))
+        self.active.update(gains)
+        return GainsAck(tick=0, t=0.0, node=node, ok=True, gains=dict(self.active))
+
+    def run(self, command, arg=""):
+        self.sent.append((command, arg))
+
+    def state(self):
+        return None
+
+    def status(self):
+        return {}
+
+    def latest_telemetry(self):
+        return {}
+
+
+def _client(token=None):
+    hub = FakeHub()
+    return hub, TestClient(make_app(hub, token, 9999, lambda: {"tick": 3}))
+
+
+def test_rest_gains_accept_reject_and_map_errors():
+    hub, c = _client()
+    assert c.get("/api/gains/arm").json() == {"k": 1.0}
+    assert c.put("/api/gains/arm", json={"k": 2.5}).json() == {"k": 2.5}
+    r = c.put("/api/gains/arm", json={"k": -5})
+    assert r.status_code == 422 and "lower bound" in r.json()["detail"]
+    assert c.get("/api/gains/arm").json() == {"k": 2.5}
+    assert c.put("/api/gains/arm", json={"k": "big"}).status_code == 422  # type checked before the node
+    assert c.get("/api/gains/nope").status_code == 404
+    assert c.put("/api/gains/platform", json={"k": 1}).status_code == 504  # no acknowledgement
+    hub.rate_limited = True
+    assert c.put("/api/gains/arm", json={"k": 3}).status_code == 429
+
+
+def test_rest_run_control_and_reference_names():
+    hub, c = _client()
+    assert c.post("/api/run", json={"command": "start"}).json()["sent"] == "resume"
+    assert c.post("/api/run", json={"command": "restart", "arg": "dual1"}).status_code == 200
+    assert c.post("/api/run", json={"command": "restart", "arg": "circle"}).status_code == 422
+    assert c.post("/api/run", json={"command": "explode"}).status_code == 422
+    assert hub.sent == [("resume", ""), ("restart", "dual1")]
+
+
+def test_writes_need_the_token_when_one_is_set():
+    hub, c = _client(token="abc")
+    assert c.put("/api/gains/arm", json={"k": 2}).status_code == 401
+    assert c.post("/api/run", json={"command": "pause"}).status_code == 401
+    assert c.put("/api/gains/arm", json={"k": 2}, headers={"X-WMM-Token": "abc"}).status_code == 200
+    assert c.post("/api/run", json={"command": "pause"}, headers={"Authorization": "Bearer abc"}).status_code == 200
+    assert c.get("/api/gains/arm").status_code == 200  # reads stay open
+    assert hub.sent == [("pause", "")]
+
+
+def test_landing_page_docs_and_no_cors():
+    _, c = _client()
+    page = c.get("/")
+    assert page.status_code == 200 and "<canvas" in page.text and "viser" in page.text
+    assert c.get("/static/dashboard.js").status_code == 200
+    assert c.get("/docs").status_code == 200
+    assert "/api/gains/{node}" in c.get("/openapi.json").json()["paths"]
+    r = c.get("/api/config", headers={"Origin": "http://evil.example"})
+    assert "access-control-allow-origin" not in r.headers
+    assert r.json()["viser_port"] == 9999 and r.json()["token_required"] is False
+
+
+def test_gain_file_load_applies_each_table():
+    hub, c = _client()
+    assert c.post("/api/gains/file", content="[gains.arm]\nk = 4.0\n",
+                  headers={"Content-Type": "text/plain"}).json() == {"arm": {"k": 4.0}}
+    r = c.post("/api/gains/file", content="[gains.arm]\nk = -1.0\n", headers={"Content-Type": "text/plain"})
+    assert r.status_code == 422 and hub.active == {"k": 4.0}
+    assert c.post("/api/gains/file", content="[gains.wheelie]\nk = 1\n",
+                  headers={"Content-Type": "text/plain"}).status_code == 404
+    assert "[gains.arm]" in c.get("/api/gains/file").text
