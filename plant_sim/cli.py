@@ -3,7 +3,7 @@
     wmm sim --scenario plant_sim/scenarios/default.toml --duration 5 [--wheels rollers]
             [--mode hold|open] [--no-noise]
 
-`hold` (default) runs the plant under the collocated joint PD of `plant_sim.control`
+`hold` (default) runs the plant under the collocated joint PD of `vdc_core.hold`
 with zero wheel velocities; `open` holds the reset's motor torques open loop.
 """
 
@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from plant_sim.control import HoldController
 from plant_sim.plant import Plant, PlantCommand
 from plant_sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+from vdc_core.hold import HoldController
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,7 +41,7 @@ def sim_main(argv: list[str] | None = None) -> int:
         return 2
     if args.wheels:
         sc = replace(sc, wheels=args.wheels)
-    duration = sc.duration if args.duration is None else args.duration
+    duration = sc.run.duration if args.duration is None else args.duration
     if not duration > 0:
         print("wmm sim: --duration must be > 0", file=sys.stderr)
         return 2
@@ -50,7 +50,7 @@ def sim_main(argv: list[str] | None = None) -> int:
     ctl = HoldController.at(plant.exact_state())
     open_cmd = PlantCommand(tau_arm=state.tau_t.copy(), wheel_velocity=np.zeros(4))
     n = round(duration * 1000)
-    print(f"wmm sim: {sc.name!r} ({sc.source}), wheels={sc.wheels}, mode={args.mode}, {n} ticks")
+    print(f"wmm sim: {sc.run.name!r} ({sc.source}), wheels={sc.wheels}, mode={args.mode}, {n} ticks")
     t0 = time.perf_counter()
     last = t0
     for k in range(n):

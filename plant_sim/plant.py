@@ -1,7 +1,7 @@
 """The transport-free MuJoCo plant: one `step` = one 1 ms control tick = 4 substeps.
 
     plant = Plant(wheels="ideal", noise=False)
-    state = plant.reset(load_scenario("plant_sim/scenarios/default.toml"))
+    state = plant.reset(load_scenario(scenarios.resolve("default")))
     state = plant.step(PlantCommand(tau_arm=state.tau_t, wheel_velocity=np.zeros(4)))
 
 Frames: world z up; Pc = platform centre at axle height (the free-joint body frame);
@@ -22,7 +22,8 @@ from plant_sim.mjcf import Wheels, build_model, mat_to_quat
 from plant_sim.noise import NoiseConfig
 from plant_sim.physics import Physics
 from plant_sim.scenario import Scenario, ee_wrench
-from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM, Q_PAPER0
+from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM
+from vdc_core.signals import PlantCommand  # noqa: F401  (the command record the plant applies)
 
 SUBSTEPS = round(CONTROL_DT / PLANT_DT)  # 4 [ROBOT_FACTS 4]
 # Wheel velocity command bound: Ridgeback top speed 1.1 m/s [R] is 14.5 rad/s on a
@@ -30,19 +31,6 @@ SUBSTEPS = round(CONTROL_DT / PLANT_DT)  # 4 [ROBOT_FACTS 4]
 WHEEL_RATE_LIMIT = 20.0
 # Reset: quasi-static settling of the platform on its (soft) wheel contacts, ticks [D].
 SETTLE_TICKS = 150
-
-
-@dataclass
-class PlantCommand:
-    """One control tick's commands.
-
-    Attributes:
-        tau_arm: motor torques [N m], shape (7,); saturated to the Gen3 limits here too.
-        wheel_velocity: wheel spin-rate commands [rad/s], shape (4,), fl, fr, bl, br.
-    """
-
-    tau_arm: np.ndarray
-    wheel_velocity: np.ndarray
 
 
 @dataclass
@@ -185,8 +173,8 @@ class Plant:
         self._load(sc.physics)
         m, d, ix = self.model, self.data, self.index
         mujoco.mj_resetData(m, d)
-        q0 = np.array(sc.initial_q if sc.initial_q is not None else Q_PAPER0, dtype=float)
-        x, y, yaw = sc.initial_pose
+        q0 = np.array(sc.run.initial_q, dtype=float)
+        x, y, yaw = sc.run.initial_pose
         a = ix.free_qpos
         d.qpos[a:a + 3] = (x, y, PLATFORM.wheel_radius)
         d.qpos[a + 3:a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))

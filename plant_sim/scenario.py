@@ -1,11 +1,11 @@
 """Scenario files: THE one way to describe a run (TOML or JSON, see docs/plant.md).
 
-A scenario holds the trajectory (a name and parameters that the controller side
-interprets), the duration, the initial configuration, the plant's physics (payload,
-mismatch, floor friction), the external EE force profile, the sensor noise and a
-gains table passed through unchanged to the controllers.
+A scenario holds the run the controllers are asked to do (`run`: trajectory, duration,
+initial configuration, gains; parsed by `vdc_core.run_config`, which a controller host
+uses alone) and the true robot the plant simulates: physics (payload, mismatch, floor
+friction), the external EE force profile and the sensor noise.
 
-    scenario = load_scenario("plant_sim/scenarios/default.toml")
+    scenario = load_scenario(scenarios.resolve("default"))
 
 Errors are `ScenarioError` (a ValueError) naming the file, the key and, for an
 unknown key, the valid ones; for a bad value, the bound it broke.
@@ -13,9 +13,7 @@ unknown key, the valid ones; for a bad value, the bound it broke.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -25,19 +23,15 @@ import numpy as np
 
 from plant_sim.noise import NoiseConfig
 from plant_sim.physics import FLOOR_FRICTION, N_ARM, Mismatch, Payload, Physics
-from vdc_core.robot_params import ARM_JOINTS, Q_PAPER0
+from scenarios import DEFAULT_SCENARIO, SCENARIO_DIR  # noqa: F401  (re-exported for callers)
+from vdc_core.run_config import PLANT_SECTIONS, RUN_SECTIONS, ConfigError, RunConfig, parse_run_config, read_table
 
-SCENARIO_DIR = Path(__file__).parent / "scenarios"
-DEFAULT_SCENARIO = SCENARIO_DIR / "default.toml"
-
-TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 FORCE_SHAPES = ("step", "ramp", "sine")
 WHEEL_MODELS = ("ideal", "rollers")
 
 # Bounds on scenario values [D]: wide enough for any sensible experiment, tight enough
 # to catch unit mistakes. Payload: the Gen3 is rated 4 kg mid-range, 2 kg at full
 # reach (Kinova Gen3 specifications); 10 kg leaves room for overload studies.
-MAX_DURATION = 3600.0  # [s]
 MAX_PAYLOAD = 10.0  # [kg]
 MAX_PAYLOAD_COM = 0.5  # [m]
 MAX_EE_FORCE = 500.0  # [N]
@@ -46,16 +40,8 @@ SCALE_BOUNDS = (0.05, 20.0)  # mismatch scale factors (friction may also be 0)
 FLOOR_BOUNDS = (0.01, 5.0)  # Coulomb friction coefficient
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario file is malformed; the message names the file and the key."""
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Reference trajectory: a name from TRAJECTORIES and parameters the controller reads."""
-
-    name: str = "hold"
-    params: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -99,34 +85,24 @@ def ee_wrench(segments: tuple[ForceSegment, ...], t: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A run: trajectory, duration, initial state, physics, disturbances, noise, gains.
+    """A run and the true robot: what the controllers are asked to do, and the plant.
 
     Attributes:
-        name: free text.
-        duration: run length [s].
+        run: the controller side (trajectory, duration, initial state, gains).
         seed: seed of the sensor noise (and of any random choice of a run).
         wheels: "ideal" or "rollers".
-        trajectory: the reference for the controllers.
-        initial_q: arm link-side joints at t = 0 [rad], shape (7,).
-        initial_pose: platform (x, y, yaw) at t = 0 [m, m, rad].
         physics: payload, plant-vs-nominal mismatch, floor friction.
         ee_force: external EE force profile.
         noise: sensor noise configuration.
-        gains: controller gain overrides, passed through unchanged.
         source: the file it was loaded from (None if built in code).
     """
 
-    name: str = "default"
-    duration: float = 20.0
+    run: RunConfig = field(default_factory=RunConfig)
     seed: int = 0
     wheels: str = "ideal"
-    trajectory: Trajectory = field(default_factory=Trajectory)
-    initial_q: tuple[float, ...] = tuple(Q_PAPER0)
-    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     physics: Physics = field(default_factory=Physics)
     ee_force: tuple[ForceSegment, ...] = ()
     noise: NoiseConfig = field(default_factory=NoiseConfig)
-    gains: Mapping[str, Any] = field(default_factory=dict)
     source: str | None = None
 
 
@@ -176,32 +152,20 @@ class _Ctx:
         return str(raw)
 
 
-_TOP = ("name", "duration", "seed", "wheels", "trajectory", "initial", "payload", "mismatch", "floor",
-        "ee_force", "noise", "gains")
+_TOP = RUN_SECTIONS + PLANT_SECTIONS
 
 
 def _parse(raw: Any, path: str) -> Scenario:
     c = _Ctx(path)
     top = c.table(raw, "", _TOP)
-    name = str(top.get("name", Path(path).stem))
-    duration = c.num(top.get("duration", 20.0), "duration", 0.0, MAX_DURATION, lo_open=True)
+    try:
+        run = parse_run_config(top, path)
+    except ConfigError as e:
+        raise ScenarioError(str(e)) from None
     seed_raw = top.get("seed", 0)
     if isinstance(seed_raw, bool) or not isinstance(seed_raw, int) or seed_raw < 0:
         raise c.err("seed", f"expected a non-negative integer, got {seed_raw!r}")
     wheels = c.choice(top.get("wheels", "ideal"), "wheels", WHEEL_MODELS)
-
-    tr = c.table(top.get("trajectory", {}), "trajectory", ("name", "params"))
-    tname = c.choice(tr.get("name", "hold"), "trajectory.name", TRAJECTORIES)
-    tparams = tr.get("params", {})
-    if not isinstance(tparams, Mapping):
-        raise c.err("trajectory.params", "expected a table")
-
-    ini = c.table(top.get("initial", {}), "initial", ("q", "pose"))
-    q0 = c.vec(ini.get("q", list(Q_PAPER0)), "initial.q", N_ARM)
-    for i, (qi, jp) in enumerate(zip(q0, ARM_JOINTS, strict=True)):
-        if abs(qi) > jp.q_limit:
-            raise c.err(f"initial.q[{i}]", f"{qi} is outside the joint limit +-{jp.q_limit}")
-    pose0 = c.vec(ini.get("pose", [0.0, 0.0, 0.0]), "initial.pose", 3)
 
     pl = c.table(top.get("payload", {}), "payload", ("mass", "com", "inertia"))
     payload = Payload(
@@ -259,16 +223,9 @@ def _parse(raw: Any, path: str) -> Scenario:
             nkw[k] = c.num(v, f"noise.{k}", 0.0)
     noise = NoiseConfig(**nkw)
 
-    gains = top.get("gains", {})
-    if not isinstance(gains, Mapping):
-        raise c.err("gains", "expected a table")
-
-    return Scenario(
-        name=name, duration=duration, seed=seed_raw, wheels=wheels,
-        trajectory=Trajectory(tname, dict(tparams)), initial_q=q0, initial_pose=pose0,  # type: ignore[arg-type]
-        physics=Physics(payload=payload, mismatch=mismatch, floor_friction=floor),
-        ee_force=tuple(segs), noise=noise, gains=dict(gains), source=path,
-    )
+    return Scenario(run=run, seed=seed_raw, wheels=wheels,
+                    physics=Physics(payload=payload, mismatch=mismatch, floor_friction=floor),
+                    ee_force=tuple(segs), noise=noise, source=path)
 
 
 def parse_scenario(raw: Mapping[str, Any], source: str = "<dict>") -> Scenario:
@@ -282,16 +239,8 @@ def load_scenario(path: str | Path) -> Scenario:
     Raises:
         ScenarioError: unreadable file, syntax error, unknown key or bad value.
     """
-    p = Path(path)
     try:
-        text = p.read_bytes()
-    except OSError as e:
-        raise ScenarioError(f"{p}: cannot read: {e}") from e
-    try:
-        if p.suffix.lower() == ".json":
-            raw = json.loads(text)
-        else:
-            raw = tomllib.loads(text.decode())
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{p}: syntax error: {e}") from e
-    return _parse(raw, str(p))
+        raw = read_table(path)
+    except ConfigError as e:
+        raise ScenarioError(str(e)) from None
+    return _parse(raw, str(path))

@@ -13,16 +13,16 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("vdc_core.demo:main", "single-process closed-loop VDC demo on the pinocchio model"),
     "sim": ("plant_sim.cli:sim_main", "run the MuJoCo plant from a scenario file, print the real-time factor"),
-    "service": ("services.cli_services:service_main", "run one node: plant | platform | arm | admittance"),
-    "up": ("services.cli_services:up_main", "start every node (and the dashboard) as separate processes"),
-    "down": ("services.cli_services:down_main", "stop a running set started by `wmm up`"),
-    "status": ("services.cli_services:status_main", "list live nodes (zenoh liveliness) with their rates"),
+    "service": ("services.commands.service:main", "run one node: plant | platform | arm | admittance"),
+    "up": ("services.commands.up:up_main", "start every node (and the dashboard) as separate processes"),
+    "down": ("services.commands.up:down_main", "stop a running set started by `wmm up`"),
+    "status": ("services.commands.status:main", "list live nodes (zenoh liveliness) with their rates"),
 }
 BENCHES: dict[str, tuple[str, str]] = {
     "control": ("vdc_core.bench:bench_control", "arm and platform VDC step cost beside pinocchio rnea"),
     "scaling": ("vdc_core.bench:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
-    "plant": ("plant_sim.bench:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
-    "loop": ("services.bench_loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
+    "plant": ("benchmarks.plant:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
+    "loop": ("benchmarks.loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
 }
 
 

@@ -1,21 +1,23 @@
 """The same nodes wired directly in one process, no zenoh (tests, benchmarks, experiments).
 
 `InProcessBus` delivers every published message to the schedulers of the nodes that
-consume its stream, in FIFO order, until no message is pending; with ``wire=True`` each
-message is encoded and decoded on the way (the exact bytes a zenoh run would carry).
-Because `LockstepScheduler` matches inputs by tick, the step sequence of every node is
-the one a multi-process run produces, whatever the arrival order there.
+consume its stream, in FIFO order (`services.routing.Router`, the same routing the zenoh
+host uses), until no message is pending; with ``wire=True`` each message is encoded and
+decoded on the way (the exact bytes a zenoh run would carry). Because `LockstepScheduler`
+matches inputs by tick, the step sequence of every node is the one a multi-process run
+produces, whatever the arrival order there.
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 
 from services import keys
 from services.messages import Message, decode, encode
-from services.nodes import DEFAULT_CONFIG, Node, NodeConfig, PlantNode, make_node
+from services.nodes import DEFAULT_CONFIG, NODE_NAMES, Node, NodeConfig, make_node
+from services.routing import Router
 from services.scheduler import LockstepScheduler
 
 
@@ -23,8 +25,8 @@ class InProcessBus:
     """Route messages between local lockstep schedulers.
 
     Args:
-        nodes: the nodes to wire (any subset; messages for absent consumers are dropped
-            unless `sink` takes them).
+        nodes: the nodes to wire (messages for absent consumers are dropped unless `sink`
+            takes them).
         wire: round-trip every message through encode/decode.
         sink: called with (stream, message) for every published message.
     """
@@ -33,33 +35,37 @@ class InProcessBus:
                  sink: Callable[[str, Message], None] | None = None) -> None:
         self.nodes = list(nodes)
         self.scheds = {n.name: LockstepScheduler(n) for n in self.nodes}
-        self.routes: dict[str, list[LockstepScheduler]] = {}
-        for n in self.nodes:
-            for p in n.ports:
-                self.routes.setdefault(p.stream, []).append(self.scheds[n.name])
+        self.router = Router(self.scheds.values(), self._transport)
         self.wire = wire
         self.sink = sink
-        self.queue: deque[tuple[str, Message]] = deque()
-        self.delivered = 0
 
-    def publish(self, msgs: Iterable[tuple[str, Message]]) -> None:
-        for stream, m in msgs:
+    @property
+    def routes(self):
+        return self.router.routes
+
+    @property
+    def queue(self):
+        return self.router.queue
+
+    def _transport(self, out: list[tuple[str, Message]]) -> list[tuple[str, Message]]:
+        """The wire round trip (if on) and the sink, for every published message."""
+        if not self.wire and self.sink is None:
+            return out
+        delivered = []
+        for stream, m in out:
             if self.wire:
                 m = decode(encode(m), keys.stream_type(stream))
             if self.sink is not None:
                 self.sink(stream, m)
-            self.queue.append((stream, m))
+            delivered.append((stream, m))
+        return delivered
+
+    def publish(self, msgs: Iterable[tuple[str, Message]]) -> None:
+        self.router.put(list(msgs))
 
     def run(self, until: Callable[[], bool] | None = None) -> None:
         """Deliver until the queue is empty (or `until()` is true)."""
-        q = self.queue
-        while q and not (until is not None and until()):
-            stream, m = q.popleft()
-            for sched in self.routes.get(stream, ()):
-                out = sched.offer(stream, m)
-                if out:
-                    self.publish(out)
-                self.delivered += 1
+        self.router.drain(until=until)
 
 
 def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wire: bool = False,
@@ -67,27 +73,25 @@ def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wir
     """Run the four nodes in lockstep in this process.
 
     Args:
-        cfg: node configuration (scenario, pipelining, duration).
+        cfg: node configuration (scenario, schedule, duration).
         ticks: number of plant steps (overrides cfg.duration).
         wire: encode/decode every message.
         nodes: pre-built nodes (tests); default the four real nodes.
 
     Returns:
-        {"states": [PlantState messages, tick 0..N], "wall_s": float, "ticks": N}
+        {"states": [PlantState messages, tick 0..N], "wall_s": float, "ticks": N, "nodes": [...]}
     """
     if nodes is None:
         if ticks is not None:
-            from dataclasses import replace
-
             cfg = replace(cfg, duration=ticks * 1e-3)
-        nodes = [make_node("plant", cfg, record=True)] + [make_node(n, cfg) for n in ("platform", "arm", "admittance")]
-    plant = next(n for n in nodes if isinstance(n, PlantNode))
-    plant.record = True
+        nodes = [make_node("plant", cfg, record=True)] + [make_node(n, cfg) for n in NODE_NAMES if n != "plant"]
+    plant = next(n for n in nodes if n.clock_master)
+    plant.record = True  # type: ignore[attr-defined]
     if ticks is not None:
-        plant.n_ticks = ticks
+        plant.n_ticks = ticks  # type: ignore[attr-defined]
     bus = InProcessBus(nodes, wire=wire)
     t0 = time.perf_counter()
     bus.publish(plant.start())
     bus.run()
     wall = time.perf_counter() - t0
-    return {"states": plant.states, "wall_s": wall, "ticks": plant.tick, "nodes": nodes}
+    return {"states": plant.states, "wall_s": wall, "ticks": plant.tick, "nodes": nodes}  # type: ignore[attr-defined]

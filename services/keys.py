@@ -1,23 +1,45 @@
 """Key expressions: everything lives under ``wmm/<robot>/`` (DESIGN 5, docs/services.md).
 
-Stream names below are suffixes; `key(robot, suffix)` gives the full key expression.
+`STREAMS` is the one table of the control and side streams: key suffix -> message type,
+producer and consumers. `stream_type` and the docs' key table derive from it (a test
+checks docs/services.md against it). `key(robot, suffix)` gives the full key expression.
 """
 
 from __future__ import annotations
 
-STATE = "plant/state"  # PlantState, plant -> platform, arm (and any observer)
-ARM_TORQUE = "cmd/arm/torque"  # ArmTorque, arm -> plant
-WHEEL_TORQUE = "cmd/wheels/torque"  # WheelTorque, platform -> admittance
-WHEEL_VELOCITY = "cmd/wheels/velocity"  # WheelVelocity, admittance -> plant
-VELOCITY = "vcp/Pp/velocity"  # VelocityElementMsg, platform -> arm
-FORCE = "vcp/Pp/force"  # ForceElementMsg, arm -> platform
-RUN = "ctl/run"  # RunControl, anyone -> every node
+from dataclasses import dataclass
 
+from services import messages as m
+
+STATE = "plant/state"
+ARM_TORQUE = "cmd/arm/torque"
+WHEEL_TORQUE = "cmd/wheels/torque"
+WHEEL_VELOCITY = "cmd/wheels/velocity"
+VELOCITY = "vcp/Pp/velocity"
+FORCE = "vcp/Pp/force"
+RUN = "ctl/run"
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One stream: its message type, who publishes it and who consumes it."""
+
+    suffix: str
+    type: type[m.Message]
+    producer: str
+    consumers: str
+
+
+STREAMS: dict[str, Stream] = {s.suffix: s for s in (
+    Stream(STATE, m.PlantState, "plant (or bridge)", "platform, arm, observers"),
+    Stream(ARM_TORQUE, m.ArmTorque, "arm", "plant"),
+    Stream(VELOCITY, m.VelocityElementMsg, "platform", "arm"),
+    Stream(FORCE, m.ForceElementMsg, "arm", "platform"),
+    Stream(WHEEL_TORQUE, m.WheelTorque, "platform", "admittance"),
+    Stream(WHEEL_VELOCITY, m.WheelVelocity, "admittance", "plant"),
+    Stream(RUN, m.RunControl, "dashboard, CLI", "every node"),
+)}
 CONTROL_STREAMS = (STATE, ARM_TORQUE, WHEEL_TORQUE, WHEEL_VELOCITY, VELOCITY, FORCE)
-
-
-def prefix(robot: str) -> str:
-    return f"wmm/{robot}"
 
 
 def key(robot: str, suffix: str) -> str:
@@ -47,16 +69,8 @@ def alive(robot: str, node: str = "*") -> str:
     return f"wmm/{robot}/node/{node}"
 
 
-def stream_type(suffix: str):
-    """Message class carried on a control stream."""
-    from services import messages as m
-
-    return {
-        STATE: m.PlantState,
-        ARM_TORQUE: m.ArmTorque,
-        WHEEL_TORQUE: m.WheelTorque,
-        WHEEL_VELOCITY: m.WheelVelocity,
-        VELOCITY: m.VelocityElementMsg,
-        FORCE: m.ForceElementMsg,
-        RUN: m.RunControl,
-    }[suffix]
+def stream_type(suffix: str) -> type[m.Message]:
+    """Message class carried on a stream (an unknown suffix lists the valid ones)."""
+    if suffix not in STREAMS:
+        raise KeyError(f"unknown stream {suffix!r}; valid: {', '.join(STREAMS)}")
+    return STREAMS[suffix].type

@@ -135,3 +135,31 @@ def gains_to_dict(gains) -> dict[str, float | list[float]]:
         v = getattr(gains, f.name)
         out[f.name] = v.tolist() if isinstance(v, np.ndarray) else float(v)
     return out
+
+
+# The admittance wheel interface's gains (Section V-A): M_mp, D_mp and the wheel-rate
+# command limit (WHEEL_RATE_LIMIT of the plant is 20 rad/s) [D].
+ADMITTANCE_GAIN_BOUNDS: dict[str, tuple[float, float]] = {
+    "inertia": (1e-3, 100.0), "damping": (0.0, 1000.0), "v_limit": (0.0, 50.0),
+}
+
+
+def check_admittance_gains(overrides: dict) -> dict[str, float]:
+    """Validated admittance gain edits as floats.
+
+    Raises:
+        ValueError: unknown name (lists the valid ones), non-number, non-finite value, or a
+            value outside its bound (says which).
+    """
+    out = {}
+    for k, v in overrides.items():
+        if k not in ADMITTANCE_GAIN_BOUNDS:
+            raise ValueError(f"unknown gain {k!r}; valid gains: {', '.join(ADMITTANCE_GAIN_BOUNDS)}")
+        if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+            raise ValueError(f"gain {k!r} must be a number, got {v!r}")
+        x = float(v)
+        lo, hi = ADMITTANCE_GAIN_BOUNDS[k]
+        if not np.isfinite(x) or x < lo or x > hi:
+            raise ValueError(f"gain {k!r} = {x} outside [{lo}, {hi}]")
+        out[k] = x
+    return out

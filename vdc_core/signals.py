@@ -95,3 +95,16 @@ class PlatformOutput:
     velocity: VelocityElement
     tau_wheels: np.ndarray
     telemetry: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class PlantCommand:
+    """One control tick's actuator commands, what the plant or a robot bridge applies.
+
+    Attributes:
+        tau_arm: motor torques [N m], shape (7,); saturated to the Gen3 limits by the plant.
+        wheel_velocity: wheel spin-rate commands [rad/s], shape (4,), fl, fr, bl, br.
+    """
+
+    tau_arm: np.ndarray
+    wheel_velocity: np.ndarray

@@ -66,6 +66,119 @@ TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 
 
 @dataclass(frozen=True)
+class JointParams:
+    """eq. (87): platform x and arm joints move by the smooth step s(t/T) (Section V-B).
+
+    Attributes:
+        T: duration of the move [s].
+        platform_x: platform x start and end [m] (None: from the start pose, +0.5 m).
+        joints: 1-based numbers of the moving joints.
+        q_start: their start angles [rad] (None: the start posture's).
+        q_end: their end angles [rad].
+    """
+
+    T: float = 20.0
+    platform_x: tuple[float, float] | None = None
+    joints: tuple[int, ...] = (2, 4, 6)
+    q_start: tuple[float, ...] | None = None
+    q_end: tuple[float, ...] = (0.0, math.pi / 6, math.pi / 3)
+
+
+@dataclass(frozen=True)
+class EeParams:
+    """Section V-C: x_ee,r = x_ee0 + [0, a_y sin(pi t/T), a_z sin(2 pi t/T)].
+
+    Attributes:
+        T: half period of the y motion [s]; amplitude_y, amplitude_z: [m]
+        (amplitude_z None: amplitude_y / 2, the paper's ratio).
+    """
+
+    T: float = 15.0
+    amplitude_y: float = 0.2
+    amplitude_z: float | None = None
+
+
+@dataclass(frozen=True)
+class DualParams:
+    """Section V-D: EE x_ee0 + [R_ee sin(pi t/T), -R_ee/2 sin(2 pi t/T), 0]; platform
+    x_mp0 + [-R_mp cos(pi t/T) + R_mp, -R_mp sin(pi t/T)].
+
+    Attributes:
+        T: [s]; R_ee, R_mp: [m] (R_mp None: +0.2 for dual1, -0.2 for dual2).
+    """
+
+    T: float = 10.0
+    R_ee: float = 0.2
+    R_mp: float | None = None
+
+
+@dataclass(frozen=True)
+class HoldParams:
+    """Hold the start posture and pose (no parameters)."""
+
+
+TRAJECTORY_PARAMS: dict[str, type] = {"hold": HoldParams, "joint": JointParams, "ee": EeParams,
+                                      "dual1": DualParams, "dual2": DualParams}
+
+
+def _number(name: str, key: str, v, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ValueError(f"trajectory {name!r}: {key} must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise ValueError(f"trajectory {name!r}: {key} = {v} must be positive")
+    return float(v)
+
+
+def _numbers(name: str, key: str, v, n: int | None = None) -> tuple[float, ...]:
+    if not isinstance(v, list | tuple) or (n is not None and len(v) != n):
+        raise ValueError(f"trajectory {name!r}: {key} must be a list of {n or 'some'} numbers, got {v!r}")
+    return tuple(_number(name, f"{key}[{i}]", x) for i, x in enumerate(v))
+
+
+def parse_trajectory_params(name: str, raw: dict | None):
+    """Validate a trajectory's parameter table once (scenario `[trajectory.params]`).
+
+    Raises:
+        ValueError: unknown trajectory or key (lists the valid ones), wrong type,
+            non-finite value, non-positive T, a joint number outside 1..7, or lists of
+            different lengths; the message names the key.
+    """
+    if name not in TRAJECTORY_PARAMS:
+        raise ValueError(f"unknown trajectory {name!r}; valid: {', '.join(TRAJECTORIES)}")
+    cls = TRAJECTORY_PARAMS[name]
+    raw = dict(raw or {})
+    valid = tuple(cls.__dataclass_fields__)
+    for k in raw:
+        if k not in valid:
+            hint = f"valid keys: {', '.join(valid)}" if valid else "it takes no parameters"
+            raise ValueError(f"trajectory {name!r}: unknown parameter {k!r}; {hint}")
+    kw: dict = {}
+    for k, v in raw.items():
+        if k == "T":
+            kw[k] = _number(name, k, v, positive=True)
+        elif k == "platform_x":
+            kw[k] = _numbers(name, k, v, 2)
+        elif k == "joints":
+            if not isinstance(v, list | tuple) or not v or not all(
+                    isinstance(j, int) and not isinstance(j, bool) and 1 <= j <= 7 for j in v):
+                raise ValueError(f"trajectory {name!r}: joints must be a list of joint numbers in 1..7, got {v!r}")
+            if len(set(v)) != len(v):
+                raise ValueError(f"trajectory {name!r}: joints has a repeated joint: {v!r}")
+            kw[k] = tuple(int(j) for j in v)
+        elif k in ("q_start", "q_end"):
+            kw[k] = _numbers(name, k, v)
+        else:
+            kw[k] = _number(name, k, v)
+    p = cls(**kw)
+    if isinstance(p, JointParams):
+        for k in ("q_start", "q_end"):
+            vals = getattr(p, k)
+            if vals is not None and len(vals) != len(p.joints):
+                raise ValueError(f"trajectory {name!r}: {k} has {len(vals)} values for {len(p.joints)} joints")
+    return p
+
+
+@dataclass(frozen=True)
 class Reference:
     """A named reference of the paper, evaluated by `desired(t)`.
 
@@ -73,64 +186,70 @@ class Reference:
         name: one of TRAJECTORIES.
         q0: initial arm joints (7,); pose0: initial platform pose (3,).
         x_ee0: initial EE position (world) for the task-space references.
-        params: trajectory parameters (T [s], R_ee, R_mp [m], q_f, x_f), paper defaults.
+        params: the trajectory's validated parameters (TRAJECTORY_PARAMS[name]).
     """
 
     name: str
     q0: np.ndarray
     pose0: np.ndarray
     x_ee0: np.ndarray
-    params: dict
+    params: JointParams | EeParams | DualParams | HoldParams
+
+    def __post_init__(self) -> None:
+        p = self.params
+        if isinstance(p, JointParams):  # resolve the defaults that depend on the start once
+            x0, xf = p.platform_x or (self.pose0[0], self.pose0[0] + 0.5)
+            joints = np.array(p.joints, dtype=int) - 1  # 1-based in files
+            q_start = np.array(p.q_start if p.q_start is not None else self.q0[joints], dtype=float)
+            object.__setattr__(self, "_joint", (float(x0), float(xf), joints, q_start,
+                                                np.array(p.q_end, dtype=float) - q_start))
 
     def desired(self, t: float) -> Desired:
         p = self.params
-        if self.name == "hold":
+        if isinstance(p, HoldParams):
             return Desired("joint", q_p=self.pose0.copy(), q=self.q0.copy())
-        if self.name == "joint":  # eq. (87): MP x and joints 2, 4, 6 (Section V-B)
-            T = float(p.get("T", 20.0))
-            sm, ds, dds = smooth_step(t, T)
-            x0, xf = p.get("platform_x", [self.pose0[0], self.pose0[0] + 0.5])
-            joints = [int(j) - 1 for j in p.get("joints", [2, 4, 6])]  # 1-based in files
-            q_start = np.asarray(p.get("q_start", self.q0[joints]), dtype=float)
-            q_end = np.asarray(p.get("q_end", [0.0, math.pi / 6, math.pi / 3]), dtype=float)
+        if isinstance(p, JointParams):  # eq. (87): MP x and joints 2, 4, 6 (Section V-B)
+            x0, xf, joints, q_start, delta = self._joint  # type: ignore[attr-defined]
+            sm, ds, dds = smooth_step(t, p.T)
             q_p, dq_p, ddq_p = self.pose0.copy(), np.zeros(3), np.zeros(3)
             q_p[0], dq_p[0], ddq_p[0] = x0 + (xf - x0) * sm, (xf - x0) * ds, (xf - x0) * dds
             q, dq, ddq = self.q0.copy(), np.zeros(7), np.zeros(7)
-            delta = q_end - q_start
             q[joints], dq[joints], ddq[joints] = q_start + delta * sm, delta * ds, delta * dds
             return Desired("joint", q_p=q_p, dq_p=dq_p, ddq_p=ddq_p, q=q, dq=dq, ddq=ddq)
-        if self.name == "ee":  # Section V-C: y = 0.2 sin(pi t/15), z = 0.1 sin(2 pi t/15)
-            ay = float(p.get("amplitude_y", p.get("R_ee", 0.2)))
-            az = float(p.get("amplitude_z", ay / 2))
-            w = math.pi / p.get("T", 15.0)
+        if isinstance(p, EeParams):  # Section V-C: y = 0.2 sin(pi t/15), z = 0.1 sin(2 pi t/15)
+            ay = p.amplitude_y
+            az = ay / 2 if p.amplitude_z is None else p.amplitude_z
+            w = math.pi / p.T
             x = self.x_ee0 + np.array([0.0, ay * math.sin(w * t), az * math.sin(2 * w * t)])
             dx = np.array([0.0, ay * w * math.cos(w * t), 2 * az * w * math.cos(2 * w * t)])
             return Desired("ee", x_ee=x, dx_ee=dx, q_p=self.pose0.copy())
-        if self.name in ("dual1", "dual2"):  # Section V-D
-            R = p.get("R_ee", 0.2)
-            R_mp = p.get("R_mp", 0.2 if self.name == "dual1" else -0.2)
-            w = math.pi / p.get("T", 10.0)
-            x = self.x_ee0 + np.array([R * math.sin(w * t), -R / 2 * math.sin(2 * w * t), 0.0])
-            dx = np.array([R * w * math.cos(w * t), -R * w * math.cos(2 * w * t), 0.0])
-            q_p = self.pose0.copy()
-            dq_p = np.zeros(3)
-            q_p[0] += -R_mp * math.cos(w * t) + R_mp
-            q_p[1] += -R_mp * math.sin(w * t)
-            dq_p[0], dq_p[1] = R_mp * w * math.sin(w * t), -R_mp * w * math.cos(w * t)
-            return Desired("dual", x_ee=x, dx_ee=dx, q_p=q_p, dq_p=dq_p)
-        raise ValueError(f"unknown trajectory {self.name!r}; valid: {', '.join(TRAJECTORIES)}")
+        # Section V-D, dual1 / dual2
+        R = p.R_ee
+        R_mp = p.R_mp if p.R_mp is not None else (0.2 if self.name == "dual1" else -0.2)
+        w = math.pi / p.T
+        x = self.x_ee0 + np.array([R * math.sin(w * t), -R / 2 * math.sin(2 * w * t), 0.0])
+        dx = np.array([R * w * math.cos(w * t), -R * w * math.cos(2 * w * t), 0.0])
+        q_p = self.pose0.copy()
+        dq_p = np.zeros(3)
+        q_p[0] += -R_mp * math.cos(w * t) + R_mp
+        q_p[1] += -R_mp * math.sin(w * t)
+        dq_p[0], dq_p[1] = R_mp * w * math.sin(w * t), -R_mp * w * math.cos(w * t)
+        return Desired("dual", x_ee=x, dx_ee=dx, q_p=q_p, dq_p=dq_p)
 
 
 def make_reference(name: str = "joint", params: dict | None = None, q0=None, pose0=None,
                    wmm: WmmModel | None = None) -> Reference:
-    """Reference `name` starting at the paper's q0 (or the given start)."""
+    """Reference `name` starting at the paper's q0 (or the given start); `params` is the
+    raw parameter table (validated here, once) or an already parsed params object."""
     if name not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {name!r}; valid: {', '.join(TRAJECTORIES)}")
+    if not isinstance(params, JointParams | EeParams | DualParams | HoldParams):
+        params = parse_trajectory_params(name, params)
     q0 = np.array(Q_PAPER0 if q0 is None else q0, dtype=float)
     pose0 = np.zeros(3) if pose0 is None else np.asarray(pose0, dtype=float)
     wmm = wmm or build_wmm_model()
     x_ee0 = ee_pose(wmm, pose0, q0)[0]
-    return Reference(name=name, q0=q0, pose0=pose0, x_ee0=x_ee0, params=dict(params or {}))
+    return Reference(name=name, q0=q0, pose0=pose0, x_ee0=x_ee0, params=params)
 
 
 def ee_pose(wmm: WmmModel, pose: np.ndarray, q: np.ndarray, data: pin.Data | None = None):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from plant_sim.bench import bench_plant
+from benchmarks.plant import bench_plant
 from plant_sim.cli import sim_main
 from plant_sim.scenario import SCENARIO_DIR
 

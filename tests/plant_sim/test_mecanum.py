@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant_sim.control import HoldController
 from plant_sim.plant import Plant
+from vdc_core.hold import HoldController
 from vdc_core.robot_params import PLATFORM
 
 R, L = PLATFORM.wheel_radius, PLATFORM.l

@@ -7,11 +7,11 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 
-from plant_sim.control import HoldController
 from plant_sim.physics import Mismatch, Payload, Physics
 from plant_sim.plant import Plant
 from plant_sim.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario
 from tests.plant_sim.conftest import pin_gravity_arm
+from vdc_core.hold import HoldController
 
 
 def _settled(plant: Plant, scenario) -> np.ndarray:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant_sim.control import HoldController
 from plant_sim.noise import NoiseConfig
 from plant_sim.plant import STATE_SHAPES, Plant, PlantCommand, PlantState
+from vdc_core.hold import HoldController
 from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0
 from vdc_core.signals import ArmMeasurement, PlatformMeasurement
 
@@ -91,9 +91,10 @@ def test_reset_starts_at_rest_in_equilibrium_at_paper_q0():
 
 def test_initial_pose_and_yaw_are_reported():
     from plant_sim.scenario import Scenario
+    from vdc_core.run_config import RunConfig
 
     plant = Plant("ideal", noise=False)
-    state = plant.reset(Scenario(initial_pose=(1.0, -2.0, 2.5), noise=NoiseConfig.off()))
+    state = plant.reset(Scenario(run=RunConfig(initial_pose=(1.0, -2.0, 2.5)), noise=NoiseConfig.off()))
     np.testing.assert_allclose(state.pose, [1.0, -2.0, 2.5], atol=1e-6)
     # driving forward moves along the heading
     hold = HoldController.at(state)

@@ -12,9 +12,9 @@ from vdc_core.robot_params import Q_PAPER0
 
 def test_default_is_the_papers_joint_experiment():
     sc = load_scenario(DEFAULT_SCENARIO)
-    assert sc.trajectory.name == "joint" and sc.duration == 20.0
-    assert sc.initial_q == pytest.approx(Q_PAPER0)
-    assert sc.trajectory.params["platform_x"] == [0.0, 0.5]
+    assert sc.run.trajectory == "joint" and sc.run.duration == 20.0
+    assert sc.run.initial_q == pytest.approx(Q_PAPER0)
+    assert sc.run.trajectory_params.platform_x == (0.0, 0.5)
     assert sc.physics.payload.mass == 0.0
 
 
@@ -35,7 +35,16 @@ def _write(tmp_path, text, suffix=".toml"):
     ("durration = 3.0\n", "durration", "valid keys here: name, duration"),
     ("[payload]\nmas = 1.0\n", "payload.mas", "valid keys here: mass, com, inertia"),
     ("[payload]\nmass = 50.0\n", "payload.mass", "above the upper bound 10.0"),
-    ("duration = -1\n", "duration", "below the lower bound 0.0"),
+    ("duration = -1\n", "duration", "outside [0.0, 3600.0]"),
+    ("[trajectory]\nname = \"joint\"\n[trajectory.params]\nT = \"abc\"\n", "trajectory.params", "T must be a finite"),
+    ("[trajectory]\nname = \"joint\"\n[trajectory.params]\nT = -5\n", "trajectory.params", "must be positive"),
+    ("[trajectory]\nname = \"joint\"\n[trajectory.params]\njoints = [9]\n", "trajectory.params", "in 1..7"),
+    ("[trajectory]\nname = \"ee\"\n[trajectory.params]\namplitude_y = nan\n", "trajectory.params", "finite"),
+    ("[trajectory]\nname = \"ee\"\n[trajectory.params]\nradius = 0.1\n", "trajectory.params",
+     "valid keys: T, amplitude_y, amplitude_z"),
+    ("[gains.wheels]\nk = 1\n", "gains.wheels", "valid keys here: arm, platform, admittance"),
+    ("[gains.arm]\nk_vphi = -5\n", "gains.arm", "below its lower bound"),
+    ("[gains.admittance]\ndamping = 1e9\n", "gains.admittance", "outside"),
     ("[trajectory]\nname = \"circle\"\n", "trajectory.name", "hold, joint, ee, dual1, dual2"),
     ("[initial]\nq = [0.0, 3.0, 0, 0, 0, 0, 0]\n", "initial.q[1]", "joint limit"),
     ("[initial]\nq = [0.0, 0.1]\n", "initial.q", "a list of 7 numbers"),
@@ -62,9 +71,9 @@ def test_syntax_error_and_missing_file(tmp_path):
         load_scenario(tmp_path / "nope.toml")
 
 
-def test_json_is_accepted_and_gains_pass_through(tmp_path):
+def test_json_is_accepted_and_gains_reach_the_run_config(tmp_path):
     raw = {"duration": 2.0, "trajectory": {"name": "dual2", "params": {"R_mp": -0.2}},
-           "gains": {"arm": {"K_EE": 3.0}, "anything": [1, 2]}}
+           "gains": {"arm": {"K_EE": 3.0}, "platform": {"lambda_x": 4.0}}}
     sc = load_scenario(_write(tmp_path, json.dumps(raw), ".json"))
-    assert sc.trajectory.name == "dual2" and sc.trajectory.params == {"R_mp": -0.2}
-    assert sc.gains == raw["gains"]
+    assert sc.run.trajectory == "dual2" and sc.run.trajectory_params.R_mp == -0.2
+    assert sc.run.gains_for("arm") == {"K_EE": 3.0} and sc.run.gains_for("admittance") is None

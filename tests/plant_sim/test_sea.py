@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from plant_sim.control import HoldController
 from plant_sim.physics import Mismatch, Physics
 from plant_sim.plant import Plant, PlantCommand
 from plant_sim.scenario import Scenario
 from tests.plant_sim.conftest import pin_gravity_arm
+from vdc_core.hold import HoldController
 from vdc_core.model import gen3_chain, pin_chain
 from vdc_core.robot_params import ARM_JOINTS
 
@@ -62,7 +62,7 @@ def test_arm_held_under_gravity_settles_at_the_gravity_torque(wmm):
     for _ in range(3000):
         state = plant.step(hold(state))
     assert np.abs(state.dq).max() < 1e-5 and np.abs(state.dphi).max() < 1e-5
-    assert np.abs(state.q - np.array(plant.scenario.initial_q)).max() > 0.05  # it moved
+    assert np.abs(state.q - np.array(plant.scenario.run.initial_q)).max() > 0.05  # it moved
     g = pin_gravity_arm(wmm, plant, state.q)
     np.testing.assert_allclose(state.tau_t, g, atol=1e-3)
     # and the rotor is in equilibrium too: spring torque = motor torque

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from plant_sim.control import HoldController
 from plant_sim.plant import Plant
+from vdc_core.hold import HoldController
 
 
 @pytest.mark.slow

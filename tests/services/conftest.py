@@ -65,7 +65,7 @@ def procs():
 
 def wait_live(robot: str, endpoint: str, names: set[str], timeout: float = 30.0) -> list[str]:
     """Poll liveliness from a fresh peer session until `names` are live (bounded)."""
-    from services.runtime import SessionConfig, live_nodes, open_session
+    from services.session import SessionConfig, live_nodes, open_session
 
     s = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(endpoint,)))
     try:

@@ -10,7 +10,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from services.nodes import DEFAULT_CONFIG, AdmittanceNode, ArmNode, NodeConfig, PlantNode, PlatformNode
+from services.nodes import DEFAULT_CONFIG, NodeConfig
+from services.nodes.admittance import AdmittanceNode
+from services.nodes.arm import ArmNode
+from services.nodes.plant import PlantNode
+from services.nodes.platform import PlatformNode
 from vdc_core.signals import ArmOutput, PlatformOutput, VelocityElement
 
 DT = 1e-3

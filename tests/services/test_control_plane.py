@@ -8,7 +8,7 @@ import time
 import pytest
 
 from services import keys
-from services.bench_loop import free_port_base
+from services.launch import free_port_base
 from services.messages import GainsAck, GainsUpdate, NodeStatus, RunControl, decode, encode
 
 from .conftest import DOUBLES, service_cmd, unique_robot, wait_live
@@ -19,7 +19,7 @@ def _ep(port: int) -> str:
 
 
 def _session(port: int):
-    from services.runtime import SessionConfig, open_session
+    from services.session import SessionConfig, open_session
 
     return open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(_ep(port),)))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import struct
 
-from services import cpu_latency
+from services import cpu as cpu_latency
 
 
 def test_request_writes_the_bound_and_keeps_the_device_open(tmp_path, monkeypatch):

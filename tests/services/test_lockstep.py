@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.bench_loop import run_set
 from services.inprocess import run_lockstep
+from services.launch import run_set
 from services.nodes import NodeConfig, parse_topology
-from services.runtime import states_to_arrays
+from services.recording import states_to_arrays
 
 from .conftest import DOUBLES, unique_robot
 

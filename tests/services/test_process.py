@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from services import keys
-from services.bench_loop import free_port_base
+from services.launch import free_port_base
 from services.messages import NodeStatus, WheelTorque, WheelVelocity, decode, encode
 
 from .conftest import DOUBLES, ROOT, service_cmd, unique_robot, wait_live
@@ -36,7 +36,7 @@ def test_service_stops_within_2s(procs, sig):
 
 
 def test_malformed_messages_are_counted_not_fatal(procs):
-    from services.runtime import SessionConfig, open_session
+    from services.session import SessionConfig, open_session
 
     port, robot = free_port_base(1), unique_robot()
     p = procs.start(service_cmd("admittance", robot, _ep(port), [], "--node-factory", DOUBLES))

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from services import keys
+from services.clock import RealtimePlantClock
 from services.inprocess import InProcessBus, run_lockstep
 from services.messages import ArmTorque, VelocityElementMsg, WheelTorque, WheelVelocity
-from services.nodes import NodeConfig, PlantNode, schedule_fields
-from services.scheduler import LockstepScheduler, RealtimePlantClock, RealtimeScheduler
+from services.nodes import NodeConfig, schedule_fields
+from services.nodes.plant import PlantNode
+from services.scheduler import LockstepScheduler, RealtimeScheduler
 
 from .doubles import DoublePlant, make_node
 

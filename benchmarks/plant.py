@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from plant_sim.control import HoldController
 from plant_sim.plant import Plant
+from vdc_core.hold import HoldController
 
 TICKS = {"ideal": 3000, "rollers": 1500}  # measured ticks per wheel model (after warm-up)
 WARMUP = 200

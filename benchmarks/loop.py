@@ -16,36 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import socket
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from services import keys
-
-
-def free_port_base(n: int, lo: int = 20000, hi: int = 60000) -> int:
-    """A base port with n consecutive free loopback TCP ports."""
-    rng = np.random.default_rng(os.getpid() ^ time.time_ns())
-    for _ in range(200):
-        base = int(rng.integers(lo, hi - n))
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                s.bind(("127.0.0.1", base + i))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range found")
+from services.inprocess import run_lockstep
+from services.launch import run_set
+from services.nodes import SCHEDULES, NodeConfig, parse_topology, schedule_fields
 
 
 def _pct(v) -> dict:
@@ -53,39 +32,6 @@ def _pct(v) -> dict:
     if a.size == 0:
         return {"p50": None, "p99": None}
     return {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1)}
-
-
-def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str] | None = None,
-            timeout: float | None = None, robot: str | None = None, record: str | None = None,
-            port_base: int | None = None, log_dir: str | None = None, nice: int = 0) -> dict:
-    """Spawn the processes, wait for the run's end, return the processes' reports by group."""
-    from services.cli_services import spawn_set, stop_set
-
-    robot = robot or f"bench{os.getpid()}"
-    base = port_base or free_port_base(len(groups))
-    tmp = tempfile.mkdtemp(prefix="wmm-bench-")
-    args = ["--mode", mode, "--duration", str(duration), "--exit-at-end", "--log-level", "WARNING",
-            "--telemetry-hz", "50"] + list(extra or [])
-    env = dict(os.environ)
-    env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    logs = open(Path(log_dir or tmp) / "children.log", "wb")
-    children = spawn_set(groups, base, args, robot, report_dir=tmp, record=record, env=env, stdout=logs, stderr=logs,
-                         nice_off_path=nice)
-    timeout = timeout or (duration * 40 + 60 if mode == "lockstep" else duration + 60)
-    deadline = time.monotonic() + timeout
-    try:
-        while time.monotonic() < deadline and any(c["proc"].poll() is None for c in children):
-            time.sleep(0.1)
-    finally:
-        stop_set(children, timeout=4.0)
-        logs.close()
-    reports = {}
-    for g in groups:
-        name = "+".join(g)
-        p = Path(tmp) / f"{name}.json"
-        if p.exists():
-            reports[name] = json.loads(p.read_text())
-    return {"reports": reports, "dir": tmp, "codes": [c["proc"].returncode for c in children]}
 
 
 def summarize_lockstep(reports: dict, n_groups: int) -> dict:
@@ -149,9 +95,6 @@ def _r(x):
 
 
 def bench_inprocess(duration: float, schedule: str) -> dict:
-    from services.inprocess import run_lockstep
-    from services.nodes import NodeConfig, schedule_fields
-
     ticks = int(round(duration / 1e-3))
     r = run_lockstep(NodeConfig(**schedule_fields(schedule)), ticks=ticks, wire=True)
     tps = ticks / r["wall_s"]
@@ -160,15 +103,13 @@ def bench_inprocess(duration: float, schedule: str) -> dict:
 
 
 def bench_loop(argv: list[str]) -> int:
-    from services.cli_services import add_schedule_arg
-    from services.nodes import parse_topology
-
     p = argparse.ArgumentParser(prog="wmm bench loop")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--topology", default="separate",
                    help="separate | all | inprocess | groups like 'plant+arm+platform,admittance'")
     p.add_argument("--duration", type=float, default=10.0, help="lockstep: sim seconds; realtime: wall seconds")
-    add_schedule_arg(p)
+    p.add_argument("--schedule", choices=tuple(SCHEDULES), default=NodeConfig().schedule,
+                   help="lockstep schedule (docs/services.md); default %(default)s")
     p.add_argument("--json", action="store_true", help="print one JSON line (always on)")
     p.add_argument("--nice", type=int, default=0,
                    help="niceness of processes holding neither plant nor arm (off the critical path)")

@@ -1,0 +1,325 @@
+"""The clock masters: the plant (or a bridge) owns the tick.
+
+- Lockstep (`LockstepMaster`): the plant steps tick k when every command of tick k is in
+  (its `LockstepScheduler`); the master publishes state 0 once every expected node is
+  live, and re-sends the last state when the loop stalls (nodes answer a re-sent state
+  with their last outputs).
+- Real time (`RealtimePlantClock` + `RealtimeMaster`): the plant steps on the wall clock
+  with the newest command of tick <= k per stream (zero-order hold), counts on-time, late
+  and missed commands, and brings the robot to a safe stop when a stream goes stale.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from services import keys
+from services.messages import ArmTorque, Message, WheelVelocity
+from services.nodes.base import DT, Node
+from services.scheduler import LockstepScheduler, newest_due
+from vdc_core.hold import HoldController
+
+if TYPE_CHECKING:
+    from services.host import ServiceHost
+
+log = logging.getLogger("wmm.clock")
+
+SPIN_NS = 250_000  # the last 0.25 ms before a deadline is spun: sleep() overshoots ~0.1-0.4 ms here
+
+
+def sleep_until(due_ns: int) -> None:
+    """Wake at `due_ns` (monotonic) within a few microseconds: sleep most of the way, then spin.
+
+    time.sleep overshoots by ~0.36 ms at the median on this project's VMs, which alone
+    made the real-time plant miss most 1 ms slots (docs/services.md).
+    """
+    remaining = due_ns - time.monotonic_ns()
+    if remaining > SPIN_NS:
+        time.sleep((remaining - SPIN_NS) / 1e9)
+    while time.monotonic_ns() < due_ns:
+        time.sleep(0)  # releases the GIL: command callbacks run during the spin
+
+
+@dataclass
+class StreamStats:
+    """Per command stream, at the real-time plant.
+
+    on_time: commands of tick j that arrived before the plant stepped tick j.
+    late: commands that arrived after their tick was stepped (the held value was used).
+    missed: ticks whose command never arrived (computed at the end: stepped - on_time - late).
+    latency_ns: arrival - publication of the state the command answers.
+    hold_age: ticks between the tick stepped and the tick of the command used (ZOH age).
+    """
+
+    on_time: int = 0
+    late: int = 0
+    latency_ns: list[int] = field(default_factory=list)
+    hold_age: list[int] = field(default_factory=list)
+    stale_events: int = 0
+
+
+class RealtimePlantClock:
+    """Real-time plant: at each wall-clock tick, step with the latest commands (ZOH).
+
+    At tick k the plant uses, per stream, the newest command whose tick is <= k, exactly the
+    command lockstep would use when it is on time (a pipelined command labelled k + 1 waits
+    for tick k + 1). So a real-time run without late commands steps like the lockstep run.
+
+    Args:
+        node: the plant node.
+        answers: stream -> how many ticks before its own tick the answered state is
+            (the pipelined wheel velocity of tick j answers state j - 1).
+        stale_ticks: a command stream older than this brings the plant to a safe stop
+            (wheels to zero, arm held by plant_sim.control.HoldController); fresh
+            commands resume it.
+        resume_ticks: after a safe stop, the applied commands blend linearly from the hold
+            command to the fresh ones over this many ticks (DESIGN 7: no jump on resume).
+    """
+
+    def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50,
+                 resume_ticks: int = 50) -> None:
+        self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
+        self.resume_ticks = max(1, int(resume_ticks))
+        self._ramp = 0  # ticks since fresh commands resumed after a safe stop
+        self.answers = answers
+        self.stale_ticks = stale_ticks
+        self.latest: dict[str, Message | None] = {s: None for s in answers}
+        self.pending: dict[str, dict[int, Message]] = {s: {} for s in answers}
+        self.stats = {s: StreamStats() for s in answers}
+        self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
+        self.stepped = -1  # highest tick stepped
+        self.stale: dict[str, bool] = {s: False for s in answers}
+        self.holding = False  # in a safe stop, or ramping out of one
+        self._hold: HoldController | None = None  # the hold law of the current safe stop
+        self.first_tick = {p.stream: p.first for p in node.ports}
+        self.lock = threading.Lock()  # commands arrive on zenoh threads; never held during a step
+
+    def on_command(self, stream: str, msg: Message, now_ns: int) -> None:
+        with self.lock:
+            self._on_command(stream, msg, now_ns)
+
+    def offer(self, stream: str, msg: Message, now_ns: int | None = None) -> list[tuple[str, Message]]:
+        """The Consumer protocol: a command is held until the clock steps its tick."""
+        self.on_command(stream, msg, time.time_ns() if now_ns is None else now_ns)
+        return []
+
+    def _on_command(self, stream: str, msg: Message, now_ns: int) -> None:
+        st = self.stats.get(stream)
+        if st is None:
+            return
+        if msg.tick <= self.stepped:
+            st.late += 1
+        else:
+            st.on_time += 1
+        pub = self.pub_ns.get(msg.tick - self.answers[stream])
+        if pub is not None:
+            st.latency_ns.append(now_ns - pub)
+        if msg.tick <= self.stepped:  # its tick is past: it can only replace an older hold
+            old = self.latest[stream]
+            if old is None or msg.tick > old.tick:
+                self.latest[stream] = msg
+        else:  # for a tick still to come (pipelined streams): held back until that tick
+            self.pending[stream][msg.tick] = msg
+            if len(self.pending[stream]) > 64:  # a producer far ahead of the plant: keep the newest
+                self.pending[stream].pop(min(self.pending[stream]))
+
+    def _take(self, k: int) -> dict[str, Message | None]:
+        """For each stream, the newest command with tick <= k (never one meant for a later tick)."""
+        for s, pend in self.pending.items():
+            m = newest_due(pend, k)
+            if m is not None:
+                del pend[m.tick]
+                old = self.latest[s]
+                if old is None or m.tick > old.tick:
+                    self.latest[s] = m
+        return dict(self.latest)
+
+    def published(self, tick: int, now_ns: int) -> None:
+        self.pub_ns[tick] = now_ns
+        self.pub_ns.pop(tick - 2000, None)
+
+    def step(self) -> list[tuple[str, Message]]:
+        """Step tick k = current plant tick with the held commands; return the new state."""
+        with self.lock:
+            k = self.node.tick
+            self.stepped = k
+            held = self._take(k)
+        inputs: dict[str, Message | None] = {}
+        stale_any = False
+        for s, st in self.stats.items():
+            m = held[s]
+            if m is None:
+                if k >= self.first_tick.get(s, 0) + self.stale_ticks:
+                    stale_any = True
+                inputs[s] = None
+                continue
+            age = k - m.tick
+            st.hold_age.append(age)
+            if age > self.stale_ticks:
+                if not self.stale[s]:
+                    st.stale_events += 1
+                    log.warning("stale command stream, safe stop", extra={"fields": {"stream": s, "age_ticks": age}})
+                self.stale[s] = True
+                stale_any = True
+            elif self.stale[s]:
+                log.info("command stream fresh again, resuming", extra={"fields": {"stream": s}})
+                self.stale[s] = False
+            inputs[s] = m
+        if stale_any:
+            self._ramp = 0
+            return self._safe_step()
+        if self.holding:
+            return self._resume_step(k, inputs)
+        return self.node.run(k, inputs)
+
+    def _hold_torque(self) -> np.ndarray:
+        """Arm hold command at the last state (vdc_core.hold), started on the first safe tick."""
+        state = self.node.last_state  # type: ignore[attr-defined]
+        if self._hold is None:
+            self._hold = HoldController.at(state)
+        return self._hold.torque(state.phi, state.dphi)
+
+    def _safe_step(self) -> list[tuple[str, Message]]:
+        self.holding = True
+        tau = self._hold_torque()
+        k = self.node.tick
+        return self.node.run(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
+                                  keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
+
+    def _resume_step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
+        """Fresh commands after a safe stop: blend from the hold command over resume_ticks."""
+        self._ramp += 1
+        a = min(1.0, self._ramp / self.resume_ticks)
+        tau_hold = self._hold_torque()
+        tau_cmd = inputs[keys.ARM_TORQUE].tau if inputs.get(keys.ARM_TORQUE) is not None else tau_hold
+        w_cmd = inputs[keys.WHEEL_VELOCITY].omega if inputs.get(keys.WHEEL_VELOCITY) is not None else np.zeros(4)
+        if a >= 1.0:
+            self.holding, self._hold, self._ramp = False, None, 0
+            log.info("resume ramp complete", extra={"fields": {"ticks": self.resume_ticks}})
+        blended = {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "resume", tau=tau_hold + a * (tau_cmd - tau_hold)),
+                   keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "resume", omega=a * np.asarray(w_cmd))}
+        return self.node.run(k, blended)
+
+    def summary(self) -> dict:
+        ticks = max(self.stepped + 1, 0)
+        out = {}
+        for s, st in self.stats.items():
+            lat = np.array(st.latency_ns, dtype=float) / 1e3
+            expected = max(ticks - self.first_tick.get(s, 0), 0)
+            missed = max(expected - st.on_time - st.late, 0)
+            ages = np.array(st.hold_age or [0])
+            out[s] = {
+                "ticks": expected,
+                "on_time": st.on_time,
+                "late": st.late,
+                "missed": missed,
+                "late_fraction": st.late / expected if expected else 0.0,
+                "deadline_miss_fraction": (st.late + missed) / expected if expected else 0.0,
+                "latency_us": {
+                    "p50": float(np.percentile(lat, 50)) if lat.size else None,
+                    "p99": float(np.percentile(lat, 99)) if lat.size else None,
+                    "max": float(lat.max()) if lat.size else None,
+                },
+                "hold_age_ticks": {"mean": float(ages.mean()), "max": int(ages.max())},
+                "stale_events": st.stale_events,
+            }
+        return out
+
+
+class LockstepMaster:
+    """Drives a lockstep run from the plant's process: start, stall recovery, end of run."""
+
+    def __init__(self, host: ServiceHost) -> None:
+        self.host = host
+        self.sched: LockstepScheduler = host.consumers[host.plant.name]  # type: ignore[assignment]
+
+    def run(self) -> int:
+        host, plant = self.host, self.host.plant
+        with host.lock:
+            host.emit(plant.start())
+        last_tick, last_change = -1, time.monotonic()
+        next_rate = 0.0
+        while not host.stop.is_set():
+            host.stop.wait(0.05)
+            now = time.monotonic()
+            if now >= next_rate:
+                next_rate = now + 0.5
+                host.sample_rates()
+            if plant.done:
+                host.end_run()
+                return 0
+            if host.resume_pending:
+                host.resume_pending = False
+                with host.lock:
+                    host.emit(self.sched.set_paused(False))
+            if plant.tick != last_tick or host.paused:
+                last_tick, last_change = plant.tick, now
+            elif now - last_change > host.cfg.stale_s:
+                with host.lock:
+                    log.warning("lockstep stalled, re-sending state",
+                                extra={"fields": {"tick": plant.tick, "waiting_for": self.sched.waiting_for()}})
+                    if plant.last_state is not None:
+                        host.publish([(keys.STATE, plant.last_state)])
+                last_change = now
+        return 0
+
+
+class RealtimeMaster:
+    """Steps the plant on the wall clock (1 ms slots); never runs faster to catch up."""
+
+    def __init__(self, host: ServiceHost, clock: RealtimePlantClock) -> None:
+        self.host = host
+        self.clock = clock
+        self.overruns = 0
+        self.wake_late_us: list[float] = []
+
+    def run(self) -> int:
+        host, clock, plant = self.host, self.clock, self.host.plant
+        dt_ns = int(DT * 1e9)
+        with host.lock:
+            host.emit(plant.start())
+        # Start the wall clock once every command stream answered state 0 (first steps are slow).
+        first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
+        deadline = time.monotonic() + 15.0
+        while not host.stop.is_set() and time.monotonic() < deadline:
+            if all(clock.latest[s] is not None or clock.pending[s] for s in first):
+                break
+            host.stop.wait(0.001)
+        t0 = time.monotonic_ns()
+        k = 0
+        next_rate = 0.0
+        while not host.stop.is_set() and not plant.done:
+            if host.paused:  # sim time frozen; the slots restart from now on resume
+                host.stop.wait(0.001)
+                t0 = time.monotonic_ns() - k * dt_ns
+                continue
+            k += 1
+            due = t0 + k * dt_ns
+            now = time.monotonic_ns()
+            if due > now:
+                sleep_until(due)
+            else:
+                # The plant itself missed its slot: count it and re-anchor the clock (never
+                # run faster than real time to catch up); yield so command callbacks get the lock.
+                self.overruns += 1
+                if now - due > dt_ns:
+                    t0 = now - k * dt_ns
+                    due = now
+                time.sleep(0)
+            woke = time.monotonic_ns()
+            if len(self.wake_late_us) < host.cfg.max_samples:
+                self.wake_late_us.append((woke - due) / 1e3)
+            with host.lock:
+                host.emit(clock.step())
+            if woke / 1e9 >= next_rate:
+                next_rate = woke / 1e9 + 0.5
+                host.sample_rates()
+        if plant.done:
+            host.end_run()
+        return 0

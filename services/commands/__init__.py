@@ -1,0 +1,1 @@
+"""The `wmm service | up | down | status` commands, one module each, sharing `common`."""

@@ -1,0 +1,86 @@
+"""Flags shared by the commands: the zenoh session flags and the run flags.
+
+The run flags are declared once (`add_run_args`); `wmm up` validates them and hands the
+very same tokens to every `wmm service` child (`run_argv`), so the two commands can
+never disagree about a flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from services.nodes.base import SCHEDULES, NodeConfig
+from services.session import SessionConfig
+
+MODES = ("lockstep", "realtime")
+
+
+def add_session_args(p: argparse.ArgumentParser) -> None:
+    """The shared zenoh flags (zenoh examples' --mode/--listen/--connect/--config)."""
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--robot", default="default", help="robot name: keys live under wmm/<robot>/ (default: default)")
+    g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default="peer")
+    g.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
+    g.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
+    g.add_argument("--zenoh-config", default=None, help="JSON5 zenoh config file (flags override it)")
+    g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
+    g.add_argument("--no-lowlatency", action="store_true",
+                   help="zenoh's standard unicast transport (default in peer mode: the low-latency one)")
+
+
+def session_config(args: argparse.Namespace, default_listen: list[str] | None = None,
+                   default_connect: list[str] | None = None, connect_timeout_ms: int | None = None) -> SessionConfig:
+    listen = args.listen or ([] if args.zenoh_config else (default_listen or []))
+    connect = args.connect or ([] if args.zenoh_config else (default_connect or []))
+    return SessionConfig(mode=args.zenoh_mode, listen=tuple(listen), connect=tuple(connect),
+                         config_file=args.zenoh_config, multicast=args.multicast,
+                         lowlatency=False if args.no_lowlatency else None, connect_timeout_ms=connect_timeout_ms)
+
+
+def positive(text: str) -> float:
+    x = float(text)
+    if not x > 0 or x != x or x == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
+    return x
+
+
+def non_negative(text: str) -> float:
+    x = float(text)
+    if not x >= 0 or x == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return x
+
+
+def add_run_args(p: argparse.ArgumentParser, duration_default: float | None = None) -> argparse._ArgumentGroup:
+    """The flags every node process takes, shared by `wmm service` and `wmm up`."""
+    g = p.add_argument_group("run")
+    g.add_argument("--mode", choices=MODES, default="lockstep")
+    g.add_argument("--scenario", default=None, help="scenario file or shipped name (default: scenarios/default.toml)")
+    g.add_argument("--duration", type=non_negative, default=duration_default,
+                   help="run length [s] (default: the scenario's; 0: forever)")
+    g.add_argument("--schedule", choices=tuple(SCHEDULES), default=NodeConfig().schedule,
+                   help="lockstep schedule: serial (every command answers state k before the plant steps k), "
+                        "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
+                        "torque one tick late: a one-sample computation delay); default %(default)s")
+    g.add_argument("--no-noise", action="store_true", help="plant without sensor noise")
+    g.add_argument("--telemetry-hz", type=non_negative, default=50.0, help="telemetry rate per node [Hz] (0: off)")
+    g.add_argument("--pace", type=non_negative, default=None, help="lockstep: cap at this x real time (0: unpaced)")
+    g.add_argument("--exit-at-end", action="store_true", help="stop every node when the plant's run ends")
+    g.add_argument("--stale", type=positive, default=1.0, help="staleness watchdog limit per stream [s]")
+    g.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return g
+
+
+def run_argv(group: argparse._ArgumentGroup, args: argparse.Namespace) -> list[str]:
+    """The command-line tokens of every run flag of `group` as parsed into `args` (unset
+    options and false switches are left out), so a child gets exactly these values."""
+    out: list[str] = []
+    for a in group._group_actions:
+        v = getattr(args, a.dest)
+        flag = a.option_strings[0]
+        if a.nargs == 0:  # a switch
+            if v:
+                out.append(flag)
+        elif v is not None:
+            out += [flag, str(v)]
+    return out

@@ -1,0 +1,114 @@
+"""`wmm service <nodes>`: host one node or a group of nodes in this process.
+
+    wmm service arm                         # one node, default endpoints (see below)
+    wmm service plant+arm --listen tcp/127.0.0.1:7447
+    wmm service dashboard                   # the dashboard node (its own flags)
+
+Default endpoints (peer mode, loopback, multicast scouting off): the process hosting the
+plant listens on tcp/127.0.0.1:7447; any other process listens on tcp/127.0.0.1:0 and
+connects to it (gossip completes the mesh).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+import threading
+
+from services.commands.common import add_run_args, add_session_args, session_config
+from services.cpu import hold_cpu_latency, pin_cpus, start_keep_warm
+from services.host import HostConfig, ServiceHost
+from services.launch import DEFAULT_PORT, endpoint
+from services.logs import install_signal_handlers, setup_logging
+from services.nodes import NodeConfig, make_node, parse_group, schedule_fields
+from services.session import open_session
+
+log = logging.getLogger("wmm.service")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="wmm service", description="run one node (or a group) of the WMM controller")
+    p.add_argument("nodes", help="plant | platform | arm | admittance | dashboard, or a group 'plant+arm' / 'all'")
+    add_session_args(p)
+    add_run_args(p)
+    p.add_argument("--expect", default="plant,platform,arm,admittance",
+                   help="nodes that must be live before the plant starts")
+    p.add_argument("--report", default=None, help="write a JSON report (timings, counters) here at exit")
+    p.add_argument("--record", default=None, help="plant: save every state to this .npz at exit")
+    p.add_argument("--nice", type=int, default=0, help="raise this process's niceness (off-critical-path nodes)")
+    p.add_argument("--node-factory", default=None,
+                   help="module:function(name, NodeConfig, **kw) -> Node building the nodes (bridges, test doubles)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """Host the nodes until SIGINT/SIGTERM (or the run's end)."""
+    if argv and argv[0] == "dashboard":  # the dashboard is a zenoh node with its own flags
+        from dashboard.app import main as dashboard_main
+
+        return int(dashboard_main(argv[1:]) or 0)
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    args = parser().parse_args(argv)
+    try:
+        names = parse_group(args.nodes)
+    except ValueError as e:
+        print(f"wmm service: {e}", file=sys.stderr)
+        return 2
+    if args.nice:
+        os.nice(args.nice)
+    pin_cpus(names)
+    setup_logging("+".join(names), args.log_level)
+    latency_us = hold_cpu_latency()
+    start_keep_warm(stop)
+    if "plant" in names:
+        sc = session_config(args, [endpoint(DEFAULT_PORT)], [])
+    else:
+        sc = session_config(args, [endpoint(0)], [endpoint(DEFAULT_PORT)])
+    ncfg = NodeConfig(scenario=args.scenario, duration=args.duration, noise=False if args.no_noise else None,
+                      **schedule_fields(args.schedule))
+    factory = make_node
+    if args.node_factory:
+        mod, fn = args.node_factory.split(":")
+        factory = getattr(importlib.import_module(mod), fn)
+    nodes = []
+    for n in names:
+        if stop.is_set():
+            return 0
+        nodes.append(factory(n, ncfg, record=bool(args.record)) if n == "plant" else factory(n, ncfg))
+    for n in nodes:
+        if stop.is_set():
+            return 0
+        spent = n.warmup()
+        if spent:
+            log.info("warm-up", extra={"fields": {"node": n.name, "s": round(spent, 3)}})
+    if stop.is_set():
+        return 0
+    hcfg = HostConfig(robot=args.robot, mode=args.mode, telemetry_hz=args.telemetry_hz,
+                      expect=tuple(x for x in args.expect.split(",") if x), pace=args.pace or None,
+                      exit_at_end=args.exit_at_end, report=args.report, record=args.record, stale_s=args.stale)
+    session = open_session(sc)
+    rc = 0
+    host = None
+    try:
+        host = ServiceHost(nodes, session, hcfg)
+        host.stop = stop
+        log.info("serving", extra={"fields": {"listen": list(sc.listen), "connect": list(sc.connect),
+                                              "zid": str(session.zid()), "cpu_latency_us": latency_us,
+                                              "cpus": sorted(os.sched_getaffinity(0))}})
+        rc = host.run()
+    except Exception:
+        log.exception("service failed")
+        rc = 1
+    finally:
+        if host is not None:
+            host.close()
+        try:
+            session.close()
+        except Exception:  # zenoh may already be closed by a signal
+            pass
+        log.info("stopped", extra={"fields": {"rc": rc}})
+    return rc

@@ -1,0 +1,69 @@
+"""`wmm status`: the live nodes (liveliness tokens) with their rates (status queryables)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from services import keys
+from services.commands.common import add_session_args, session_config
+from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+from services.messages import MessageError, NodeStatus, decode
+from services.session import live_nodes, open_session
+
+
+def main(argv: list[str]) -> int:
+    """`wmm status`: live nodes (liveliness tokens) with their rates (status queryables)."""
+    p = argparse.ArgumentParser(prog="wmm status")
+    add_session_args(p)
+    p.add_argument("--pid-file", default=None)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--timeout", type=float, default=1.0)
+    args = p.parse_args(argv)
+    connect = args.connect
+    if not connect and not args.zenoh_config:
+        pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
+        try:
+            info = json.loads(pid_file.read_text())
+            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
+        except (OSError, ValueError, KeyError):
+            connect = [endpoint(DEFAULT_PORT)]
+    args.connect = connect
+    # bounded: a node that is still starting (not yet listening) must not hang `wmm status`
+    sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000)
+    session = open_session(sc)
+    try:
+        names: list[str] = []
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:
+            names = live_nodes(session, args.robot, timeout=0.3)
+            if names:
+                break
+            time.sleep(0.05)
+        stats: dict[str, NodeStatus] = {}
+        for r in session.get(keys.status(args.robot, "*"), timeout=args.timeout):
+            if r.ok is None:
+                continue
+            try:
+                m = decode(r.ok.payload.to_bytes(), NodeStatus)
+            except MessageError:
+                continue
+            stats[m.node] = m
+    finally:
+        session.close()
+    if args.json:
+        print(json.dumps({n: ({"rate_hz": stats[n].rate_hz, "pid": stats[n].pid, "mode": stats[n].mode,
+                               **stats[n].counters} if n in stats else {}) for n in names}))
+    else:
+        print(f"robot {args.robot!r}: {len(names)} live node(s)")
+        print(f"  {'node':<11} {'pid':>7}  {'mode':<9} {'rate_hz':>8} {'tick':>9} {'bad':>5}")
+        for n in names:
+            s = stats.get(n)
+            if s is None:
+                print(f"  {n:<11} {'?':>7}")
+            else:
+                print(f"  {n:<11} {s.pid:>7}  {s.mode:<9} {s.rate_hz:>8.1f} {s.counters.get('tick', 0):>9} "
+                      f"{s.counters.get('bad_messages', 0):>5}")
+    return 0 if names else 1

@@ -1,0 +1,182 @@
+"""`wmm up` / `wmm down`: start every node (and the dashboard) as separate processes on
+one host, and stop a set started that way.
+
+    wmm up                                  # every node in its own process, lockstep, forever
+    wmm up --group plant,arm                # plant and arm in one process, the rest alone
+    wmm down                                # stop the set started by `wmm up` (pid file)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from services.commands.common import add_run_args, run_argv
+from services.commands.monitor import track_monitor
+from services.launch import (
+    DASHBOARD_PORT,
+    DEFAULT_PORT,
+    LOOPBACK,
+    default_pid_file,
+    endpoint,
+    spawn_set,
+    stop_set,
+    topology_groups,
+)
+
+
+def parser() -> tuple[argparse.ArgumentParser, argparse._ArgumentGroup]:
+    """The `wmm up` parser and its run group (the flags every child gets verbatim)."""
+    p = argparse.ArgumentParser(prog="wmm up", description="start every node as separate processes")
+    p.add_argument("--group", action="append", default=[],
+                   help="nodes to co-locate in one process, e.g. --group plant,arm (repeatable)")
+    p.add_argument("--topology", default=None, help="full grouping: separate | all | 'plant+arm,platform,admittance'")
+    p.add_argument("--robot", default="default")
+    run = add_run_args(p, duration_default=0.0)
+    p.set_defaults(pace=1.0)
+    p.add_argument("--port-base", type=int, default=DEFAULT_PORT, help="process i listens on port base+i")
+    p.add_argument("--pid-file", default=None)
+    p.add_argument("--report-dir", default=None, help="each process writes <dir>/<group>.json at exit")
+    p.add_argument("--record", default=None, help="plant states .npz path")
+    p.add_argument("--quiet", action="store_true", help="children log warnings only")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--dashboard-port", type=int, default=DASHBOARD_PORT,
+                   help="dashboard HTTP port (the 3-D scene uses the next one); default %(default)s")
+    return p, run
+
+
+def up_main(argv: list[str]) -> int:
+    """`wmm up`: start the set, print what runs where, stop everything on Ctrl-C."""
+    p, run_group = parser()
+    args = p.parse_args(argv)
+    stop = threading.Event()
+    got: list[int] = []
+
+    def handler(signum, frame):  # noqa: ARG001
+        got.append(signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        groups = topology_groups(args.topology, args.group)
+    except ValueError as e:
+        print(f"wmm up: {e}", file=sys.stderr)
+        return 2
+    if args.quiet:
+        args.log_level = "WARNING"
+    if args.mode != "lockstep":
+        args.pace = None
+    extra = run_argv(run_group, args)
+    children = spawn_set(groups, args.port_base, extra, args.robot, args.report_dir, args.record)
+    if not args.no_dashboard:
+        cmd = [sys.executable, "-m", "services.cli", "service", "dashboard", "--robot", args.robot,
+               "--http-port", str(args.dashboard_port), "--viser-port", str(args.dashboard_port + 1)]
+        for c in children:
+            cmd += ["--connect", c["listen"]]
+        proc = subprocess.Popen(cmd)
+        children.append({"pid": proc.pid, "nodes": ["dashboard"], "listen": "", "proc": proc,
+                         "url": f"http://{LOOPBACK}:{args.dashboard_port}/"})
+    pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
+    info = {"pid": os.getpid(), "pgid": os.getpgid(0), "robot": args.robot, "mode": args.mode,
+            "connect": endpoint(args.port_base),
+            "children": [{k: v for k, v in c.items() if k != "proc"} for c in children]}
+    try:
+        pid_file.write_text(json.dumps(info, indent=1))
+    except OSError as e:
+        print(f"wmm up: cannot write pid file {pid_file}: {e}", file=sys.stderr)
+    print(f"wmm up: robot {args.robot!r}, mode {args.mode}, peer mode on loopback, no router; pid file {pid_file}")
+    print(f"  {'pid':>7}  {'listen':<22}  nodes")
+    for c in children:
+        print(f"  {c['pid']:>7}  {c['listen']:<22}  {'+'.join(c['nodes'])}")
+    for c in children:
+        if "url" in c:
+            print(f"  dashboard: {c['url']}")
+    print("  Ctrl-C (or `wmm down`) stops them all", flush=True)
+    if not args.quiet:
+        threading.Thread(target=track_monitor, args=(args.robot, [c["listen"] for c in children if c["listen"]], stop),
+                         daemon=True).start()
+    rc = 0
+    try:
+        while not stop.is_set():
+            stop.wait(0.2)
+            codes = [c["proc"].poll() for c in children]
+            if all(x is not None for x in codes):
+                rc = 0 if all(x == 0 for x in codes) else 1
+                break
+            failed = [c for c, x in zip(children, codes, strict=True) if x not in (None, 0)]
+            if failed:
+                print(f"wmm up: {'+'.join(failed[0]['nodes'])} exited with {failed[0]['proc'].returncode}; stopping",
+                      file=sys.stderr)
+                rc = 1
+                break
+    finally:
+        stop_set(children, timeout=4.0)
+        try:
+            if pid_file.exists() and json.loads(pid_file.read_text()).get("pid") == os.getpid():
+                pid_file.unlink()
+        except (OSError, ValueError):
+            pass
+    return rc
+
+
+# ---------------------------------------------------------------------------- wmm down
+
+
+def _is_ours(pid: int) -> bool:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+    except OSError:
+        return False
+    return b"services" in cmd or b"wmm" in cmd
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def down_main(argv: list[str]) -> int:
+    """`wmm down`: stop the set recorded in the pid file of `wmm up`."""
+    p = argparse.ArgumentParser(prog="wmm down")
+    p.add_argument("--robot", default="default")
+    p.add_argument("--pid-file", default=None)
+    p.add_argument("--timeout", type=float, default=5.0)
+    args = p.parse_args(argv)
+    pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
+    try:
+        info = json.loads(pid_file.read_text())
+    except (OSError, ValueError):
+        print(f"wmm down: no running set (no pid file {pid_file})", file=sys.stderr)
+        return 1
+    pids = [info["pid"]] + [c["pid"] for c in info.get("children", [])]
+    pids = [x for x in pids if _alive(x) and _is_ours(x)]
+    if info["pid"] in pids:
+        os.kill(info["pid"], signal.SIGTERM)
+    else:
+        for x in pids:
+            os.kill(x, signal.SIGTERM)
+    deadline = time.monotonic() + args.timeout
+    while time.monotonic() < deadline and any(_alive(x) for x in pids):
+        time.sleep(0.05)
+    left = [x for x in pids if _alive(x) and _is_ours(x)]
+    for x in left:
+        os.kill(x, signal.SIGKILL)
+    try:
+        pid_file.unlink()
+    except OSError:
+        pass
+    print(f"wmm down: stopped {len(pids)} process(es)" + (f", killed {left}" if left else ""))
+    return 0

@@ -1,0 +1,150 @@
+"""The side channels of a host: gain edits, the active-gains and status queryables, and
+run control (stop, pause, resume, e-stop, reset).
+
+Gain edits are typed and bounded by the node's controller (`set_gains` raises ValueError
+naming the broken bound), applied between ticks under the step lock, rate-limited to 10
+per second per node, logged, and acknowledged on ``config/<node>/gains/ack``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import zenoh
+
+from services import keys
+from services.messages import GainsAck, GainsUpdate, MessageError, NodeStatus, RunControl, decode, encode
+from services.nodes.base import DT, Node
+
+if TYPE_CHECKING:
+    from services.host import ServiceHost
+
+log = logging.getLogger("wmm.control")
+
+GAINS_MIN_INTERVAL_S = 0.1  # at most 10 gain updates per second per node
+
+
+def plain_gains(g: dict) -> dict:
+    """Gains as msgpack-able numbers / lists of numbers."""
+    out: dict[str, Any] = {}
+    for k, v in (g or {}).items():
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        if isinstance(v, list | tuple):
+            out[str(k)] = [float(x) for x in v]
+        elif isinstance(v, int | float | np.floating | np.integer) and not isinstance(v, bool):
+            out[str(k)] = float(v)
+    return out
+
+
+class ControlPlane:
+    """Gains, status and run control for the nodes of one host."""
+
+    def __init__(self, host: ServiceHost) -> None:
+        self.host = host
+        self._gains_last: dict[str, float] = {}
+
+    def declare(self, s: zenoh.Session) -> None:
+        h, r = self.host, self.host.robot
+        self.ack_pubs = {n.name: s.declare_publisher(keys.gains_ack(r, n.name)) for n in h.nodes}
+        self.subs = [s.declare_subscriber(keys.key(r, keys.RUN), self._on_run)]
+        self.queryables = []
+        for n in h.nodes:
+            self.subs.append(s.declare_subscriber(keys.gains(r, n.name), self._gains_cb(n)))
+            self.queryables.append(s.declare_queryable(keys.gains(r, n.name), self._gains_query(n)))
+            self.queryables.append(s.declare_queryable(keys.status(r, n.name), self._status_query(n)))
+
+    # --- run control ------------------------------------------------------------------
+    def _on_run(self, sample: zenoh.Sample) -> None:
+        h = self.host
+        try:
+            m = decode(sample.payload.to_bytes(), RunControl)
+        except MessageError as e:
+            h.count_bad(keys.RUN, e)
+            return
+        if m.command == "stop":
+            log.info("run stop received", extra={"fields": {"from": m.src}})
+            h.stop.set()
+        elif h.plant is None:  # the rest acts on the clock master only
+            return
+        elif m.command in ("pause", "resume"):
+            h.set_paused(m.command == "pause", m.src)
+        elif m.command in ("estop", "reset"):
+            h.plant.latch_estop(m.command == "estop", m.src)
+        else:
+            log.warning("run command not supported by this plant", extra={"fields": {"command": m.command}})
+
+    # --- gains ------------------------------------------------------------------------
+    def _gains_cb(self, node: Node):
+        def cb(sample: zenoh.Sample) -> None:
+            try:
+                m = decode(sample.payload.to_bytes(), GainsUpdate)
+            except MessageError as e:
+                self.host.count_bad(f"config/{node.name}/gains", e)
+                return
+            self.apply_gains(node, m)
+
+        return cb
+
+    def apply_gains(self, node: Node, m: GainsUpdate) -> GainsAck:
+        """Apply between ticks (under the step lock), rate-limited, logged, acknowledged."""
+        now = time.monotonic()
+        ok, err, active = True, "", {}
+        c = node.controller
+        if c is None or not hasattr(c, "set_gains"):
+            ok, err = False, f"node {node.name!r} has no gains"
+        elif now - self._gains_last.get(node.name, -1e9) < GAINS_MIN_INTERVAL_S:
+            ok, err = False, f"rate limited: at most {1 / GAINS_MIN_INTERVAL_S:.0f} updates/s"
+        else:
+            with self.host.lock:
+                try:
+                    active = c.set_gains(dict(m.gains))
+                    self._gains_last[node.name] = now
+                except (ValueError, TypeError) as e:
+                    ok, err = False, str(e)
+        if not active and c is not None and hasattr(c, "get_gains"):
+            active = c.get_gains()
+        log.info("gains update", extra={"fields": {"node": node.name, "ok": ok, "error": err, "gains": dict(m.gains),
+                                                   "from": m.src}})
+        ack = GainsAck(tick=0, t=0.0, src=node.name, node=node.name, request_id=m.request_id, ok=ok, error=err,
+                       gains=plain_gains(active))
+        self.ack_pubs[node.name].put(encode(ack))
+        return ack
+
+    def _gains_query(self, node: Node):
+        def q(query: zenoh.Query) -> None:
+            c = node.controller
+            g = c.get_gains() if c is not None and hasattr(c, "get_gains") else {}
+            ack = GainsAck(tick=0, t=0.0, src=node.name, node=node.name, gains=plain_gains(g))
+            query.reply(keys.gains(self.host.robot, node.name), encode(ack))
+
+        return q
+
+    # --- status -----------------------------------------------------------------------
+    def _status_query(self, node: Node):
+        def q(query: zenoh.Query) -> None:
+            query.reply(keys.status(self.host.robot, node.name), encode(self.status(node)))
+
+        return q
+
+    def status(self, node: Node) -> NodeStatus:
+        h = self.host
+        tick = h.next_tick(node)
+        counters = {
+            "steps": int(node.steps),
+            "bad_messages": int(sum(h.bad.values())),
+            "received": int(sum(h.received.values())),
+            "sent": int(sum(h.sent.values())),
+            "tick": int(tick),
+            "paused": int(h.paused and node is h.plant),
+        }
+        if node is h.plant:
+            counters["estop_latched"] = int(node.estop_latched)  # type: ignore[attr-defined]
+        return NodeStatus(tick=tick, t=tick * DT, src=node.name, node=node.name, mode=h.cfg.mode,
+                          rate_hz=float(h.rate_hz(node)), pid=os.getpid(), host=socket.gethostname(),
+                          counters=counters)

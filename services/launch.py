@@ -1,0 +1,137 @@
+"""Starting and stopping a set of node processes: topologies, spawn/stop, pid files, ports.
+
+`wmm up` and `wmm bench loop` (and the process tests) start one `wmm service` process per
+group of nodes on an explicit loopback mesh: process i listens on port base + i and
+connects to every lower one. Only the pids started here are ever signalled.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_PORT = 7447
+DASHBOARD_PORT = 8800  # HTTP (FastAPI); the viser scene listens on DASHBOARD_PORT + 1
+LOOPBACK = "127.0.0.1"
+
+
+def endpoint(port: int, host: str = LOOPBACK) -> str:
+    return f"tcp/{host}:{port}"
+
+
+def default_pid_file(robot: str) -> Path:
+    return Path(tempfile.gettempdir()) / f"wmm-{robot}.json"
+
+
+def topology_groups(topology: str | None, groups: list[str]) -> list[list[str]]:
+    from services.nodes import NODE_NAMES, parse_group, parse_topology
+
+    if topology:
+        return parse_topology(topology)
+    out = [parse_group(g) for g in groups]
+    placed = {n for g in out for n in g}
+    dup = [n for g in out for n in g]
+    if len(dup) != len(placed):
+        raise ValueError(f"a node appears in two groups: {dup}")
+    return out + [[n] for n in NODE_NAMES if n not in placed]
+
+
+def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: str,
+              report_dir: str | None = None, record: str | None = None, env: dict | None = None,
+              stdout=None, stderr=None, nice_off_path: int = 0) -> list[dict]:
+    """Start one `wmm service` process per group on an explicit loopback mesh."""
+    children = []
+    for i, g in enumerate(groups):
+        name = "+".join(g)
+        cmd = [sys.executable, "-m", "services.cli", "service", name, "--robot", robot,
+               "--listen", endpoint(port_base + i)]
+        for j in range(i):
+            cmd += ["--connect", endpoint(port_base + j)]
+        cmd += extra
+        if nice_off_path and "plant" not in g and "arm" not in g:
+            cmd += ["--nice", str(nice_off_path)]
+        if report_dir:
+            cmd += ["--report", str(Path(report_dir) / f"{name}.json")]
+        if record and "plant" in g:
+            cmd += ["--record", record]
+        proc = subprocess.Popen(cmd, env=env, stdout=stdout, stderr=stderr)
+        children.append({"pid": proc.pid, "nodes": g, "listen": endpoint(port_base + i), "proc": proc})
+    return children
+
+
+def stop_set(children: list[dict], timeout: float = 4.0) -> None:
+    """SIGTERM every child still running, wait, SIGKILL the rest (only our own pids)."""
+    for c in children:
+        if c["proc"].poll() is None:
+            try:
+                c["proc"].send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + timeout
+    for c in children:
+        left = max(0.0, deadline - time.monotonic())
+        try:
+            c["proc"].wait(timeout=left)
+        except subprocess.TimeoutExpired:
+            c["proc"].kill()
+            c["proc"].wait(timeout=1.0)
+
+
+def free_port_base(n: int, lo: int = 20000, hi: int = 60000) -> int:
+    """A base port with n consecutive free loopback TCP ports."""
+    rng = np.random.default_rng(os.getpid() ^ time.time_ns())
+    for _ in range(200):
+        base = int(rng.integers(lo, hi - n))
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                s.bind(("127.0.0.1", base + i))
+                socks.append(s)
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port range found")
+
+
+def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str] | None = None,
+            timeout: float | None = None, robot: str | None = None, record: str | None = None,
+            port_base: int | None = None, log_dir: str | None = None, nice: int = 0) -> dict:
+    """Spawn the processes, wait for the run's end, return the processes' reports by group."""
+    robot = robot or f"bench{os.getpid()}"
+    base = port_base or free_port_base(len(groups))
+    tmp = tempfile.mkdtemp(prefix="wmm-bench-")
+    args = ["--mode", mode, "--duration", str(duration), "--exit-at-end", "--log-level", "WARNING",
+            "--telemetry-hz", "50"] + list(extra or [])
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    logs = open(Path(log_dir or tmp) / "children.log", "wb")
+    children = spawn_set(groups, base, args, robot, report_dir=tmp, record=record, env=env, stdout=logs, stderr=logs,
+                         nice_off_path=nice)
+    timeout = timeout or (duration * 40 + 60 if mode == "lockstep" else duration + 60)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline and any(c["proc"].poll() is None for c in children):
+            time.sleep(0.1)
+    finally:
+        stop_set(children, timeout=4.0)
+        logs.close()
+    reports = {}
+    for g in groups:
+        name = "+".join(g)
+        p = Path(tmp) / f"{name}.json"
+        if p.exists():
+            reports[name] = json.loads(p.read_text())
+    return {"reports": reports, "dir": tmp, "codes": [c["proc"].returncode for c in children]}

@@ -1,0 +1,116 @@
+"""The plant node: the clock master. This file is the contract a real-robot bridge meets
+(docs/services.md, "Replacing the plant"): publish ``plant/state`` for tick 0 at `start`,
+then for tick k + 1 after stepping tick k with ``cmd/arm/torque@k`` and
+``cmd/wheels/velocity@k``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+import scenarios
+from plant_sim.plant import Plant, PlantCommand
+from plant_sim.scenario import load_scenario
+from services import keys
+from services.messages import Message, PlantState
+from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
+from vdc_core.hold import HoldController
+
+log = logging.getLogger("wmm.plant")
+RESUME_TICKS = 50  # after an e-stop reset, commands blend in from the hold over 50 ms (no jump)
+
+
+def state_msg(s: Any, src: str = "plant") -> PlantState:
+    """A plant state record (plant_sim.plant.PlantState or a bridge's) -> wire message."""
+    return PlantState.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantState.ARRAYS})
+
+
+class PlantNode(Node):
+    """The MuJoCo plant (plant_sim.plant.Plant), or any object with ``reset() -> state``
+    and ``step(PlantCommand) -> state``.
+
+    Args:
+        cfg: run configuration.
+        plant: an already built plant (tests, bridges); default built from the scenario.
+        record: keep every published state message in `self.states`.
+    """
+
+    name = "plant"
+    clock_master = True
+    outputs = (keys.STATE,)
+
+    def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, plant: Any = None, record: bool = False) -> None:
+        super().__init__()
+        self.ports = (Port(keys.ARM_TORQUE, 0, 0), Port(keys.WHEEL_VELOCITY, 0, 1 if cfg.pipeline else 0))
+        self.cfg = cfg
+        self.scenario = None
+        if plant is None:
+            self.scenario = load_scenario(scenarios.resolve(cfg.scenario))
+            noise = self.scenario.noise if cfg.noise is None else cfg.noise
+            plant = Plant(wheels=self.scenario.wheels, noise=noise, seed=self.scenario.seed,
+                          noise_from_scenario=cfg.noise is None)
+        self.plant = plant
+        duration = cfg.duration
+        if duration is None:
+            duration = self.scenario.run.duration if self.scenario is not None else 0.0
+        self.n_ticks = int(round(duration / DT)) if duration and duration > 0 else None  # None: forever
+        self.record = record
+        self.states: list[PlantState] = []
+        self.tick = 0
+        self.last_state: PlantState | None = None
+        self.estop_latched = False
+        self._hold: HoldController | None = None  # the hold law of the current e-stop
+        self._ramp = 0  # ticks since the e-stop was reset (blend from the hold)
+
+    def latch_estop(self, latched: bool, src: str = "") -> None:
+        """E-stop: the plant ignores the commands and holds (wheels to zero velocity, arm held
+        by vdc_core.hold) until `latch_estop(False)` (reset); then the commands blend in
+        over RESUME_TICKS ticks."""
+        if latched == self.estop_latched:
+            return
+        self.estop_latched = latched
+        if latched:
+            self._hold = HoldController.at(self.last_state) if self.last_state is not None else None
+        self._ramp = 0
+        log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
+
+    def _publish(self, s: Any) -> list[tuple[str, Message]]:
+        m = state_msg(s)
+        if self.record:
+            self.states.append(m)
+        self.last_state = m
+        self.tick = m.tick
+        return [(keys.STATE, m)]
+
+    def start(self) -> list[tuple[str, Message]]:
+        s = self.plant.reset(self.scenario) if self.scenario is not None else self.plant.reset()
+        return self._publish(s)
+
+    def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
+        tau = inputs[keys.ARM_TORQUE]
+        wv = inputs[keys.WHEEL_VELOCITY]
+        cmd = PlantCommand(tau_arm=tau.tau if tau is not None else np.zeros(7),  # type: ignore[union-attr]
+                           wheel_velocity=wv.omega if wv is not None else np.zeros(4))  # type: ignore[union-attr]
+        if self._hold is not None:
+            cmd = self._held(cmd)
+        return self._publish(self.plant.step(cmd))
+
+    def _held(self, cmd: PlantCommand) -> PlantCommand:
+        """The e-stop hold, or the blend from it back to `cmd` after a reset."""
+        s = self.last_state
+        tau_hold = self._hold.torque(s.phi, s.dphi)  # type: ignore[union-attr]
+        if self.estop_latched:
+            return PlantCommand(tau_arm=tau_hold, wheel_velocity=np.zeros(4))
+        self._ramp += 1
+        a = min(1.0, self._ramp / RESUME_TICKS)
+        if a >= 1.0:
+            self._hold = None
+        return PlantCommand(tau_arm=tau_hold + a * (np.asarray(cmd.tau_arm) - tau_hold),
+                            wheel_velocity=a * np.asarray(cmd.wheel_velocity))
+
+    @property
+    def done(self) -> bool:
+        return self.n_ticks is not None and self.tick >= self.n_ticks

@@ -1,0 +1,41 @@
+"""Staleness watchdog of the streams a controller host consumes (logs only; the plant's
+own command watchdog, which acts, is in services.clock)."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+log = logging.getLogger("wmm.watchdog")
+
+
+class Watchdog:
+    """Staleness watchdog per stream: `feed(stream)` on every message, `check()` logs each
+    stream older than its limit once (and again after it recovered)."""
+
+    def __init__(self, limits_s: dict[str, float]) -> None:
+        self.limits = dict(limits_s)
+        self.last: dict[str, float] = {s: time.monotonic() for s in limits_s}
+        self.stale: dict[str, bool] = {s: False for s in limits_s}
+        self.events: dict[str, int] = {s: 0 for s in limits_s}
+
+    def feed(self, stream: str) -> None:
+        if stream in self.last:
+            self.last[stream] = time.monotonic()
+            if self.stale[stream]:
+                self.stale[stream] = False
+                log.info("stream fresh again", extra={"fields": {"stream": stream}})
+
+    def check(self, extra: dict | None = None) -> list[str]:
+        now = time.monotonic()
+        out = []
+        for s, lim in self.limits.items():
+            age = now - self.last[s]
+            if age > lim:
+                out.append(s)
+                if not self.stale[s]:
+                    self.stale[s] = True
+                    self.events[s] += 1
+                    fields = {"stream": s, "age_s": round(age, 3), **(extra or {})}
+                    log.warning("stream stale", extra={"fields": fields})
+        return out
