@@ -15,13 +15,16 @@ $(STAMP): pyproject.toml
 up: $(STAMP)
 	$(VENV)/bin/wmm up
 
-# The whole suite, fast tests first, slow system tests after.
+# The whole suite: the layering contracts (import-linter, pyproject.toml), then the fast
+# tests, then the slow system tests.
 test: $(STAMP)
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard tests
+	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard benchmarks scenarios tests
+	$(VENV)/bin/lint-imports
 
 bench: $(STAMP)
 	$(VENV)/bin/wmm bench control --json

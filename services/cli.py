@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "down": ("services.commands.up:down_main", "stop a running set started by `wmm up`"),
     "status": ("services.commands.status:main", "list live nodes (zenoh liveliness) with their rates"),
 }
+DASHBOARD = "dashboard.app:main"  # `wmm service dashboard`
 BENCHES: dict[str, tuple[str, str]] = {
     "control": ("vdc_core.bench:bench_control", "arm and platform VDC step cost beside pinocchio rnea"),
     "scaling": ("vdc_core.bench:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
@@ -50,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wmm bench: choose one of {', '.join(BENCHES)}", file=sys.stderr)
             return 2
         return _call(BENCHES[rest[0]][0], rest[1:])
+    if name == "service" and rest[:1] == ["dashboard"]:  # a zenoh node with its own flags
+        return _call(DASHBOARD, rest[1:])
     if name not in COMMANDS:
         print(f"wmm: unknown command {name!r}; valid: {', '.join([*COMMANDS, 'bench'])}", file=sys.stderr)
         return 2

@@ -2,7 +2,7 @@
 
     wmm service arm                         # one node, default endpoints (see below)
     wmm service plant+arm --listen tcp/127.0.0.1:7447
-    wmm service dashboard                   # the dashboard node (its own flags)
+    wmm service dashboard                   # the dashboard node (dashboard.app, its own flags)
 
 Default endpoints (peer mode, loopback, multicast scouting off): the process hosting the
 plant listens on tcp/127.0.0.1:7447; any other process listens on tcp/127.0.0.1:0 and
@@ -46,10 +46,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     """Host the nodes until SIGINT/SIGTERM (or the run's end)."""
-    if argv and argv[0] == "dashboard":  # the dashboard is a zenoh node with its own flags
-        from dashboard.app import main as dashboard_main
-
-        return int(dashboard_main(argv[1:]) or 0)
     stop = threading.Event()
     install_signal_handlers(stop)
     args = parser().parse_args(argv)
