@@ -76,6 +76,17 @@ class NoiseConfig:
             return noise
         return NoiseConfig() if noise else NoiseConfig.off()
 
+    def of_field(self, name: str, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Std and quantum of state field `name` (vdc_core.signals.RobotState), each of `shape`,
+        from the attributes `<name>_std` and `<name>_quantum` (absent: 0); the F/T wrench
+        has separate force and torque noise."""
+        if name == "ft_pp":
+            std = np.array([self.ft_force_std] * 3 + [self.ft_torque_std] * 3)
+        else:
+            std = np.broadcast_to(np.asarray(getattr(self, f"{name}_std", 0.0), dtype=float), shape)
+        quantum = np.broadcast_to(np.asarray(getattr(self, f"{name}_quantum", 0.0), dtype=float), shape)
+        return np.array(std, dtype=float), np.array(quantum, dtype=float)
+
     def with_overrides(self, **kw: object) -> NoiseConfig:
         """A copy with some fields replaced (names checked)."""
         valid = {f.name for f in fields(self)}

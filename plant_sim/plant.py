@@ -6,14 +6,13 @@
 
 Frames: world z up; Pc = platform centre at axle height (the free-joint body frame);
 P_p = arm base. Wheel order fl, fr, bl, br. Spatial vectors [v; w], wrenches [f; m].
-`PlantState` field names match `vdc_core.signals.ArmMeasurement` and
-`PlatformMeasurement`, so `ArmMeasurement(s.q, s.dq, s.phi, s.dphi)` works directly.
+The state record is `vdc_core.signals.RobotState` (declared once; the noise model and
+the wire message derive their layouts from it).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import mujoco
 import numpy as np
@@ -23,7 +22,7 @@ from plant_sim.noise import NoiseConfig
 from plant_sim.physics import Physics
 from plant_sim.scenario import Scenario, ee_wrench
 from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM
-from vdc_core.signals import PlantCommand  # noqa: F401  (the command record the plant applies)
+from vdc_core.signals import ROBOT_STATE_ARRAYS, PlantCommand, RobotState
 
 SUBSTEPS = round(CONTROL_DT / PLANT_DT)  # 4 [ROBOT_FACTS 4]
 # Wheel velocity command bound: Ridgeback top speed 1.1 m/s [R] is 14.5 rad/s on a
@@ -33,77 +32,14 @@ WHEEL_RATE_LIMIT = 20.0
 SETTLE_TICKS = 150
 
 
-@dataclass
-class PlantState:
-    """What the robot's sensors give at one tick (after the tick's 4 substeps).
-
-    Attributes:
-        tick: control tick number (0 after reset); t: tick * 1 ms [s].
-        pose: (x, y, yaw) of Pc in the world [m, m, rad], shape (3,).
-        twist: (vx, vy, wz) of Pc in Pc axes [m/s, m/s, rad/s], shape (3,).
-        wheel_angle: encoder angles [rad] (0 at reset), wheel_rate [rad/s], shape (4,).
-        q, dq: link-side joints [rad], [rad/s], shape (7,).
-        phi, dphi: motor-side joints (link-side units), shape (7,).
-        tau_t: joint torque sensors k_f (phi - q) [N m], shape (7,).
-        ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes
-            [N, N m], shape (6,).
-        ee_pose: EE position in the world [m] and quaternion (w, x, y, z), shape (7,).
-            Paper coordinates = world - PAPER_FRAME_OFFSET (ROBOT_FACTS 3).
-    """
-
-    tick: int
-    t: float
-    pose: np.ndarray
-    twist: np.ndarray
-    wheel_angle: np.ndarray
-    wheel_rate: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    phi: np.ndarray
-    dphi: np.ndarray
-    tau_t: np.ndarray
-    ft_pp: np.ndarray
-    ee_pose: np.ndarray
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """Wire form: field name -> float64 array (tick and t as shape-(1,) arrays)."""
-        out = {}
-        for f in fields(self):
-            out[f.name] = np.atleast_1d(np.asarray(getattr(self, f.name), dtype=np.float64)).copy()
-        return out
-
-    @staticmethod
-    def from_arrays(arrays: dict[str, np.ndarray]) -> PlantState:
-        """Inverse of `to_arrays` (shapes checked)."""
-        names = [f.name for f in fields(PlantState)]
-        missing = sorted(set(names) - set(arrays))
-        if missing:
-            raise KeyError(f"PlantState.from_arrays: missing {missing}")
-        kw: dict[str, object] = {}
-        for name in names:
-            a = np.asarray(arrays[name], dtype=np.float64)
-            want = STATE_SHAPES[name]
-            if a.shape != want:
-                raise ValueError(f"PlantState.from_arrays: {name} has shape {a.shape}, expected {want}")
-            kw[name] = a.copy()
-        kw["tick"] = int(kw["tick"][0])  # type: ignore[index]
-        kw["t"] = float(kw["t"][0])  # type: ignore[index]
-        return PlantState(**kw)  # type: ignore[arg-type]
-
-
-STATE_SHAPES: dict[str, tuple[int, ...]] = {
-    "tick": (1,), "t": (1,), "pose": (3,), "twist": (3,), "wheel_angle": (4,), "wheel_rate": (4,),
-    "q": (7,), "dq": (7,), "phi": (7,), "dphi": (7,), "tau_t": (7,), "ft_pp": (6,), "ee_pose": (7,),
-}
-
-
 SQRT2 = math.sqrt(2.0)
 
 
-def _field_slices(fields: tuple[tuple[str, int], ...]) -> tuple[tuple[str, slice], ...]:
-    """(name, size) in order -> (name, slice into the flat vector)."""
+def _field_slices(shapes: dict[str, tuple[int, ...]]) -> tuple[tuple[str, slice], ...]:
+    """name -> shape, in order -> (name, slice into the flat vector)."""
     out, i = [], 0
-    for name, n in fields:
+    for name, shape in shapes.items():
+        n = math.prod(shape)
         out.append((name, slice(i, i + n)))
         i += n
     return tuple(out)
@@ -153,7 +89,7 @@ class Plant:
         return self._physics
 
     # --- reset -----------------------------------------------------------------------
-    def reset(self, scenario: Scenario | None = None) -> PlantState:
+    def reset(self, scenario: Scenario | None = None) -> RobotState:
         """Start a run: arm at rest at the scenario's q (default Q_PAPER0), motors at
         phi = q + tau_gravity / k_f (static equilibrium), platform at rest on the floor.
 
@@ -227,7 +163,7 @@ class Plant:
         mujoco.mj_forward(m, d)
 
     # --- step ------------------------------------------------------------------------
-    def step(self, cmd: PlantCommand) -> PlantState:
+    def step(self, cmd: PlantCommand) -> RobotState:
         """Advance one 1 ms control tick (4 substeps in one mj_step call) and measure.
 
         Raises:
@@ -280,16 +216,15 @@ class Plant:
         return self.data.qvel[self.index.wheel_dof].copy()
 
     # --- sensing ---------------------------------------------------------------------
-    def exact_state(self) -> PlantState:
+    def exact_state(self) -> RobotState:
         """Noise-free measurement of the current state."""
         return self._state_from(self._exact_flat())
 
-    # The measured fields in the order of the flat vectors (name, size); the first ten get
-    # noise, ee_pose (last) does not.
-    _NOISY = (("pose", 3), ("twist", 3), ("wheel_angle", 4), ("wheel_rate", 4), ("q", 7), ("dq", 7),
-              ("phi", 7), ("dphi", 7), ("tau_t", 7), ("ft_pp", 6))
-    _SLICES = _field_slices(_NOISY + (("ee_pose", 7),))
-    _N_NOISY = _SLICES[len(_NOISY)][1].start  # size of the noisy part (ee_pose excluded)
+    # The measured fields in the order of the flat vectors, from the one declaration
+    # (RobotState); the EE pose is monitoring only and stays exact, so it goes last.
+    _SLICES = _field_slices({**{n: sh for n, sh in ROBOT_STATE_ARRAYS.items() if n != "ee_pose"},
+                             "ee_pose": ROBOT_STATE_ARRAYS["ee_pose"]})
+    _N_NOISY = _SLICES[-1][1].start  # size of the noisy part (ee_pose excluded)
     _N_ALL = _SLICES[-1][1].stop
 
     def _exact_flat(self) -> np.ndarray:
@@ -322,21 +257,16 @@ class Plant:
         mujoco.mju_mat2Quat(ee[3:], d.site_xmat[ix.ee_site])
         return out
 
-    def _state_from(self, flat: np.ndarray) -> PlantState:
-        """A PlantState whose arrays are views of `flat` (owned by the state alone)."""
-        return PlantState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
+    def _state_from(self, flat: np.ndarray) -> RobotState:
+        """A RobotState whose arrays are views of `flat` (owned by the state alone)."""
+        return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
 
     def _noise_vectors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-element std and quantum, flattened in `_NOISY` order (one rng call per tick)."""
-        nz = self.noise
-        std = np.concatenate([nz.pose_std, nz.twist_std, [0.0] * 4, [nz.wheel_rate_std] * 4, [nz.q_std] * 7,
-                              [nz.dq_std] * 7, [nz.phi_std] * 7, [nz.dphi_std] * 7, [nz.tau_t_std] * 7,
-                              [nz.ft_force_std] * 3 + [nz.ft_torque_std] * 3])
-        quantum = np.concatenate([[0.0] * 6, [nz.wheel_angle_quantum] * 4, [0.0] * 4, [nz.q_quantum] * 7,
-                                  [0.0] * 7, [nz.phi_quantum] * 7, [0.0] * 7, [nz.tau_t_quantum] * 7, [0.0] * 6])
-        return std, quantum
+        """Per-element std and quantum of the noisy fields, in `_SLICES` order (one rng call per tick)."""
+        per = [self.noise.of_field(n, ROBOT_STATE_ARRAYS[n]) for n, _ in self._SLICES[:-1]]
+        return np.concatenate([p[0] for p in per]), np.concatenate([p[1] for p in per])
 
-    def _measure(self) -> PlantState:
+    def _measure(self) -> RobotState:
         flat = self._exact_flat()
         if self.noise.enabled:
             if getattr(self, "_noise_cfg", None) is not self.noise:

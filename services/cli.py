@@ -11,7 +11,7 @@ import sys
 
 # name -> (module:function, one-line help). `bench` and `service` take a target name.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("vdc_core.demo:main", "single-process closed-loop VDC demo on the pinocchio model"),
+    "demo": ("benchmarks.demo:main", "single-process closed-loop VDC demo on the pinocchio model"),
     "sim": ("plant_sim.cli:sim_main", "run the MuJoCo plant from a scenario file, print the real-time factor"),
     "service": ("services.commands.service:main", "run one node: plant | platform | arm | admittance"),
     "up": ("services.commands.up:up_main", "start every node (and the dashboard) as separate processes"),
@@ -20,8 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 DASHBOARD = "dashboard.app:main"  # `wmm service dashboard`
 BENCHES: dict[str, tuple[str, str]] = {
-    "control": ("vdc_core.bench:bench_control", "arm and platform VDC step cost beside pinocchio rnea"),
-    "scaling": ("vdc_core.bench:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
+    "control": ("benchmarks.control:bench_control", "arm and platform VDC step cost beside pinocchio rnea"),
+    "scaling": ("benchmarks.control:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
     "plant": ("benchmarks.plant:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
     "loop": ("benchmarks.loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
 }

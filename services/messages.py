@@ -24,15 +24,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar
+from dataclasses import dataclass, field, make_dataclass
+from typing import Any, ClassVar, get_args, get_origin, get_type_hints
 
 import msgpack
 import numpy as np
 
+from vdc_core.signals import ROBOT_STATE_ARRAYS, RobotState, Vec4, Vec6, Vec7, array_fields
+
 SCHEMA_VERSION = 1
-N_ARM = 7  # Kinova Gen3 7-DoF joints
-N_WHEELS = 4  # Mecanum wheels, order fl, fr, bl, br
+_HEADER = ("tick", "t", "stamp_ns", "src")
 
 _F8 = np.dtype("<f8")
 
@@ -60,13 +61,38 @@ class Message:
     """
 
     TYPE: ClassVar[str] = ""
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {}  # name -> shape (None: any)
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {}  # name -> python type(s)
+    # Derived from the field annotations of each message class (`__init_subclass__`):
+    ARRAYS: ClassVar[dict[str, tuple[int, ...]]] = {}  # Annotated[np.ndarray, shape] fields
+    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {}  # str / bool / float / dict fields
 
     tick: int
     t: float
     stamp_ns: int = 0
     src: str = ""
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        if "TYPE" in cls.__dict__:
+            cls._derive_schema()
+
+    @classmethod
+    def _derive_schema(cls) -> None:
+        """Wire fields from the annotations: arrays by shape, scalars by type (header excluded)."""
+        hints = get_type_hints(cls, include_extras=True)
+        arrays: dict[str, tuple[int, ...]] = {}
+        scalars: dict[str, type | tuple[type, ...]] = {}
+        for name, h in hints.items():
+            if name in _HEADER or get_origin(h) is ClassVar or name == "arrays":
+                continue
+            if get_origin(h) is not None and get_args(h)[0] is np.ndarray:
+                arrays[name] = tuple(get_args(h)[1])
+            elif h is float:
+                scalars[name] = (float, int)
+            elif h in (str, bool, int, dict):
+                scalars[name] = h
+            else:
+                raise TypeError(f"{cls.__name__}.{name}: no wire form for {h!r}")
+        cls.ARRAYS, cls.SCALARS = arrays, scalars
 
     @classmethod
     def make(cls, tick: int, t: float, src: str = "", **values: Any):
@@ -79,41 +105,18 @@ class Message:
 # ---------------------------------------------------------------------------- control streams
 
 
-@dataclass(frozen=True)
-class PlantState(Message):
-    """Plant (or robot bridge) state at one tick, key ``plant/state``.
+def _state_message() -> type[Message]:
+    """The wire form of vdc_core.signals.RobotState: the header plus its array fields."""
+    hints = get_type_hints(RobotState, include_extras=True)
+    cls = make_dataclass("PlantState", [(n, hints[n], field(default=None)) for n in array_fields(RobotState)],
+                         bases=(Message,), frozen=True, namespace={"TYPE": "plant_state", "__module__": __name__})
+    cls.__doc__ = ("Plant (or robot bridge) state at one tick, key ``plant/state``: the arrays of "
+                   "vdc_core.signals.RobotState (names, shapes, units and frames declared there).")
+    return cls
 
-    pose (x, y, yaw) of Pc in world [m, m, rad]; twist (vx, vy, wz) in Pc axes; wheel
-    angles [rad] and rates [rad/s] (fl, fr, bl, br); arm link-side q, dq; motor-side phi,
-    dphi; joint elastic torques tau_t [N m]; wrench at P_p ft_pp [f; m] (P_p axes, [N, N m]);
-    ee_pose (x, y, z, qw, qx, qy, qz) in world.
-    """
 
-    TYPE: ClassVar[str] = "plant_state"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {
-        "pose": (3,),
-        "twist": (3,),
-        "wheel_angle": (N_WHEELS,),
-        "wheel_rate": (N_WHEELS,),
-        "q": (N_ARM,),
-        "dq": (N_ARM,),
-        "phi": (N_ARM,),
-        "dphi": (N_ARM,),
-        "tau_t": (N_ARM,),
-        "ft_pp": (6,),
-        "ee_pose": (7,),
-    }
-    pose: np.ndarray = None  # type: ignore[assignment]
-    twist: np.ndarray = None  # type: ignore[assignment]
-    wheel_angle: np.ndarray = None  # type: ignore[assignment]
-    wheel_rate: np.ndarray = None  # type: ignore[assignment]
-    q: np.ndarray = None  # type: ignore[assignment]
-    dq: np.ndarray = None  # type: ignore[assignment]
-    phi: np.ndarray = None  # type: ignore[assignment]
-    dphi: np.ndarray = None  # type: ignore[assignment]
-    tau_t: np.ndarray = None  # type: ignore[assignment]
-    ft_pp: np.ndarray = None  # type: ignore[assignment]
-    ee_pose: np.ndarray = None  # type: ignore[assignment]
+PlantState = _state_message()
+assert PlantState.ARRAYS == ROBOT_STATE_ARRAYS
 
 
 @dataclass(frozen=True)
@@ -121,8 +124,7 @@ class ArmTorque(Message):
     """Arm motor torque commands for tick k [N m], key ``cmd/arm/torque``."""
 
     TYPE: ClassVar[str] = "arm_torque"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"tau": (N_ARM,)}
-    tau: np.ndarray = None  # type: ignore[assignment]
+    tau: Vec7 = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -130,8 +132,7 @@ class WheelTorque(Message):
     """Required wheel torques tau_mp (eq. 46) [N m], key ``cmd/wheels/torque``."""
 
     TYPE: ClassVar[str] = "wheel_torque"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"tau": (N_WHEELS,)}
-    tau: np.ndarray = None  # type: ignore[assignment]
+    tau: Vec4 = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -139,8 +140,7 @@ class WheelVelocity(Message):
     """Wheel spin-rate commands [rad/s] (fl, fr, bl, br), key ``cmd/wheels/velocity``."""
 
     TYPE: ClassVar[str] = "wheel_velocity"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"omega": (N_WHEELS,)}
-    omega: np.ndarray = None  # type: ignore[assignment]
+    omega: Vec4 = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -152,20 +152,12 @@ class VelocityElementMsg(Message):
     """
 
     TYPE: ClassVar[str] = "velocity_element"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {
-        "V": (6,),
-        "V_r": (6,),
-        "dV_r": (6,),
-        "q_r": (N_ARM,),
-        "dq_r": (N_ARM,),
-        "ddq_r": (N_ARM,),
-    }
-    V: np.ndarray = None  # type: ignore[assignment]
-    V_r: np.ndarray = None  # type: ignore[assignment]
-    dV_r: np.ndarray = None  # type: ignore[assignment]
-    q_r: np.ndarray = None  # type: ignore[assignment]
-    dq_r: np.ndarray = None  # type: ignore[assignment]
-    ddq_r: np.ndarray = None  # type: ignore[assignment]
+    V: Vec6 = None  # type: ignore[assignment]
+    V_r: Vec6 = None  # type: ignore[assignment]
+    dV_r: Vec6 = None  # type: ignore[assignment]
+    q_r: Vec7 = None  # type: ignore[assignment]
+    dq_r: Vec7 = None  # type: ignore[assignment]
+    ddq_r: Vec7 = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -173,8 +165,7 @@ class ForceElementMsg(Message):
     """Force element at P_p (arm -> platform): required force F_r_Pp [f; m], key ``vcp/Pp/force``."""
 
     TYPE: ClassVar[str] = "force_element"
-    ARRAYS: ClassVar[dict[str, tuple[int, ...] | None]] = {"F_r": (6,)}
-    F_r: np.ndarray = None  # type: ignore[assignment]
+    F_r: Vec6 = None  # type: ignore[assignment]
 
 
 # ---------------------------------------------------------------------------- side streams
@@ -185,7 +176,6 @@ class Telemetry(Message):
     """Decimated node telemetry, key ``telemetry/<node>``: named float64 arrays of any shape."""
 
     TYPE: ClassVar[str] = "telemetry"
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"node": str}
     node: str = ""
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -195,7 +185,6 @@ class GainsUpdate(Message):
     """A gain update request, key ``config/<node>/gains`` (values: number or list of numbers)."""
 
     TYPE: ClassVar[str] = "gains_update"
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"node": str, "request_id": str, "gains": dict}
     node: str = ""
     request_id: str = ""
     gains: dict = field(default_factory=dict)
@@ -206,13 +195,6 @@ class GainsAck(Message):
     """The node's answer to a gain update (or the active set), key ``config/<node>/gains/ack``."""
 
     TYPE: ClassVar[str] = "gains_ack"
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {
-        "node": str,
-        "request_id": str,
-        "ok": bool,
-        "error": str,
-        "gains": dict,
-    }
     node: str = ""
     request_id: str = ""
     ok: bool = True
@@ -232,7 +214,6 @@ class RunControl(Message):
 
     TYPE: ClassVar[str] = "run_control"
     RUN_COMMANDS: ClassVar[tuple[str, ...]] = ("stop", "pause", "resume", "estop", "reset", "restart")
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {"command": str, "arg": str}
     command: str = "stop"
     arg: str = ""
 
@@ -242,14 +223,6 @@ class NodeStatus(Message):
     """A node's status (queryable ``status/<node>``): rate [Hz], counters, mode, pid, host."""
 
     TYPE: ClassVar[str] = "node_status"
-    SCALARS: ClassVar[dict[str, type | tuple[type, ...]]] = {
-        "node": str,
-        "mode": str,
-        "rate_hz": (float, int),
-        "pid": int,
-        "host": str,
-        "counters": dict,
-    }
     node: str = ""
     mode: str = ""
     rate_hz: float = 0.0
@@ -275,7 +248,6 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     )
 }
 
-_HEADER = ("tick", "t", "stamp_ns", "src")
 # Per schema shape: the shape as msgpack returns it and the byte count (decode fast path).
 _SHAPES = {sh for m in MESSAGE_TYPES.values() for sh in m.ARRAYS.values() if sh is not None}
 _SHAPE_LISTS = {sh: list(sh) for sh in _SHAPES}
@@ -416,7 +388,3 @@ def _check_gains(mtype: str, gains: dict) -> None:
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
                 raise MessageError(f"{mtype}.gains.{k}: expected finite number(s), got {val!r}")
 
-
-def message_fields(cls: type[Message]) -> list[str]:
-    """Field names of a message class in wire order (for docs and tests)."""
-    return [f.name for f in fields(cls)]

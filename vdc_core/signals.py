@@ -6,9 +6,63 @@ arrays are float64. Wheel order fl, fr, bl, br. Spatial vectors [v; w] and [f; m
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Annotated, get_args, get_origin, get_type_hints
 
 import numpy as np
+
+# Arrays with their shape in the type: one declaration that the plant, its noise model
+# and the wire message (services.messages.PlantState) all derive their layout from.
+Vec3 = Annotated[np.ndarray, (3,)]
+Vec4 = Annotated[np.ndarray, (4,)]
+Vec6 = Annotated[np.ndarray, (6,)]
+Vec7 = Annotated[np.ndarray, (7,)]
+
+
+def array_fields(cls: type) -> dict[str, tuple[int, ...]]:
+    """Name -> shape of every `Annotated[np.ndarray, shape]` field of a dataclass, in order."""
+    hints = get_type_hints(cls, include_extras=True)
+    out = {}
+    for f in fields(cls):
+        h = hints[f.name]
+        if get_origin(h) is Annotated and get_args(h)[0] is np.ndarray:
+            out[f.name] = tuple(get_args(h)[1])
+    return out
+
+
+@dataclass
+class RobotState:
+    """What the robot's sensors give at one tick (the plant's or a bridge's state record).
+
+    Attributes:
+        tick: control tick number (0 after reset); t: tick * 1 ms [s].
+        pose: (x, y, yaw) of Pc in the world [m, m, rad].
+        twist: (vx, vy, wz) of Pc in Pc axes [m/s, m/s, rad/s].
+        wheel_angle: encoder angles [rad] (0 at reset); wheel_rate [rad/s]; fl, fr, bl, br.
+        q, dq: link-side joints [rad], [rad/s].
+        phi, dphi: motor-side joints (link-side units).
+        tau_t: joint torque sensors k_f (phi - q) [N m].
+        ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes [N, N m].
+        ee_pose: EE position in the world [m] and quaternion (w, x, y, z); paper
+            coordinates = world - PAPER_FRAME_OFFSET (ROBOT_FACTS 3).
+    """
+
+    tick: int
+    t: float
+    pose: Vec3
+    twist: Vec3
+    wheel_angle: Vec4
+    wheel_rate: Vec4
+    q: Vec7
+    dq: Vec7
+    phi: Vec7
+    dphi: Vec7
+    tau_t: Vec7
+    ft_pp: Vec6
+    ee_pose: Vec7
+
+
+ROBOT_STATE_ARRAYS = array_fields(RobotState)  # name -> shape, in declaration order
 
 
 @dataclass

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from plant_sim.noise import NoiseConfig
-from plant_sim.plant import STATE_SHAPES, Plant, PlantCommand, PlantState
+from plant_sim.plant import Plant, PlantCommand
 from vdc_core.hold import HoldController
 from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0
-from vdc_core.signals import ArmMeasurement, PlatformMeasurement
+from vdc_core.signals import ROBOT_STATE_ARRAYS, ArmMeasurement, PlatformMeasurement, RobotState
 
 
-def _run(plant: Plant, n: int, seed: int = 5) -> list[PlantState]:
+def _run(plant: Plant, n: int, seed: int = 5) -> list[RobotState]:
     rng = np.random.default_rng(seed)
     state = plant.reset()
     hold = HoldController.at(plant.exact_state())
@@ -26,8 +26,8 @@ def _run(plant: Plant, n: int, seed: int = 5) -> list[PlantState]:
     return out
 
 
-def _same(a: list[PlantState], b: list[PlantState]) -> bool:
-    return all(all(np.array_equal(x.to_arrays()[k], y.to_arrays()[k]) for k in STATE_SHAPES)
+def _same(a: list[RobotState], b: list[RobotState]) -> bool:
+    return all(x.tick == y.tick and all(np.array_equal(getattr(x, k), getattr(y, k)) for k in ROBOT_STATE_ARRAYS)
                for x, y in zip(a, b, strict=True))
 
 
@@ -59,18 +59,21 @@ def test_noise_off_is_exact_and_noise_on_is_bounded():
     np.testing.assert_array_equal(sn.ee_pose, se.ee_pose)  # monitoring signal is exact
 
 
-def test_wire_round_trip_and_measurement_types():
+def test_state_layout_follows_the_one_declaration_and_wire_round_trip():
+    """Every field of the plant's state has the dtype and shape RobotState declares, and the
+    wire message (derived from the same declaration) carries it bit for bit."""
+    from services.messages import PlantState as PlantStateMsg
+    from services.messages import decode, encode
+
     state = _run(Plant("rollers", noise=True), 5)[-1]
-    arrays = state.to_arrays()
-    assert all(a.dtype == np.float64 and a.shape == STATE_SHAPES[k] for k, a in arrays.items())
-    back = PlantState.from_arrays(arrays)
-    assert back.tick == state.tick == 5 and back.t == state.t
+    assert isinstance(state, RobotState) and state.tick == 5
+    for k, shape in ROBOT_STATE_ARRAYS.items():
+        a = getattr(state, k)
+        assert a.dtype == np.float64 and a.shape == shape, k
+    assert PlantStateMsg.ARRAYS == ROBOT_STATE_ARRAYS
+    msg = PlantStateMsg.make(state.tick, state.t, "plant", **{k: getattr(state, k) for k in ROBOT_STATE_ARRAYS})
+    back = decode(encode(msg), PlantStateMsg)
     assert _same([back], [state])
-    bad = dict(arrays, q=np.zeros(6))
-    with pytest.raises(ValueError, match="q has shape"):
-        PlantState.from_arrays(bad)
-    with pytest.raises(KeyError, match="tau_t"):
-        PlantState.from_arrays({k: v for k, v in arrays.items() if k != "tau_t"})
     arm = ArmMeasurement(q=state.q, dq=state.dq, phi=state.phi, dphi=state.dphi)
     plat = PlatformMeasurement(t=state.t, pose=state.pose, twist=state.twist, wheel_angle=state.wheel_angle,
                                wheel_rate=state.wheel_rate, q=state.q, dq=state.dq)
