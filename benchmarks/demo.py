@@ -1,7 +1,7 @@
 """Single-process closed-loop demo: VDC arm + platform + admittance on the pinocchio plant.
 
 `wmm demo [--trajectory joint|ee|dual1|dual2|hold] [--duration S]` runs the paper's
-reference on `vdc_core.reference_plant` (no zenoh, no MuJoCo) and prints the tracking
+reference on `vdc_core.testing.reference_plant` (no zenoh, no MuJoCo) and prints the tracking
 errors (RMS and max, as the paper's Tables III and IV).
 """
 
@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 from vdc_core.controllers import ArmController, PlatformController, WheelAdmittance
-from vdc_core.reference_plant import ReferencePlant
 from vdc_core.task import TRAJECTORIES
+from vdc_core.testing.reference_plant import ReferencePlant
 
 
 def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True) -> dict:

@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from vdc_core.buffers import BufferLayout, Out, field_index
 from vdc_core.filters import LinearFilter, filtered_derivative
 from vdc_core.gains import ArmGains
 from vdc_core.jit import (
@@ -40,6 +41,8 @@ from vdc_core.jit import (
     filter_step,
     motion_cross_into,
     regressor_into,
+    rigid_body_force_into,
+    seg,
     vec_times_U_into,
 )
 from vdc_core.model import N_THETA, ChainModel
@@ -95,6 +98,8 @@ class ArmParams:
         theta0, rho, lower, upper: initial estimates, update gains and bounds, flat.
         K: velocity feedback per body (n+1, 6): links then EE.
         d1: filtered first differentiator (Butterworth, Section V-A).
+        out_layout: the kernel's output buffer (fields of ArmResult).
+        state_views: buffer slices of theta, x_f, du_prev, acc_meas (the next state).
     """
 
     chain: ChainModel
@@ -111,8 +116,7 @@ class ArmParams:
     slices: dict[str, slice]
     g6: np.ndarray
     joint_gains: np.ndarray
-    out_layout: dict
-    out_offsets: np.ndarray
+    out_layout: BufferLayout
     state_views: tuple[slice, slice, slice, slice]
 
 
@@ -171,16 +175,15 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
                           np.full(n, g.rho_kf), np.full(N_E, g.rho_e)])
     K = np.vstack([np.repeat(np.asarray(g.K_B, float)[:, None], 6, 1), np.asarray(g.K_EE, float)[None, :]])
     d1 = filtered_derivative(g.lp_cutoff_hz, dt, 4, 1)
-    layout = output_layout(n, lay.size, d1.order)
+    layout = arm_output_layout(n, lay.size, d1.order)
     return ArmParams(chain=chain, gains=g, dt=dt, layout=lay, theta0=theta0, rho=rho, lower=lower, upper=upper,
                      K=K, d1=d1,
                      U_last_ee=pin.SE3(chain.R_last_ee, chain.p_last_ee).dualAction.copy(),
                      slices={k: getattr(lay, k) for k in ("body", "q", "phi", "kf", "e")},
                      g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
                      joint_gains=np.array((g.k_vq, g.k_vphi, chain.tau_limit), dtype=float),
-                     out_layout=layout, out_offsets=np.array([v[0] for k, v in layout.items() if k != "_size"]),
-                     state_views=tuple(slice(layout[k][0], layout[k][0] + layout[k][2])
-                                       for k in ("theta", "x_f", "du_prev", "acc_meas")))
+                     out_layout=layout,
+                     state_views=tuple(layout.slice(k) for k in ("theta", "x_f", "du_prev", "acc_meas")))
 
 
 def _ee_bounds(m_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -214,33 +217,72 @@ def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np
     return U, data.J.reshape(6, n).T  # (eigenpy returns a (6,) vector when n = 1)
 
 
-def output_layout(n: int, n_theta: int, filter_order: int) -> dict[str, tuple[int, tuple[int, ...], int]]:
-    """Offsets, shapes and sizes of one tick's outputs in the flat buffer the kernel fills."""
-    m = n + 1
-    shapes = [("tau", (n,)), ("F_r_Pp", (6,)), ("V", (m, 6)), ("V_r", (m, 6)), ("dV_r", (m, 6)),
-              ("F_star_r", (m, 6)), ("Fcut_r", (m, 6)), ("Fcut_hat", (m, 6)), ("V_root", (m, 6)),
-              ("V_r_root", (m, 6)), ("tau_t_d", (n,)), ("phi_r", (n,)), ("dphi_r", (n,)), ("ddphi_r", (n,)),
-              ("vpf_Pp", (1,)), ("vpf_B", (n,)), ("vpf_T", (n - 1,)), ("vpf_TEE", (1,)), ("e", (m, 6)),
-              ("theta", (n_theta,)), ("s", (n_theta,)), ("acc_meas", (n + 6,)),
-              ("x_f", (filter_order, 2 * n + 6)), ("du_prev", (n,))]
-    out, off = {}, 0
-    for name, shape in shapes:
-        size = int(np.prod(shape))
-        out[name] = (off, shape, size)
-        off += size
-    out["_size"] = (off, (), 0)
-    return out
+@dataclass(slots=True)
+class ArmResult:
+    """One tick's outputs: typed views of the flat buffer the kernel filled.
+
+    The `Out` fields below declare that buffer (in order, with their shapes in n joints,
+    m = n + 1 bodies, n_theta estimates and the filter order); `arm_output_layout` and
+    the kernel's indices are derived from them. Per-body arrays have m rows (links 1..n,
+    then the EE); local = body frame. Root arrays are in P_p coordinates at P_p's origin.
+
+    Attributes:
+        buf: the flat buffer.
+        layout: its layout (params.out_layout).
+        U: ^Pp U_Bi (m, 6, 6) of links and the EE (eq. 3).
+        f_e_hat: the contact-force estimate used this tick (3,), P_p axes (eqs. 25-26).
+    """
+
+    buf: np.ndarray
+    layout: BufferLayout
+    U: np.ndarray
+    f_e_hat: np.ndarray
+
+    tau = Out("n")  # motor torques, saturated at the Gen3 limits (eq. 38)
+    F_r_Pp = Out(6)  # required force at P_p, P_p coordinates (eq. 11)
+    V = Out("m", 6)  # body twists, local (eq. 4)
+    V_r = Out("m", 6)  # required twists, local (eq. 36)
+    dV_r = Out("m", 6)  # d/dt V_r, local
+    F_star_r = Out("m", 6)  # required net forces, local (eq. 31)
+    Fcut_r = Out("m", 6)  # required force at cuts B_1..B_n, T_EE, root coords (eqs. 34, 37)
+    Fcut_hat = Out("m", 6)  # estimated actual force at the same cuts, root coords
+    V_root = Out("m", 6)  # body twists, root coords
+    V_r_root = Out("m", 6)  # required twists, root coords
+    tau_t_d = Out("n")  # desired joint torques tau_td (eq. 38)
+    phi_r = Out("n")  # required motor angles (eq. 38)
+    dphi_r = Out("n")
+    ddphi_r = Out("n")
+    vpf_Pp = Out(1)  # VPF at P_p (eq. 52)
+    vpf_B = Out("n")  # VPFs at the cuts B_i
+    vpf_T = Out("n - 1")  # VPFs at the cuts T_2..T_n
+    vpf_TEE = Out(1)  # VPF at T_EE
+    e = Out("m", 6)  # V_r - V, local
+    theta = Out("n_theta")  # estimates after the update (ThetaLayout)
+    s = Out("n_theta")  # adaptation signals (eqs. 29, 32, 39)
+    acc_meas = Out("n + 6")  # filtered measured [ddq; dV_Pp] (next state)
+    x_f = Out("order", "2 * n + 6")  # derivative filter state (next state)
+    du_prev = Out("n")  # last filtered d/dt(tau_td / k_f) (next state)
+
+    @property
+    def vpf(self) -> dict[str, np.ndarray]:
+        """VPFs at every cutting point (eq. 52): Pp, B (n,), T (n - 1,), TEE."""
+        return {"Pp": self.vpf_Pp[0], "B": self.vpf_B, "T": self.vpf_T, "TEE": self.vpf_TEE[0]}
 
 
-# Index of each output in the offsets array handed to the kernel (same order as above).
-(O_TAU, O_FPP, O_V, O_VR, O_DVR, O_FSR, O_FCR, O_FCH, O_V0, O_VR0, O_TTD, O_PHIR, O_DPHIR, O_DDPHIR,
- O_PPP, O_PB, O_PT, O_PTEE, O_E, O_TH, O_S, O_ACC, O_XF, O_DU) = range(24)
+O = field_index(ArmResult)  # the kernel's index of each output field: off[O.tau] .. off[O.tau + 1]
+
+
+def arm_output_layout(n: int, n_theta: int, filter_order: int) -> BufferLayout:
+    """The kernel's output buffer for n joints: the `Out` fields of ArmResult."""
+    return BufferLayout.of_record(ArmResult, n=n, m=n + 1, n_theta=n_theta, order=filter_order)
 
 
 @njit(**JIT)
 def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, lower, upper, gains, fA, fB, fC, fD,
               started, dt, adapt, off, out):
-    """The arm law after kinematics, writing every output into `out` at offsets `off`.
+    """The arm law after kinematics, writing every output into `out` (offsets `off`, fields O).
+
+    The numpy form that reads like the paper is `vdc_core.testing.reference_ticks.arm_tick_reference`.
 
     Args (n joints, m = n + 1 bodies: links then the EE):
         U: ^Pp U_Bi (m, 6, 6); S: joint axes in P_p coordinates (n, 6).
@@ -248,6 +290,7 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         vel6: rows V_Pp, V_r_Pp, dV_r_Pp (3, 6).
         theta: estimates, ThetaLayout: bodies (m, 10), Y_q (n, 2), Y_phi (n, 3), k_f (n,), f_e (3,).
         gains: rows k_vq, k_vphi, tau_limit (3, n).
+        off: params.out_layout.offsets.
     """
     n = S.shape[0]
     m = n + 1
@@ -256,8 +299,8 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
     q_r, dq_r, ddq_r = meas[4], meas[5], meas[6]
     V_Pp, V_r_Pp, dV_r_Pp = vel6[0], vel6[1], vel6[2]
     k_vq, k_vphi, tau_lim = gains[0], gains[1], gains[2]
-    V0 = out[off[O_V0]:off[O_V0] + 6 * m].reshape(m, 6)
-    Vr0 = out[off[O_VR0]:off[O_VR0] + 6 * m].reshape(m, 6)
+    V0 = seg(out, off, O.V_root).reshape(m, 6)
+    Vr0 = seg(out, off, O.V_r_root).reshape(m, 6)
 
     # --- eqs. (4), (36) and DESIGN 4.3, in P_p coordinates --------------------------
     A0 = np.empty((m, 2, 6))  # d/dt V_r - g and measured d/dt V - g, root coordinates
@@ -279,10 +322,10 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
             A0[i, 0, k] = dV_r_Pp[k] - g6[k] + A_r[k] - c1[k]
             A0[i, 1, k] = acc_meas[n + k] - g6[k] + A_m[k] - c2[k]
     V0[n], Vr0[n], A0[n] = V0[n - 1], Vr0[n - 1], A0[n - 1]  # the EE is rigidly attached to link n
-    V = out[off[O_V]:off[O_V] + 6 * m].reshape(m, 6)
-    V_r = out[off[O_VR]:off[O_VR] + 6 * m].reshape(m, 6)
-    e = out[off[O_E]:off[O_E] + 6 * m].reshape(m, 6)
-    dV_r = out[off[O_DVR]:off[O_DVR] + 6 * m].reshape(m, 6)
+    V = seg(out, off, O.V).reshape(m, 6)
+    V_r = seg(out, off, O.V_r).reshape(m, 6)
+    e = seg(out, off, O.e).reshape(m, 6)
+    dV_r = seg(out, off, O.dV_r).reshape(m, 6)
     a_r, a_m, g_loc = np.empty((m, 6)), np.empty((m, 6)), np.empty(6)
     for b in range(m):  # eq. (3): ^B V = ^Pp U_B^T ^Pp V
         vec_times_U_into(V0[b], U[b], V[b])
@@ -295,33 +338,28 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
             dV_r[b, k] = a_r[b, k] + g_loc[k]  # the required acceleration itself
 
     # --- eq. (31): required net forces; the actual-force estimate; s = Y^T e (eq. 32)
-    s = out[off[O_S]:off[O_S] + theta.shape[0]]
-    F_star_r = out[off[O_FSR]:off[O_FSR] + 6 * m].reshape(m, 6)
+    s = seg(out, off, O.s)
+    F_star_r = seg(out, off, O.F_star_r).reshape(m, 6)
     F_star_hat = np.empty((m, 6))
     Y, Y_hat = np.empty((6, N_THETA)), np.empty((6, N_THETA))
     for b in range(m):
         th_b = theta[b * N_THETA:(b + 1) * N_THETA]
-        regressor_into(a_r[b], V_r[b], V[b, 3:], Y)
-        regressor_into(a_m[b], V[b], V[b, 3:], Y_hat)
+        rigid_body_force_into(a_r[b], V_r[b], V[b, 3:], th_b, K[b], e[b], Y, F_star_r[b],
+                              s[b * N_THETA:(b + 1) * N_THETA])
+        regressor_into(a_m[b], V[b], V[b, 3:], Y_hat)  # the model's force at the measured motion
         for r in range(6):
-            acc, acc_h = K[b, r] * e[b, r], 0.0
-            for c in range(N_THETA):
-                acc += Y[r, c] * th_b[c]
-                acc_h += Y_hat[r, c] * th_b[c]
-            F_star_r[b, r], F_star_hat[b, r] = acc, acc_h
-        for c in range(N_THETA):
             acc = 0.0
-            for r in range(6):
-                acc += Y[r, c] * e[b, r]
-            s[b * N_THETA + c] = acc
+            for c in range(N_THETA):
+                acc += Y_hat[r, c] * th_b[c]
+            F_star_hat[b, r] = acc
 
     # --- eqs. (25), (34), (37), (11): backward pass in P_p coordinates ----------------
     o_e = nb + 6 * n
     F_ee = F_star_r[n].copy()
     for r in range(3):  # ^C F_r = T f_e_hat at the EE, C axes = P_p axes: add R_ee^T f_e
         F_ee[r] += U[n, 0, r] * theta[o_e] + U[n, 1, r] * theta[o_e + 1] + U[n, 2, r] * theta[o_e + 2]
-    Fcut_r = out[off[O_FCR]:off[O_FCR] + 6 * m].reshape(m, 6)
-    Fcut_h = out[off[O_FCH]:off[O_FCH] + 6 * m].reshape(m, 6)
+    Fcut_r = seg(out, off, O.Fcut_r).reshape(m, 6)
+    Fcut_h = seg(out, off, O.Fcut_hat).reshape(m, 6)
     Fcut_r[n] = 0.0
     Fcut_h[n] = 0.0
     U_times_vec_add(U[n], F_ee, Fcut_r[n])
@@ -331,11 +369,11 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         Fcut_h[b] = Fcut_h[b + 1]
         U_times_vec_add(U[b], F_star_r[b], Fcut_r[b])
         U_times_vec_add(U[b], F_star_hat[b], Fcut_h[b])
-    out[off[O_FPP]:off[O_FPP] + 6] = Fcut_r[0]  # eq. (11)
+    seg(out, off, O.F_r_Pp)[:] = Fcut_r[0]  # eq. (11)
 
     # --- eq. (38): flexible joints; DESIGN 4.4 ---------------------------------------
     o_q, o_p, o_k = nb, nb + 2 * n, nb + 5 * n
-    tau_td = out[off[O_TTD]:off[O_TTD] + n]
+    tau_td = seg(out, off, O.tau_t_d)
     u = np.empty(n)
     for i in range(n):
         sg = np.sign(dq_r[i])
@@ -348,8 +386,8 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         s[o_q + 2 * i], s[o_q + 2 * i + 1] = dq_r[i] * e_q, sg * e_q  # eq. (39)
     bank_in = np.empty(2 * n + 6)
     bank_in[:n], bank_in[n:2 * n], bank_in[2 * n:] = u, dq, V_Pp
-    x_f = out[off[O_XF]:off[O_XF] + x_f0.size].reshape(x_f0.shape)
-    du_prev = out[off[O_DU]:off[O_DU] + n]
+    x_f = seg(out, off, O.x_f).reshape(x_f0.shape)
+    du_prev = seg(out, off, O.du_prev)
     if started:
         x_f[:, :] = x_f0
         du_prev[:] = du_prev0
@@ -359,11 +397,11 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         du_prev[:] = 0.0
     bank_out = np.empty(2 * n + 6)
     filter_step(fA, fB, fC, fD, x_f, bank_in, bank_out)  # [du, ddq_meas, dV_Pp_meas]
-    out[off[O_ACC]:off[O_ACC] + n + 6] = bank_out[n:]
-    tau = out[off[O_TAU]:off[O_TAU] + n]
-    phi_r = out[off[O_PHIR]:off[O_PHIR] + n]
-    dphi_r = out[off[O_DPHIR]:off[O_DPHIR] + n]
-    ddphi_r = out[off[O_DDPHIR]:off[O_DDPHIR] + n]
+    seg(out, off, O.acc_meas)[:] = bank_out[n:]
+    tau = seg(out, off, O.tau)
+    phi_r = seg(out, off, O.phi_r)
+    dphi_r = seg(out, off, O.dphi_r)
+    ddphi_r = seg(out, off, O.ddphi_r)
     for i in range(n):
         du = bank_out[i]
         phi_r[i] = u[i] + q_r[i]
@@ -382,7 +420,7 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         s[o_e + r] = U[n, r, 0] * e[n, 0] + U[n, r, 1] * e[n, 1] + U[n, r, 2] * e[n, 2]
 
     # --- Definition 2 -------------------------------------------------------------------
-    theta_new = out[off[O_TH]:off[O_TH] + theta.shape[0]]
+    theta_new = seg(out, off, O.theta)
     theta_new[:] = theta
     if adapt:
         clamp_step(theta_new, s, rho, lower, upper, dt)
@@ -392,7 +430,8 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
     for k in range(6):
         p_Pp += (V_r_Pp[k] - V_Pp[k]) * (Fcut_r[0, k] - Fcut_h[0, k])
         p_TEE += (Vr0[n, k] - V0[n, k]) * (Fcut_r[n, k] - Fcut_h[n, k])
-    out[off[O_PPP]], out[off[O_PTEE]] = p_Pp, p_TEE
+    out[off[O.vpf_Pp]], out[off[O.vpf_TEE]] = p_Pp, p_TEE
+    vpf_B, vpf_T = seg(out, off, O.vpf_B), seg(out, off, O.vpf_T)
     for i in range(n):
         acc, acc_t = 0.0, 0.0
         for k in range(6):
@@ -400,43 +439,9 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
             acc += (Vr0[i, k] - V0[i, k]) * dFk
             if i >= 1:
                 acc_t += (Vr0[i - 1, k] - V0[i - 1, k]) * dFk
-        out[off[O_PB] + i] = acc
+        vpf_B[i] = acc
         if i >= 1:
-            out[off[O_PT] + i - 1] = acc_t
-
-
-class ArmResult:
-    """One tick's outputs as views of the flat buffer the kernel filled.
-
-    Per-body arrays have n+1 rows (links 1..n, then the EE); local = body frame. Root
-    arrays are in P_p coordinates at P_p's origin. Fields: tau (motor torques, saturated),
-    F_r_Pp (eq. 11), V, V_r, dV_r (local), F_star_r (required net forces, local), Fcut_r and
-    Fcut_hat (required / estimated actual force at cuts B_1..B_n, T_EE, root coords),
-    V_root, V_r_root, U (^Pp U_Bi), tau_t_d, phi_r, dphi_r, ddphi_r, f_e_hat, vpf (eq. 52 per
-    cutting point), e (V_r - V, local), theta (estimates after the update), s.
-    """
-
-    __slots__ = ("_buf", "_layout", "U", "f_e_hat")
-
-    def __init__(self, buf: np.ndarray, layout: dict, U: np.ndarray, f_e_hat: np.ndarray):
-        self._buf, self._layout, self.U, self.f_e_hat = buf, layout, U, f_e_hat
-
-    def _get(self, name: str) -> np.ndarray:
-        off, shape, size = self._layout[name]
-        return self._buf[off:off + size].reshape(shape)
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        if name.startswith("_"):
-            raise AttributeError(name)
-        try:
-            return self._get(name)
-        except KeyError:
-            raise AttributeError(name) from None
-
-    @property
-    def vpf(self) -> dict[str, np.ndarray]:
-        return {"Pp": self._get("vpf_Pp")[0], "B": self._get("vpf_B"), "T": self._get("vpf_T"),
-                "TEE": self._get("vpf_TEE")[0]}
+            vpf_T[i - 1] = acc_t
 
 
 def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: VelocityElement,
@@ -456,13 +461,13 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
     """
     U, S = arm_kinematics(params, meas.q, data)  # ^Pp U_Bi (n+1, 6, 6); joint axes (n, 6)
     lay = params.out_layout
-    buf = np.empty(lay["_size"][0])
+    buf = np.empty(lay.size)
     f = params.d1
     rows7 = np.array((meas.q, meas.dq, meas.phi, meas.dphi, vel.q_r, vel.dq_r, vel.ddq_r))
     _arm_tick(U, np.ascontiguousarray(S), rows7, np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta,
               state.x_d1, state.du_prev,
               params.K, params.g6, params.rho, params.lower, params.upper, params.joint_gains, f.A, f.B, f.C, f.D,
-              state.started, params.dt, adapt, params.out_offsets, buf)
+              state.started, params.dt, adapt, lay.offsets, buf)
     sv = params.state_views
     new_state = ArmState(theta=buf[sv[0]], x_d1=buf[sv[1]].reshape(state.x_d1.shape), du_prev=buf[sv[2]],
                          acc_meas=buf[sv[3]], started=True)

@@ -33,11 +33,6 @@ from vdc_core.signals import ArmMeasurement, ArmOutput, PlatformMeasurement, Pla
 from vdc_core.task import TaskLevel, make_reference
 
 
-def _split(overrides: dict | None, cls) -> dict:
-    names = set(cls.__dataclass_fields__)
-    return {k: v for k, v in (overrides or {}).items() if k in names}
-
-
 class ArmController:
     """The VDC arm controller node object (EE, links, flexible joints)."""
 

@@ -12,15 +12,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from vdc_core.rigid_body import N_THETA
+
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(**JIT)
-def cross_into(a, b, out):
-    """out = a x b for 3-vectors (views allowed)."""
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
+def seg(out, off, k):
+    """Field k of a flat output buffer: out[off[k]:off[k + 1]] (buffers.BufferLayout.offsets)."""
+    return out[off[k]:off[k + 1]]
 
 
 @njit(**JIT)
@@ -106,6 +106,32 @@ def regressor_into(a, V_r, w, Y):
         Y[3, 4 + c] = l0 + 0.5 * ((w1 * p2 - w2 * p1) + (r1 * q2 - r2 * q1))
         Y[4, 4 + c] = l1 + 0.5 * ((w2 * p0 - w0 * p2) + (r2 * q0 - r0 * q2))
         Y[5, 4 + c] = l2 + 0.5 * ((w0 * p1 - w1 * p0) + (r0 * q1 - r1 * q0))
+
+
+@njit(**JIT)
+def rigid_body_force_into(a, V_r, w, theta_b, K_b, e_b, Y, F_out, s_out):
+    """One adaptive rigid body: F*_r = Y theta + K e (eq. 31), s = Y^T e (eq. 32).
+
+    The numpy form is `rigid_body.required_net_force`.
+
+    Args:
+        a: d/dt V_r - [g; 0] (6,); V_r: required twist (6,); w: actual angular velocity (3,).
+        theta_b: the body's estimates (10,); K_b: velocity feedback gains (6,);
+        e_b: V_r - V (6,).
+        Y: scratch (6, 10), left holding Y(a, V_r, w).
+        F_out: F*_r (6,); s_out: s (10,), both written.
+    """
+    regressor_into(a, V_r, w, Y)
+    for r in range(6):
+        acc = K_b[r] * e_b[r]
+        for c in range(N_THETA):
+            acc += Y[r, c] * theta_b[c]
+        F_out[r] = acc
+    for c in range(N_THETA):
+        acc = 0.0
+        for r in range(6):
+            acc += Y[r, c] * e_b[r]
+        s_out[c] = acc
 
 
 @njit(**JIT)

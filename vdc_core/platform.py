@@ -28,8 +28,17 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from vdc_core.buffers import BufferLayout, Out, field_index
 from vdc_core.gains import PlatformGains
-from vdc_core.jit import JIT, U_times_vec_add, clamp_step, motion_cross_into, regressor_into, vec_times_U_into
+from vdc_core.jit import (
+    JIT,
+    U_times_vec_add,
+    clamp_step,
+    motion_cross_into,
+    rigid_body_force_into,
+    seg,
+    vec_times_U_into,
+)
 from vdc_core.mecanum import ROLLER_SIGN, min_norm_traction
 from vdc_core.model import N_THETA, dynamic_parameters, platform_body_inertia, wheel_inertia
 from vdc_core.robot_params import ROBOT, RobotParams, rpy_to_matrix
@@ -134,20 +143,37 @@ class PlatformInputs:
 
 @dataclass(slots=True)
 class PlatformResult:
-    """Outputs and intermediate quantities of one tick (Pc coordinates unless noted)."""
+    """Outputs and intermediate quantities of one tick (Pc coordinates unless noted).
 
-    tau: np.ndarray  # wheel torques tau_mp (eq. 46) (4,)
-    V: np.ndarray  # body twists, local: Pc then W_i (5, 6)
-    V_r: np.ndarray  # required twists, local (5, 6)
-    F_star_r: np.ndarray  # required net forces, local (5, 6)
-    F_A_r: np.ndarray  # required force at the wheel-joint cuts A_i, Pc coordinates (4, 6)
-    F_Pc_r: np.ndarray  # virtual manipulator's required force, eq. (51) (6,)
-    contact: np.ndarray  # wheel-on-ground forces at C_i, Pc axes (4, 3)
-    V_Pc: np.ndarray  # ^Pc V (6,)
-    V_r_Pc: np.ndarray  # ^Pc V_r (6,)
-    dV_r_Pc: np.ndarray  # d/dt ^Pc V_r (6,)
+    The `Out` fields are typed views of the flat buffer the kernel filled; they declare
+    that buffer (PLATFORM_LAYOUT and the kernel's indices are derived from them).
+
+    Attributes:
+        buf, layout: the flat buffer and its layout (PLATFORM_LAYOUT).
+        V_Pc, V_r_Pc, dV_r_Pc: ^Pc V, ^Pc V_r and d/dt ^Pc V_r (6,).
+        vpf: VPFs: "Pc" (eq. 77), and "Pp" when the base F/T is measured.
+    """
+
+    buf: np.ndarray
+    layout: BufferLayout
+    V_Pc: np.ndarray
+    V_r_Pc: np.ndarray
+    dV_r_Pc: np.ndarray
     vpf: dict[str, np.ndarray]
-    theta: np.ndarray
+
+    tau = Out(4)  # wheel torques tau_mp (eq. 46)
+    V = Out(5, 6)  # body twists, local: Pc then W_i
+    V_r = Out(5, 6)  # required twists, local
+    F_star_r = Out(5, 6)  # required net forces, local
+    F_A_r = Out(4, 6)  # required force at the wheel-joint cuts A_i, Pc coordinates
+    F_Pc_r = Out(6)  # virtual manipulator's required force, eq. (51)
+    contact = Out(4, 3)  # wheel-on-ground forces at C_i, Pc axes
+    theta = Out("n_theta")  # estimates after the update [Pc (10), W (4x10), A (4x3)]
+    vpf_Pc = Out(1)  # VPF at Pc (eq. 77)
+
+
+PLATFORM_LAYOUT = BufferLayout.of_record(PlatformResult, n_theta=N_BODIES * N_THETA + 12)
+O = field_index(PlatformResult)  # the kernel's index of each output field
 
 
 def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None = None,
@@ -206,18 +232,21 @@ def planar_twist(xi: np.ndarray) -> np.ndarray:
 
 @njit(**JIT)
 def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_wrench, contact_force, K, K_vm, k_A,
-                   g6, rho, lower, upper, dt, adapt, out):
-    """The platform law (module docstring), filling `out` (layout: PLATFORM_LAYOUT).
+                   g6, rho, lower, upper, dt, adapt, off, out):
+    """The platform law (module docstring), filling `out` (offsets `off` of PLATFORM_LAYOUT, fields O).
+
+    The numpy form that reads like the paper is
+    `vdc_core.testing.reference_ticks.platform_tick_reference`.
 
     Args:
         x3: rows twist, xi_r, dxi_r (3, 3) (vx, vy, wz).
         x4: rows wheel_angle, wheel_rate, omega_r, domega_r (4, 4).
     """
-    V = out[_OFF[1]:_OFF[1] + 30].reshape(5, 6)
-    V_r = out[_OFF[2]:_OFF[2] + 30].reshape(5, 6)
-    F_star_r = out[_OFF[3]:_OFF[3] + 30].reshape(5, 6)
-    F_A_r = out[_OFF[4]:_OFF[4] + 24].reshape(4, 6)
-    F_Pc_r = out[_OFF[5]:_OFF[5] + 6]
+    V = seg(out, off, O.V).reshape(5, 6)
+    V_r = seg(out, off, O.V_r).reshape(5, 6)
+    F_star_r = seg(out, off, O.F_star_r).reshape(5, 6)
+    F_A_r = seg(out, off, O.F_A_r).reshape(4, 6)
+    F_Pc_r = seg(out, off, O.F_Pc_r)
     V_Pc, V_r_Pc, dV_r_Pc = np.zeros(6), np.zeros(6), np.zeros(6)
     for v6, xi in ((V_Pc, x3[0]), (V_r_Pc, x3[1]), (dV_r_Pc, x3[2])):
         v6[0], v6[1], v6[5] = xi[0], xi[1], xi[2]
@@ -247,18 +276,9 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
     # eqs. (31), (43): rigid bodies; s = Y^T e (eq. 32)
     s = np.empty(theta.shape[0])
     Y = np.empty((6, N_THETA))
-    for b in range(5):
-        regressor_into(a_r[b], V_r[b], V[b, 3:], Y)
-        for r in range(6):
-            acc = K[b, r] * e[b, r]
-            for c in range(N_THETA):
-                acc += Y[r, c] * theta[b * N_THETA + c]
-            F_star_r[b, r] = acc
-        for c in range(N_THETA):
-            acc = 0.0
-            for r in range(6):
-                acc += Y[r, c] * e[b, r]
-            s[b * N_THETA + c] = acc
+    for b in range(N_BODIES):
+        sl = slice(b * N_THETA, (b + 1) * N_THETA)
+        rigid_body_force_into(a_r[b], V_r[b], V[b, 3:], theta[sl], K[b], e[b], Y, F_star_r[b], s[sl])
 
     # Force pass (eqs. 44, 45, 50, 51), Pc coordinates; the contact solution (minimum-norm
     # traction + normal forces, DESIGN 4.5) is linear in the wrench D: one matrix each.
@@ -271,14 +291,14 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
     for i in range(4):
         U_times_vec_add(U_W[i], F_star_r[i + 1], F_W[i])
         D -= F_W[i]  # D: the wrench the wheels exert on the ground, at Pc
-    contact = out[_OFF[6]:_OFF[6] + 12]
+    contact = seg(out, off, O.contact)
     for r in range(12):
         acc = 0.0
         for k in range(6):
             acc += contact_force[r, k] * D[k]
         contact[r] = acc
-    tau = out[_OFF[0]:_OFF[0] + 4]
-    o_a = 5 * N_THETA
+    tau = seg(out, off, O.tau)
+    o_a = N_BODIES * N_THETA
     for i in range(4):
         tau_F = 0.0
         for k in range(6):
@@ -294,39 +314,34 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
         tau[i] = (theta[o_a + 3 * i] * dw_r + theta[o_a + 3 * i + 1] * w_r + theta[o_a + 3 * i + 2] * sg
                   + tau_F + k_A * e_w)
         s[o_a + 3 * i], s[o_a + 3 * i + 1], s[o_a + 3 * i + 2] = dw_r * e_w, w_r * e_w, sg * e_w
-    theta_new = out[_OFF[7]:_OFF[7] + theta.shape[0]]
+    theta_new = seg(out, off, O.theta)
     theta_new[:] = theta
     if adapt:
         clamp_step(theta_new, s, rho, lower, upper, dt)
     p = 0.0  # eq. (77): VPF at Pc, the actual force there is zero
     for k in range(6):
         p += e[0, k] * F_Pc_r[k]
-    out[_OFF[8]] = p
+    out[off[O.vpf_Pc]] = p
 
 
-PLATFORM_LAYOUT = (("tau", (4,)), ("V", (5, 6)), ("V_r", (5, 6)), ("F_star_r", (5, 6)), ("F_A_r", (4, 6)),
-                   ("F_Pc_r", (6,)), ("contact", (4, 3)), ("theta", (5 * N_THETA + 12,)), ("vpf_Pc", (1,)))
-_OFF = np.cumsum([0] + [int(np.prod(sh)) for _, sh in PLATFORM_LAYOUT])
-_VIEWS = {name: (slice(int(_OFF[k]), int(_OFF[k + 1])), sh) for k, (name, sh) in enumerate(PLATFORM_LAYOUT)}
+_THETA, _VPF_PC = PLATFORM_LAYOUT.slice("theta"), PLATFORM_LAYOUT.spans[O.vpf_Pc][0]  # next state; eq. (77)
 
 
 def platform_step(params: PlatformParams, state: PlatformState, inp: PlatformInputs,
                   adapt: bool = True) -> tuple[PlatformState, PlatformResult]:
     """One control tick of the VDC platform (see module docstring)."""
-    buf = np.empty(int(_OFF[-1]))
+    lay = PLATFORM_LAYOUT
+    buf = np.empty(lay.size)
     g = params.gains
     _platform_tick(np.array((inp.twist, inp.xi_r, inp.dxi_r)),
                    np.array((inp.wheel_angle, inp.wheel_rate, inp.omega_r, inp.domega_r)), inp.F_r_Pp, state.theta,
                    params.S, params.UW_c, params.UW_s, params.UW_1, params.U_Pc_Pp, params.contact_wrench,
                    params.contact_force, params.K, params.K_vm, float(g.k_A), params.g6, params.rho, params.lower,
-                   params.upper, params.dt, adapt, buf)
-    v = {name: buf[sl].reshape(sh) for name, (sl, sh) in _VIEWS.items()}
+                   params.upper, params.dt, adapt, lay.offsets, buf)
     V_Pc, V_r_Pc, dV_r_Pc = planar_twist(inp.twist), planar_twist(inp.xi_r), planar_twist(inp.dxi_r)
-    vpf = {"Pc": v["vpf_Pc"][0]}
+    vpf = {"Pc": buf[_VPF_PC]}
     if inp.F_Pp_measured is not None:  # VPF at P_p with the base F/T as the actual force
         e_Pp = params.U_Pc_Pp.T @ (V_r_Pc - V_Pc)
         vpf["Pp"] = e_Pp @ (inp.F_r_Pp - inp.F_Pp_measured)
-    result = PlatformResult(tau=v["tau"], V=v["V"], V_r=v["V_r"], F_star_r=v["F_star_r"], F_A_r=v["F_A_r"],
-                            F_Pc_r=v["F_Pc_r"], contact=v["contact"], V_Pc=V_Pc, V_r_Pc=V_r_Pc, dV_r_Pc=dV_r_Pc,
-                            vpf=vpf, theta=v["theta"])
-    return PlatformState(theta=v["theta"]), result
+    result = PlatformResult(buf, lay, V_Pc, V_r_Pc, dV_r_Pc, vpf)
+    return PlatformState(theta=buf[_THETA]), result

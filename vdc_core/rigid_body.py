@@ -15,7 +15,8 @@ Gravity enters as G_A = -M_A [g_A; 0], so the regressor takes the required
 acceleration with gravity already subtracted: a = d/dt(V_r) - [g_A; 0] (the RNEA trick).
 
 These numpy forms are the readable definitions; the control steps use the compiled
-`vdc_core.jit.regressor_into`, which the tests check against `regressor_explicit`.
+`vdc_core.jit.regressor_into` and `rigid_body_force_into`, which the tests check against
+`regressor_explicit` and `required_net_force`.
 """
 
 from __future__ import annotations
@@ -54,6 +55,24 @@ def regressor_explicit(a: np.ndarray, V_r: np.ndarray, w: np.ndarray) -> np.ndar
     Y[..., 3:, 4:] = (_sym_apply(a_w + 0.5 * cross(w, w_r)) + 0.5 * skew(w) @ _sym_apply(w_r)
                       + 0.5 * skew(w_r) @ _sym_apply(w))
     return Y
+
+
+def required_net_force(a: np.ndarray, V_r: np.ndarray, w: np.ndarray, theta: np.ndarray, K: np.ndarray,
+                       e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The adaptive rigid body: F*_r = Y theta_hat + K e (eq. 31) and s = Y^T e (eq. 32).
+
+    Args:
+        a: d/dt(^A V_r) - [g_A; 0] (..., 6).
+        V_r: required twist (..., 6); w: actual angular velocity (..., 3).
+        theta: estimates theta_hat (..., 10); K: velocity feedback gains (..., 6).
+        e: V_r - V (..., 6).
+
+    Returns:
+        F*_r (..., 6) and s (..., 10).
+    """
+    Y = regressor_explicit(a, V_r, w)
+    F = np.einsum("...rc,...c->...r", Y, theta) + K * e
+    return F, np.einsum("...rc,...r->...c", Y, e)
 
 
 def mass_matrix(theta: np.ndarray) -> np.ndarray:

@@ -21,9 +21,9 @@ import pytest
 from vdc_core.arm import arm_step, initial_arm_state, make_arm_params
 from vdc_core.controllers import ArmController, PlatformController, WheelAdmittance
 from vdc_core.model import N_THETA, gen3_chain, random_chain
-from vdc_core.reference_plant import ReferencePlant
 from vdc_core.rigid_body import mass_matrix
 from vdc_core.signals import VelocityElement
+from vdc_core.testing.reference_plant import ReferencePlant
 
 
 def _true_chain(chain):

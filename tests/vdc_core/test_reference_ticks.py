@@ -1,0 +1,106 @@
+"""The compiled ticks against their numpy forms (vdc_core.testing.reference_ticks), and the
+shared compiled rigid-body block against rigid_body.required_net_force."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vdc_core.arm import ArmResult, ArmState, arm_kinematics, arm_step, make_arm_params
+from vdc_core.buffers import out_fields
+from vdc_core.jit import rigid_body_force_into
+from vdc_core.model import gen3_chain, random_chain
+from vdc_core.platform import (
+    PlatformInputs,
+    PlatformResult,
+    PlatformState,
+    initial_platform_state,
+    make_platform_params,
+    platform_step,
+)
+from vdc_core.rigid_body import required_net_force
+from vdc_core.signals import ArmMeasurement, VelocityElement
+from vdc_core.testing.reference_ticks import arm_tick_reference, platform_tick_reference
+
+CHAINS = {"gen3": gen3_chain, "chain12": lambda: random_chain(12, seed=3), "chain1": lambda: random_chain(1, seed=5)}
+
+
+def _close(name, got, want):
+    scale = 1.0 + np.abs(want).max(initial=0.0)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * scale, err_msg=name)
+
+
+def _random_arm_case(rng, params, k):
+    n = params.chain.n
+    q = rng.uniform(-3, 3, n)
+    if k % 3 == 0 and n >= 4:  # near-singular: q2, q4 (and q6) near 0 align joint axes
+        q[1::2] = rng.normal(scale=1e-7, size=q[1::2].shape)
+    dq = rng.normal(size=n)
+    meas = ArmMeasurement(q, dq, q + rng.normal(scale=1e-3, size=n), dq + rng.normal(scale=0.1, size=n))
+    vel = VelocityElement(rng.normal(size=6), rng.normal(size=6), rng.normal(size=6),
+                          q + rng.normal(scale=1e-2, size=n), rng.normal(size=n), rng.normal(size=n))
+    theta = params.lower + rng.uniform(size=params.lower.size) * (params.upper - params.lower)
+    started = bool(k % 4)
+    state = ArmState(theta=theta, x_d1=rng.normal(size=(params.d1.order, 2 * n + 6)), du_prev=rng.normal(size=n),
+                     acc_meas=rng.normal(size=n + 6), started=started)
+    return state, meas, vel
+
+
+@pytest.mark.parametrize("adapt", [True, False])
+@pytest.mark.parametrize("name", sorted(CHAINS))
+def test_arm_tick_equals_its_numpy_reference(name, adapt):
+    """Every output of the compiled arm tick equals arm_tick_reference, random states and poses."""
+    chain = CHAINS[name]()
+    params = make_arm_params(chain)
+    data = chain.pin_model.createData()
+    rng = np.random.default_rng(17)
+    for k in range(30):
+        state, meas, vel = _random_arm_case(rng, params, k)
+        theta0 = state.theta.copy()
+        new_state, res = arm_step(params, state, meas, vel, data, adapt=adapt)
+        U, S = arm_kinematics(params, meas.q, data)
+        ref = arm_tick_reference(params, state, meas, vel, U, S, adapt=adapt)
+        assert set(ref) == {f.name for f in out_fields(ArmResult)}
+        for field, want in ref.items():
+            _close(field, getattr(res, field), want)
+        np.testing.assert_array_equal(state.theta, theta0)  # the step never writes its input state
+        np.testing.assert_array_equal(new_state.theta, res.theta)
+        if not adapt:
+            np.testing.assert_array_equal(res.theta, theta0)
+
+
+def _random_platform_inputs(rng, k):
+    return PlatformInputs(twist=rng.normal(size=3), wheel_angle=rng.uniform(-3, 3, 4), wheel_rate=rng.normal(size=4),
+                          xi_r=rng.normal(size=3), dxi_r=rng.normal(size=3), omega_r=rng.normal(size=4),
+                          domega_r=rng.normal(size=4), F_r_Pp=rng.normal(size=6) * 30,
+                          F_Pp_measured=rng.normal(size=6) if k % 2 else None)
+
+
+@pytest.mark.parametrize("adapt", [True, False])
+def test_platform_tick_equals_its_numpy_reference(adapt):
+    params = make_platform_params()
+    rng = np.random.default_rng(23)
+    for k in range(40):
+        inp = _random_platform_inputs(rng, k)
+        theta = params.lower + rng.uniform(size=params.lower.size) * (params.upper - params.lower)
+        state = PlatformState(theta=theta) if k else initial_platform_state(params)
+        _, res = platform_step(params, state, inp, adapt=adapt)
+        ref = platform_tick_reference(params, state, inp, adapt=adapt)
+        assert set(ref) == {f.name for f in out_fields(PlatformResult)}
+        for field, want in ref.items():
+            _close(field, getattr(res, field), want)
+        assert res.vpf["Pc"] == res.vpf_Pc[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_compiled_rigid_body_block_equals_required_net_force(seed):
+    """jit.rigid_body_force_into (used by both kernels) = rigid_body.required_net_force."""
+    rng = np.random.default_rng(seed)
+    a, V_r, e, K = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6), rng.uniform(0, 100, 6)
+    w, theta = rng.normal(size=3), rng.normal(size=10)
+    F, s, Y = np.empty(6), np.empty(10), np.empty((6, 10))
+    rigid_body_force_into(a, V_r, w, theta, K, e, Y, F, s)
+    F_ref, s_ref = required_net_force(a, V_r, w, theta, K, e)
+    _close("F", F, F_ref)
+    _close("s", s, s_ref)
