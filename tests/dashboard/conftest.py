@@ -34,6 +34,7 @@ class Stack:
     base: str  # http://127.0.0.1:<port>
     viser_port: int
     proc: subprocess.Popen
+    zenoh: str  # the plant process's zenoh endpoint
 
     def request(self, method: str, path: str, body=None, timeout: float = 10.0, headers=None):
         """(status code, decoded JSON or text)."""
@@ -68,7 +69,7 @@ def start_stack(pace: str = "1", timeout: float = 90.0) -> Stack:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    st = Stack(robot, f"http://127.0.0.1:{http}", http + 1, proc)
+    st = Stack(robot, f"http://127.0.0.1:{http}", http + 1, proc, f"tcp/127.0.0.1:{zbase}")
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, f"wmm up exited with {proc.returncode}"
