@@ -39,6 +39,8 @@ log = logging.getLogger("wmm.host")
 
 WARMUP_TICKS = 100  # throughput is reported over the ticks after these (first steps build caches)
 MODES = ("lockstep", "realtime")
+CHANNEL_DEPTH = 4096  # messages a FIFO-channel input holds (lockstep: a few ticks at most)
+CHANNEL_POLL_S = 2e-5  # poll period while a node waits for a channel input [s]
 
 
 def _pct(a: list[float] | np.ndarray) -> dict:
@@ -150,12 +152,31 @@ class ServiceHost:
                                                      allowed_destination=zenoh.Locality.REMOTE)
                          for n in self.nodes}
         self.run_pub = s.declare_publisher(keys.key(r, keys.RUN))
+        wake = self._wake_streams()
         self.subs = [s.declare_subscriber(keys.key(r, stream), self._make_cb(stream),
-                                          allowed_origin=zenoh.Locality.REMOTE) for stream in self.remote_in]
+                                          allowed_origin=zenoh.Locality.REMOTE) for stream in sorted(wake)]
+        # The other remote inputs queue in zenoh (no Python wake-up) until a wake stream arrives.
+        self.channels = {stream: s.declare_subscriber(keys.key(r, stream), zenoh.handlers.FifoChannel(CHANNEL_DEPTH),
+                                                      allowed_origin=zenoh.Locality.REMOTE)
+                         for stream in self.remote_in if stream not in wake}
         self.control.declare(s)
         self.tokens = [s.liveliness().declare_token(keys.alive(r, n.name)) for n in self.nodes]
         log.info("node up", extra={"fields": {"nodes": [n.name for n in self.nodes], "mode": self.cfg.mode,
                                               "subscribes": self.remote_in, "publishes": sorted(self.pubs)}})
+
+    def _wake_streams(self) -> set[str]:
+        """Remote inputs that wake this process: in lockstep one per node (its `wake_on`, or
+        its first remote port), so a node wakes once per tick, not once per input; in real
+        time every input (the controllers' latest values and the plant's command slots
+        keep their arrival times)."""
+        if not self.lockstep:
+            return set(self.remote_in)
+        wake = set()
+        for n in self.nodes:
+            remote = [p.stream for p in n.ports if p.stream in self.remote_in]
+            if remote:
+                wake.add(n.wake_on if n.wake_on in remote else remote[0])
+        return wake
 
     # --- message path -----------------------------------------------------------------
     def count_bad(self, stream: str, err: Exception) -> None:
@@ -176,28 +197,68 @@ class ServiceHost:
                 return
             now_ns = time.time_ns()
             t0 = time.perf_counter()
-            try:
-                msg = decode(sample.payload.to_bytes(), mtype)
-            except MessageError as e:
-                self.count_bad(stream, e)
+            msg = self._accept(stream, mtype, sample, now_ns)
+            if msg is None:
                 return
-            self.received[stream] += 1
-            hop = self.hop_us[stream]
-            if len(hop) < self.cfg.max_samples:
-                hop.append((now_ns - msg.stamp_ns) / 1e3)
-            self.watchdog.feed(stream)
             if only_clock:  # real-time plant command: latest-value slot, no step lock
                 self.clock.on_command(stream, msg, now_ns)  # type: ignore[union-attr]
                 return
             with self.lock:
                 try:
+                    self._drain_channels()
                     self.router.deliver(stream, msg, now_ns)
+                    self._await_channels()
                 except Exception:  # a failing step is logged; the node keeps serving
                     log.exception("node step failed", extra={"fields": {"stream": stream, "tick": msg.tick}})
             if len(self.cb_us) < self.cfg.max_samples:
                 self.cb_us.append((time.perf_counter() - t0) * 1e6)
 
         return cb
+
+    def _accept(self, stream: str, mtype: type[Message], sample: zenoh.Sample, now_ns: int) -> Message | None:
+        """Decode and validate one received sample, with its counters (None: dropped)."""
+        try:
+            msg = decode(sample.payload.to_bytes(), mtype)
+        except MessageError as e:
+            self.count_bad(stream, e)
+            return None
+        self.received[stream] += 1
+        hop = self.hop_us[stream]
+        if len(hop) < self.cfg.max_samples:
+            hop.append((now_ns - msg.stamp_ns) / 1e3)
+        self.watchdog.feed(stream)
+        return msg
+
+    def _drain_channels(self, only: str | None = None) -> int:
+        """Deliver every message waiting in the FIFO channels (or in channel `only`)."""
+        n = 0
+        for stream, sub in self.channels.items():
+            if only is not None and stream != only:
+                continue
+            while (sample := sub.try_recv()) is not None:
+                msg = self._accept(stream, keys.stream_type(stream), sample, time.time_ns())
+                if msg is not None:
+                    self.router.deliver(stream, msg)
+                    n += 1
+        return n
+
+    def _await_channels(self) -> None:
+        """A node that now waits only for channel inputs gets them here (they were sent before
+        the wake stream's message, so they are due within a hop); bounded by `stale_s`."""
+        if not self.channels:
+            return
+        deadline = time.monotonic() + self.cfg.stale_s
+        while not self.stop.is_set():
+            need = None
+            for c in self.consumers.values():
+                missing = c.missing() if isinstance(c, LockstepScheduler) else []
+                if missing and all(m in self.channels for m in missing):
+                    need = missing[0]
+                    break
+            if need is None or time.monotonic() > deadline:
+                return
+            if not self._drain_channels(need):
+                time.sleep(CHANNEL_POLL_S)
 
     def emit(self, out: list[tuple[str, Message]]) -> None:
         """Publish a step's outputs and deliver them to this process's own consumers."""

@@ -93,11 +93,16 @@ class LockstepScheduler:
                 return False
         return True
 
+    def missing(self) -> list[str]:
+        """Streams whose message for the next step has not arrived (empty while paused or done)."""
+        if self.paused or self.node.done:
+            return []
+        k = self.next_k
+        return [s for s, p in self.ports.items() if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
+
     def waiting_for(self) -> list[str]:
         """Streams (with tick) the next step still waits for: for watchdog logs."""
-        k = self.next_k
-        return [f"{s}@{k - p.lag}" for s, p in self.ports.items()
-                if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
+        return [f"{s}@{self.next_k - self.ports[s].lag}" for s in self.missing()]
 
 
 class RealtimeScheduler:

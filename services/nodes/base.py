@@ -109,6 +109,9 @@ class Node(ABC):
     name: ClassVar[str] = ""
     clock_master: ClassVar[bool] = False  # the plant or a bridge: owns the tick
     outputs: ClassVar[tuple[str, ...]] = ()
+    # The input whose arrival wakes the node's process in lockstep (the one that usually
+    # comes last); the other remote inputs wait in zenoh FIFO channels (services.host).
+    wake_on: ClassVar[str | None] = None  # None: the first port
     ports: tuple[Port, ...] = ()
     controller: Any = None  # object with get_gains/set_gains, if any
 
