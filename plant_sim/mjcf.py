@@ -340,7 +340,7 @@ def build_spec(wheels: Wheels = "ideal", physics: Physics | None = None,
     """Generate the WMM MjSpec from the parameter table.
 
     Args:
-        wheels: "ideal" (sphere + ball joint, exact Mecanum kinematics) or "rollers"
+        wheels: "ideal" (sphere on two hinges, exact Mecanum kinematics) or "rollers"
             (12 passive rollers per wheel).
         physics: payload, mismatch scale factors and floor friction (None = nominal).
         robot: the parameter table.

@@ -74,3 +74,11 @@ def stream_type(suffix: str) -> type[m.Message]:
     if suffix not in STREAMS:
         raise KeyError(f"unknown stream {suffix!r}; valid: {', '.join(STREAMS)}")
     return STREAMS[suffix].type
+
+
+def streams_markdown() -> str:
+    """The key table of docs/services.md, generated from STREAMS (a test keeps them equal)."""
+    rows = ["| key | message (type tag) | producer -> consumers |", "|---|---|---|"]
+    for s in STREAMS.values():
+        rows.append(f"| `{s.suffix}` | `{s.type.__name__}` (`{s.type.TYPE}`) | {s.producer} -> {s.consumers} |")
+    return "\n".join(rows)
