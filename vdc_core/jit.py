@@ -17,7 +17,7 @@ from vdc_core.rigid_body import N_THETA
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)  # numba-level inlining: a call here costs ~0.1 us
 def seg(out, off, k):
     """Field k of a flat output buffer: out[off[k]:off[k + 1]] (buffers.BufferLayout.offsets)."""
     return out[off[k]:off[k + 1]]
@@ -108,7 +108,7 @@ def regressor_into(a, V_r, w, Y):
         Y[5, 4 + c] = l2 + 0.5 * ((w0 * p1 - w1 * p0) + (r0 * q1 - r1 * q0))
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)  # numba-level inlining: a call here costs ~0.1 us
 def rigid_body_force_into(a, V_r, w, theta_b, K_b, e_b, Y, F_out, s_out):
     """One adaptive rigid body: F*_r = Y theta + K e (eq. 31), s = Y^T e (eq. 32).
 
