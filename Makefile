@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: up test lint bench clean
+.PHONY: up test lint bench chromium clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -15,9 +15,15 @@ $(STAMP): pyproject.toml
 up: $(STAMP)
 	$(VENV)/bin/wmm up
 
+# Debian's chromium for the dashboard's browser tests (installed as root where missing).
+chromium:
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && apt-get update -q && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; } || \
+	  echo "chromium missing (not root): the dashboard browser tests will fail"
+
 # The whole suite: the layering contracts (import-linter, pyproject.toml), then the fast
 # tests, then the slow system tests.
-test: $(STAMP)
+test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]

@@ -9,6 +9,8 @@ browser's same-origin policy applies.
 from __future__ import annotations
 
 import hmac
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -28,6 +30,7 @@ STATIC = Path(__file__).with_name("static")
 GAIN_NODES = ("platform", "arm", "admittance")
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 GainValue = float | list[float]
+PLOTS_MAX_AGE_S = 0.25  # /api/plots is rebuilt at most 4 times a second
 
 
 class RunRequest(BaseModel):
@@ -104,9 +107,21 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
         """What the 3-D scene shows: the tick it was posed from and world poses of bodies."""
         return scene_snapshot()
 
+    plots_cache: dict[str, object] = {"at": -1.0, "body": None}
+    plots_lock = threading.Lock()
+
     @app.get("/api/plots")
     def plots() -> dict:
-        """Decimated plot panels per node, estimates against bounds, newest VPF per cut."""
+        """Decimated plot panels per node, estimates against bounds, newest VPF per cut.
+
+        Built at most every PLOTS_MAX_AGE_S and shared by every viewer, so the cost does not
+        grow with the number of viewers."""
+        with plots_lock:
+            if time.monotonic() - plots_cache["at"] > PLOTS_MAX_AGE_S:
+                plots_cache["body"], plots_cache["at"] = build_plots(), time.monotonic()
+            return plots_cache["body"]
+
+    def build_plots() -> dict:
         hist = dict(hub.history)
         return {
             "panels": [p for n in sorted(hist) for p in panels(n, hist[n])],

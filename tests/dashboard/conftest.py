@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from services.bench_loop import free_port_base
+from dashboard.bench_viewers import free_port_base
 from tests.services.conftest import ROOT, unique_robot
 
 NODES = ("plant", "platform", "arm", "admittance")

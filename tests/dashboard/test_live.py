@@ -34,7 +34,8 @@ def _omega_after(stack, t0: float) -> np.ndarray:
 def test_status_names_every_live_node_with_rate_and_counters(stack):
     def rates_known():  # each node measures its rate over its last seconds
         st = stack.get("/api/status")
-        return st if all(st["nodes"][n].get("rate_hz", 0) > 100 for n in NODES) else None
+        rates = all(st["nodes"][n].get("rate_hz", 0) > 100 for n in NODES)
+        return st if rates and "telemetry/arm" in st["streams"] else None
 
     st = _wait(rates_known, 10.0) or stack.get("/api/status")
     for n in NODES:

@@ -1,0 +1,144 @@
+"""Viewer-load bench: lockstep rt_factor with and without 10 dashboard viewers, interleaved.
+
+Starts `wmm up` unpaced (--pace 0, as fast as the loop goes) with a unique robot and free
+loopback ports, then alternates windows without and with `--viewers` clients. A client is
+a viser websocket (it receives every scene update) plus a landing-page poller of
+/api/plots and /api/status (2 Hz and 1 Hz, as dashboard.js does). rt_factor of a window =
+plant ticks advanced x 1 ms / wall time. Prints one JSON line per window and a summary.
+
+    python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+import uuid
+
+import viser
+from websockets.sync.client import connect
+
+
+def free_port_base(n: int) -> int:
+    """A base port with n consecutive free loopback TCP ports."""
+    rng = random.Random(os.getpid() ^ time.time_ns())
+    for _ in range(200):
+        base, socks = rng.randrange(20000, 60000 - n), []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port range on loopback")
+
+
+def _get(base: str, path: str) -> dict:
+    with urllib.request.urlopen(base + path, timeout=5) as r:
+        return json.loads(r.read())
+
+
+def _tick(base: str) -> int:
+    return int(_get(base, "/api/status")["nodes"]["plant"]["counters"]["tick"])
+
+
+def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int], i: int) -> None:
+    proto = f"viser-v{viser.__version__}"
+    with connect(f"ws://127.0.0.1:{viser_port}", subprotocols=[proto], max_size=None, open_timeout=10) as ws:
+        next_poll = 0.0
+        n = 0
+        while not stop.is_set():
+            try:
+                ws.recv(timeout=0.1)
+                counts[i] += 1
+            except TimeoutError:
+                pass
+            now = time.monotonic()
+            if now >= next_poll:
+                _get(base, "/api/plots")
+                if n % 2 == 0:
+                    _get(base, "/api/status")
+                n += 1
+                next_poll = now + 0.5
+
+
+def window(base: str, seconds: float) -> float:
+    t0, k0 = time.monotonic(), _tick(base)
+    time.sleep(seconds)
+    return (_tick(base) - k0) * 1e-3 / (time.monotonic() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--pairs", type=int, default=4)
+    p.add_argument("--window", type=float, default=4.0, help="seconds per window")
+    p.add_argument("--viewers", type=int, default=10)
+    a = p.parse_args(argv)
+    robot, zbase, http = "bench" + uuid.uuid4().hex[:8], free_port_base(4), free_port_base(2)
+    base = f"http://127.0.0.1:{http}"
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "up", "--robot", robot, "--port-base", str(zbase),
+                             "--dashboard-port", str(http), "--pace", "0", "--quiet",
+                             "--pid-file", f"/tmp/wmm-{robot}.json"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    results: dict[int, list[float]] = {0: [], a.viewers: []}
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                if _tick(base) > 1000 and len(_get(base, "/api/status")["nodes"]) >= 4:
+                    break
+            except (OSError, KeyError):
+                pass
+            if time.monotonic() > deadline or proc.poll() is not None:
+                print("the stack did not come up", file=sys.stderr)
+                return 1
+            time.sleep(0.5)
+        for pair in range(a.pairs):
+            order = (0, a.viewers) if pair % 2 == 0 else (a.viewers, 0)
+            for n in order:
+                stop, counts = threading.Event(), [0] * n
+                threads = [threading.Thread(target=_viewer, args=(base, http + 1, stop, counts, i), daemon=True)
+                           for i in range(n)]
+                for t in threads:
+                    t.start()
+                time.sleep(1.0 if n else 0.0)  # clients connected and receiving
+                rt = window(base, a.window)
+                stop.set()
+                for t in threads:
+                    t.join(timeout=3)
+                results[n].append(rt)
+                print(json.dumps({"pair": pair, "viewers": n, "rt_factor": round(rt, 3),
+                                  "ws_messages": sum(counts)}), flush=True)
+        summary = {f"rt_median_{n}_viewers": round(statistics.median(v), 3) for n, v in results.items()}
+        summary["ratio"] = round(statistics.median(results[a.viewers]) / statistics.median(results[0]), 3)
+        print(json.dumps(summary), flush=True)
+        return 0
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=8)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())
