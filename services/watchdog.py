@@ -11,11 +11,12 @@ log = logging.getLogger("wmm.watchdog")
 
 class Watchdog:
     """Staleness watchdog per stream: `feed(stream)` on every message, `check()` logs each
-    stream older than its limit once (and again after it recovered)."""
+    stream older than its limit once (and again after it recovered). A stream that never
+    carried a message is "waiting", not stale."""
 
     def __init__(self, limits_s: dict[str, float]) -> None:
         self.limits = dict(limits_s)
-        self.last: dict[str, float] = {s: time.monotonic() for s in limits_s}
+        self.last: dict[str, float | None] = {s: None for s in limits_s}  # None: waiting (never fed)
         self.stale: dict[str, bool] = {s: False for s in limits_s}
         self.events: dict[str, int] = {s: 0 for s in limits_s}
 
@@ -30,7 +31,10 @@ class Watchdog:
         now = time.monotonic()
         out = []
         for s, lim in self.limits.items():
-            age = now - self.last[s]
+            last = self.last[s]
+            if last is None:  # start-up is not stale: the stream has never carried a message
+                continue
+            age = now - last
             if age > lim:
                 out.append(s)
                 if not self.stale[s]:
