@@ -22,7 +22,7 @@ import numpy as np
 from services import keys
 from services.messages import ArmTorque, Message, WheelVelocity
 from services.nodes.base import DT, Node
-from services.scheduler import LockstepScheduler, newest_due
+from services.scheduler import REALTIME_WINDOW, LockstepScheduler, newest_due
 from vdc_core.hold import HoldController
 
 if TYPE_CHECKING:
@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("wmm.clock")
 
+RESEND_S = 0.02  # real-time start: state 0 is re-published this often until every command stream answered
 SPIN_NS = 250_000  # the last 0.25 ms before a deadline is spun: sleep() overshoots ~0.1-0.4 ms here
 
 
@@ -51,6 +52,7 @@ class StreamStats:
     """Per command stream, at the real-time plant.
 
     on_time: commands of tick j that arrived before the plant stepped tick j.
+    too_early: commands for a tick beyond REALTIME_WINDOW ahead of the plant (refused).
     late: commands that arrived after their tick was stepped (the held value was used).
     missed: ticks whose command never arrived (computed at the end: stepped - on_time - late).
     latency_ns: arrival - publication of the state the command answers.
@@ -62,6 +64,7 @@ class StreamStats:
     latency_ns: list[int] = field(default_factory=list)
     hold_age: list[int] = field(default_factory=list)
     stale_events: int = 0
+    too_early: int = 0
 
 
 class RealtimePlantClock:
@@ -113,6 +116,9 @@ class RealtimePlantClock:
         st = self.stats.get(stream)
         if st is None:
             return
+        if msg.tick > self.stepped + REALTIME_WINDOW:
+            st.too_early += 1
+            return
         if msg.tick <= self.stepped:
             st.late += 1
         else:
@@ -126,8 +132,6 @@ class RealtimePlantClock:
                 self.latest[stream] = msg
         else:  # for a tick still to come (pipelined streams): held back until that tick
             self.pending[stream][msg.tick] = msg
-            if len(self.pending[stream]) > 64:  # a producer far ahead of the plant: keep the newest
-                self.pending[stream].pop(min(self.pending[stream]))
 
     def _take(self, k: int) -> dict[str, Message | None]:
         """For each stream, the newest command with tick <= k (never one meant for a later tick)."""
@@ -206,6 +210,11 @@ class RealtimePlantClock:
                    keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "resume", omega=a * np.asarray(w_cmd))}
         return self.node.run(k, blended)
 
+    def dropped(self) -> dict[str, int]:
+        """Counters of refused or late commands (status)."""
+        return {"too_early": sum(st.too_early for st in self.stats.values()),
+                "late": sum(st.late for st in self.stats.values())}
+
     def summary(self) -> dict:
         ticks = max(self.stepped + 1, 0)
         out = {}
@@ -228,6 +237,7 @@ class RealtimePlantClock:
                 },
                 "hold_age_ticks": {"mean": float(ages.mean()), "max": int(ages.max())},
                 "stale_events": st.stale_events,
+                "too_early": st.too_early,
             }
         return out
 
@@ -284,13 +294,8 @@ class RealtimeMaster:
         dt_ns = int(DT * 1e9)
         with host.lock:
             host.emit(plant.start())
-        # Start the wall clock once every command stream answered state 0 (first steps are slow).
-        first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
-        deadline = time.monotonic() + 15.0
-        while not host.stop.is_set() and time.monotonic() < deadline:
-            if all(clock.latest[s] is not None or clock.pending[s] for s in first):
-                break
-            host.stop.wait(0.001)
+        if not self._await_first_answers():
+            return 0
         t0 = time.monotonic_ns()
         k = 0
         next_rate = 0.0
@@ -323,3 +328,27 @@ class RealtimeMaster:
         if plant.done:
             host.end_run()
         return 0
+
+    def _await_first_answers(self) -> bool:
+        """Start the wall clock once every command stream answered state 0. Until then the
+        state is re-published every RESEND_S (a controller that saw state 0 before its other
+        inputs answers the re-sent one), and what is missing is logged every 2 s."""
+        host, clock, plant = self.host, self.clock, self.host.plant
+        first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
+        t_start = last_send = last_log = time.monotonic()
+        while not host.stop.is_set():
+            with clock.lock:
+                missing = [s for s in first if clock.latest[s] is None and not clock.pending[s]]
+            if not missing:
+                return True
+            now = time.monotonic()
+            if now - last_send >= RESEND_S and plant.last_state is not None:
+                last_send = now
+                with host.lock:
+                    host.publish([(keys.STATE, plant.last_state)])
+            if now - last_log >= 2.0:
+                last_log = now
+                log.info("real time: waiting for the first commands", extra={"fields": {
+                    "missing": missing, "waited_s": round(now - t_start, 1)}})
+            host.stop.wait(0.001)
+        return False

@@ -142,7 +142,11 @@ class ControlPlane:
             "sent": int(sum(h.sent.values())),
             "tick": int(tick),
             "paused": int(h.paused and node is h.plant),
+            "wrong_source": int(h.wrong_source),
         }
+        dropped = getattr(h.consumers[node.name], "dropped", None)
+        if dropped is not None:
+            counters.update({k: int(v) for k, v in dropped().items()})
         if node is h.plant:
             counters["estop_latched"] = int(node.estop_latched)  # type: ignore[attr-defined]
         return NodeStatus(tick=tick, t=tick * DT, src=node.name, node=node.name, mode=h.cfg.mode,

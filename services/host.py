@@ -118,6 +118,7 @@ class ServiceHost:
         self.remote_in = sorted(self.router.streams_consumed() - produced)
         # counters and samples
         self.bad: dict[str, int] = defaultdict(int)
+        self.wrong_source = 0
         self._bad_logged: dict[str, float] = {}
         self.received: dict[str, int] = defaultdict(int)
         self.sent: dict[str, int] = defaultdict(int)
@@ -221,6 +222,12 @@ class ServiceHost:
             msg = decode(sample.payload.to_bytes(), mtype)
         except MessageError as e:
             self.count_bad(stream, e)
+            return None
+        want = keys.STREAMS[stream].src
+        if want is not None and msg.src != want:
+            self.wrong_source += 1
+            self.count_bad(stream, MessageError(f"{mtype.TYPE}.src: {msg.src!r} may not publish on {stream} "
+                                                f"(expected {want!r})"))
             return None
         self.received[stream] += 1
         hop = self.hop_us[stream]

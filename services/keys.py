@@ -22,22 +22,28 @@ RUN = "ctl/run"
 
 @dataclass(frozen=True)
 class Stream:
-    """One stream: its message type, who publishes it and who consumes it."""
+    """One stream: its message type, who publishes it and who consumes it.
+
+    Attributes:
+        src: the `src` every message of the stream must carry (the producing node's name);
+            None: anyone may publish (a host refuses any other sender, `wrong_source`).
+    """
 
     suffix: str
     type: type[m.Message]
     producer: str
     consumers: str
+    src: str | None
 
 
 STREAMS: dict[str, Stream] = {s.suffix: s for s in (
-    Stream(STATE, m.PlantState, "plant (or bridge)", "platform, arm, observers"),
-    Stream(ARM_TORQUE, m.ArmTorque, "arm", "plant"),
-    Stream(VELOCITY, m.VelocityElementMsg, "platform", "arm"),
-    Stream(FORCE, m.ForceElementMsg, "arm", "platform"),
-    Stream(WHEEL_TORQUE, m.WheelTorque, "platform", "admittance"),
-    Stream(WHEEL_VELOCITY, m.WheelVelocity, "admittance", "plant"),
-    Stream(RUN, m.RunControl, "dashboard, CLI", "every node"),
+    Stream(STATE, m.PlantState, "plant (or bridge)", "platform, arm, observers", "plant"),
+    Stream(ARM_TORQUE, m.ArmTorque, "arm", "plant", "arm"),
+    Stream(VELOCITY, m.VelocityElementMsg, "platform", "arm", "platform"),
+    Stream(FORCE, m.ForceElementMsg, "arm", "platform", "arm"),
+    Stream(WHEEL_TORQUE, m.WheelTorque, "platform", "admittance", "platform"),
+    Stream(WHEEL_VELOCITY, m.WheelVelocity, "admittance", "plant", "admittance"),
+    Stream(RUN, m.RunControl, "dashboard, CLI", "every node", None),
 )}
 CONTROL_STREAMS = (STATE, ARM_TORQUE, WHEEL_TORQUE, WHEEL_VELOCITY, VELOCITY, FORCE)
 
@@ -78,7 +84,8 @@ def stream_type(suffix: str) -> type[m.Message]:
 
 def streams_markdown() -> str:
     """The key table of docs/services.md, generated from STREAMS (a test keeps them equal)."""
-    rows = ["| key | message (type tag) | producer -> consumers |", "|---|---|---|"]
+    rows = ["| key | message (type tag) | producer -> consumers | `src` |", "|---|---|---|---|"]
     for s in STREAMS.values():
-        rows.append(f"| `{s.suffix}` | `{s.type.__name__}` (`{s.type.TYPE}`) | {s.producer} -> {s.consumers} |")
+        src = f"`{s.src}`" if s.src else "any"
+        rows.append(f"| `{s.suffix}` | `{s.type.__name__}` (`{s.type.TYPE}`) | {s.producer} -> {s.consumers} | {src} |")
     return "\n".join(rows)

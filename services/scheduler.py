@@ -9,7 +9,10 @@ from services import keys
 from services.messages import Message
 from services.nodes.base import Node
 
-MAX_BUFFERED = 4096  # per stream; a producer further ahead than this is a bug
+# Lockstep: a producer is at most a few ticks ahead of its consumer (every node waits on
+# the state), so a message further ahead than this is refused, not buffered.
+LOCKSTEP_WINDOW = 16
+REALTIME_WINDOW = 64  # real time: ticks a command or input may run ahead of the trigger
 
 
 def newest_due(msgs: dict[int, Message], k: int) -> Message | None:
@@ -41,8 +44,9 @@ class LockstepScheduler:
         self.trigger = node.ports[0].stream if node.ports else None
         self.buf: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports}
         self.last_out: list[tuple[str, Message]] = []
-        self.duplicates = 0
-        self.overflow = 0
+        self.duplicates = 0  # a trigger for the tick already answered (answered again: recovery)
+        self.too_late = 0  # ticks already consumed: dropped
+        self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
 
     @property
@@ -55,16 +59,20 @@ class LockstepScheduler:
             return []
         need = self.next_k - port.lag
         if msg.tick < need:
-            self.duplicates += 1
             if stream == self.trigger and msg.tick == need - 1:
+                self.duplicates += 1
                 return list(self.last_out)
+            self.too_late += 1
             return []
-        b = self.buf[stream]
-        if len(b) >= MAX_BUFFERED:
-            self.overflow += 1
+        if msg.tick > need + LOCKSTEP_WINDOW:
+            self.too_early += 1
             return []
-        b[msg.tick] = msg
+        self.buf[stream][msg.tick] = msg
         return self._run()
+
+    def dropped(self) -> dict[str, int]:
+        """Counters of refused inputs (status, stall logs)."""
+        return {"too_late": self.too_late, "too_early": self.too_early, "duplicates": self.duplicates}
 
     def set_paused(self, paused: bool) -> list[tuple[str, Message]]:
         """Pause between ticks (inputs keep buffering); resuming steps whatever is ready."""
@@ -121,12 +129,20 @@ class RealtimeScheduler:
         self.recent: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports[1:]}
         self.last_k = -(10**9)
         self.skipped = 0
+        self.too_late = 0  # trigger ticks at or before the last one stepped
+        self.too_early = 0  # ticks beyond REALTIME_WINDOW ahead of the last step
+
+    def dropped(self) -> dict[str, int]:
+        return {"too_late": self.too_late, "too_early": self.too_early, "skipped": self.skipped}
 
     @property
     def steps(self) -> int:
         return self.node.steps
 
     def offer(self, stream: str, msg: Message, now_ns: int | None = None) -> list[tuple[str, Message]]:
+        if self.last_k > -(10**9) and msg.tick > self.last_k + REALTIME_WINDOW:
+            self.too_early += 1
+            return []
         if stream != self.trigger:
             r = self.recent.get(stream)
             if r is not None:
@@ -135,14 +151,15 @@ class RealtimeScheduler:
                     r.pop(min(r))
             return []
         if msg.tick <= self.last_k:
+            self.too_late += 1
             return []
-        self.last_k = msg.tick
         inputs: dict[str, Message | None] = {self.trigger: msg}
         for s in self.recent:
             inputs[s] = newest_due(self.recent[s], msg.tick - self.lag[s])
         if any(inputs.get(s) is None for s in self.REQUIRED if s in inputs):
-            self.skipped += 1
+            self.skipped += 1  # not stepped: a re-sent state of this tick is answered later
             return []
+        self.last_k = msg.tick
         return self.node.run(msg.tick, inputs)
 
 

@@ -41,7 +41,6 @@ class PlantNode(Node):
     name = "plant"
     clock_master = True
     outputs = (keys.STATE,)
-    wake_on = keys.WHEEL_VELOCITY  # two hops (platform -> admittance) after the state; the torque one
 
     def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, plant: Any = None, record: bool = False) -> None:
         super().__init__()
