@@ -108,7 +108,8 @@ def _build_gui_until(gui: DashboardGui, stop: threading.Event) -> None:
 
 def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     """Serve until `stop` is set. Returns the exit code."""
-    hub = Hub(cfg.robot, SessionConfig(listen=(cfg.listen,), connect=cfg.connect, connect_timeout_ms=3000))
+    hub = Hub(cfg.robot, SessionConfig(listen=(cfg.listen,), connect=cfg.connect, connect_timeout_ms=3000,
+                                          gossip=False if len(cfg.connect) > 1 else None))
     viser_server = viser.ViserServer(host=cfg.host, port=cfg.viser_port, label=f"wmm {cfg.robot}", verbose=False)
     scene = RobotScene(viser_server)
     gui = DashboardGui(viser_server, hub, scene, read_only=cfg.token is not None)

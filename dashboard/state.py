@@ -121,7 +121,7 @@ class Hub:
         st.seq += 1
 
     def _on_telemetry(self, sample: zenoh.Sample) -> None:
-        stream = str(sample.key_expr).removeprefix(keys.prefix(self.robot) + "/")
+        stream = str(sample.key_expr).removeprefix(keys.key(self.robot, ""))
         try:
             m = decode(sample.payload.to_bytes(), Telemetry)
         except MessageError as e:

@@ -20,10 +20,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from services import keys
-from services.messages import ArmTorque, Message, WheelVelocity
+from services.messages import Message
 from services.nodes.base import DT, Node
 from services.scheduler import REALTIME_WINDOW, LockstepScheduler, newest_due
-from vdc_core.hold import HoldController
 
 if TYPE_CHECKING:
     from services.host import ServiceHost
@@ -78,18 +77,17 @@ class RealtimePlantClock:
         node: the plant node.
         answers: stream -> how many ticks before its own tick the answered state is
             (the pipelined wheel velocity of tick j answers state j - 1).
-        stale_ticks: a command stream older than this brings the plant to a safe stop
-            (wheels to zero, arm held by plant_sim.control.HoldController); fresh
-            commands resume it.
-        resume_ticks: after a safe stop, the applied commands blend linearly from the hold
+        stale_ticks: a command stream older than this latches the plant's safe stop (wheels
+            to zero, arm held by vdc_core.hold; `PlantNode.latch_estop`), released only by
+            an explicit reset (run control "reset").
+        resume_ticks: after the reset, the applied commands blend linearly from the hold
             command to the fresh ones over this many ticks (DESIGN 7: no jump on resume).
     """
 
     def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50,
                  resume_ticks: int = 50) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
-        self.resume_ticks = max(1, int(resume_ticks))
-        self._ramp = 0  # ticks since fresh commands resumed after a safe stop
+        node.resume_ticks = max(1, int(resume_ticks))  # type: ignore[attr-defined]
         self.answers = answers
         self.stale_ticks = stale_ticks
         self.latest: dict[str, Message | None] = {s: None for s in answers}
@@ -98,8 +96,6 @@ class RealtimePlantClock:
         self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
         self.stepped = -1  # highest tick stepped
         self.stale: dict[str, bool] = {s: False for s in answers}
-        self.holding = False  # in a safe stop, or ramping out of one
-        self._hold: HoldController | None = None  # the hold law of the current safe stop
         self.first_tick = {p.stream: p.first for p in node.ports}
         self.lock = threading.Lock()  # commands arrive on zenoh threads; never held during a step
 
@@ -171,44 +167,15 @@ class RealtimePlantClock:
                     log.warning("stale command stream, safe stop", extra={"fields": {"stream": s, "age_ticks": age}})
                 self.stale[s] = True
                 stale_any = True
-            elif self.stale[s]:
-                log.info("command stream fresh again, resuming", extra={"fields": {"stream": s}})
+            elif self.stale[s]:  # the safe stop stays latched until an explicit reset
+                log.info("command stream fresh again; the safe stop holds until reset",
+                         extra={"fields": {"stream": s}})
                 self.stale[s] = False
             inputs[s] = m
-        if stale_any:
-            self._ramp = 0
-            return self._safe_step()
-        if self.holding:
-            return self._resume_step(k, inputs)
-        return self.node.run(k, inputs)
-
-    def _hold_torque(self) -> np.ndarray:
-        """Arm hold command at the last state (vdc_core.hold), started on the first safe tick."""
-        state = self.node.last_state  # type: ignore[attr-defined]
-        if self._hold is None:
-            self._hold = HoldController.at(state)
-        return self._hold.torque(state.phi, state.dphi)
-
-    def _safe_step(self) -> list[tuple[str, Message]]:
-        self.holding = True
-        tau = self._hold_torque()
-        k = self.node.tick
-        return self.node.run(k, {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "safe", tau=tau),
-                                  keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "safe", omega=np.zeros(4))})
-
-    def _resume_step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
-        """Fresh commands after a safe stop: blend from the hold command over resume_ticks."""
-        self._ramp += 1
-        a = min(1.0, self._ramp / self.resume_ticks)
-        tau_hold = self._hold_torque()
-        tau_cmd = inputs[keys.ARM_TORQUE].tau if inputs.get(keys.ARM_TORQUE) is not None else tau_hold
-        w_cmd = inputs[keys.WHEEL_VELOCITY].omega if inputs.get(keys.WHEEL_VELOCITY) is not None else np.zeros(4)
-        if a >= 1.0:
-            self.holding, self._hold, self._ramp = False, None, 0
-            log.info("resume ramp complete", extra={"fields": {"ticks": self.resume_ticks}})
-        blended = {keys.ARM_TORQUE: ArmTorque.make(k, k * DT, "resume", tau=tau_hold + a * (tau_cmd - tau_hold)),
-                   keys.WHEEL_VELOCITY: WheelVelocity.make(k, k * DT, "resume", omega=a * np.asarray(w_cmd))}
-        return self.node.run(k, blended)
+        if stale_any and not self.node.estop_latched:  # type: ignore[attr-defined]
+            stale = [s for s in self.stats if self.stale[s] or held[s] is None]
+            self.node.latch_estop(True, f"stale command stream: {', '.join(stale)}")  # type: ignore[attr-defined]
+        return self.node.run(k, inputs)  # a latched plant holds (services.nodes.plant)
 
     def dropped(self) -> dict[str, int]:
         """Counters of refused or late commands (status)."""

@@ -53,7 +53,7 @@ def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: 
     for i, g in enumerate(groups):
         name = "+".join(g)
         cmd = [sys.executable, "-m", "services.cli", "service", name, "--robot", robot,
-               "--listen", endpoint(port_base + i)]
+               "--listen", endpoint(port_base + i), "--no-gossip"]  # explicit full mesh
         for j in range(i):
             cmd += ["--connect", endpoint(port_base + j)]
         cmd += extra

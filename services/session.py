@@ -29,6 +29,10 @@ class SessionConfig:
             config file (the embedded mesh), off otherwise. Both ends of a link must agree.
         connect_timeout_ms: how long `open` waits for every connect endpoint (None: zenoh's
             default, forever for peers); tools that only look (`wmm status`) bound it.
+        gossip: gossip scouting (peers tell each other about peers). None: zenoh's default
+            (on), which `wmm service` with default endpoints needs to complete the mesh.
+            Off for `wmm up`'s explicit full mesh and for observers: a peer joining or leaving
+            a gossiping mesh can deadlock zenoh 1.10.2 (zenoh issue 2581), docs/services.md.
     """
 
     mode: str = "peer"
@@ -38,6 +42,7 @@ class SessionConfig:
     multicast: bool = False
     lowlatency: bool | None = None
     connect_timeout_ms: int | None = None
+    gossip: bool | None = None
 
 
 def zenoh_config(sc: SessionConfig) -> zenoh.Config:
@@ -53,6 +58,8 @@ def zenoh_config(sc: SessionConfig) -> zenoh.Config:
         conf.insert_json5("connect/timeout_ms", json.dumps(int(sc.connect_timeout_ms)))
     if not sc.config_file or sc.multicast:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(sc.multicast)))
+    if sc.gossip is not None:
+        conf.insert_json5("scouting/gossip/enabled", json.dumps(bool(sc.gossip)))
     low = sc.lowlatency if sc.lowlatency is not None else (sc.mode == "peer" and not sc.config_file)
     if low:
         # zenoh's low-latency unicast transport: no TX pipeline thread, no QoS lanes.

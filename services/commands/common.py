@@ -8,6 +8,9 @@ never disagree about a flag.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+import threading
 
 from services.nodes.base import SCHEDULES, NodeConfig
 from services.session import SessionConfig
@@ -26,15 +29,35 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
     g.add_argument("--no-lowlatency", action="store_true",
                    help="zenoh's standard unicast transport (default in peer mode: the low-latency one)")
+    g.add_argument("--no-gossip", action="store_true",
+                   help="gossip scouting off: every peer this process needs is in --connect (wmm up's full mesh)")
 
 
 def session_config(args: argparse.Namespace, default_listen: list[str] | None = None,
-                   default_connect: list[str] | None = None, connect_timeout_ms: int | None = None) -> SessionConfig:
+                   default_connect: list[str] | None = None, connect_timeout_ms: int | None = None,
+                   gossip: bool | None = None) -> SessionConfig:
     listen = args.listen or ([] if args.zenoh_config else (default_listen or []))
     connect = args.connect or ([] if args.zenoh_config else (default_connect or []))
+    if args.no_gossip:
+        gossip = False
     return SessionConfig(mode=args.zenoh_mode, listen=tuple(listen), connect=tuple(connect),
                          config_file=args.zenoh_config, multicast=args.multicast,
-                         lowlatency=False if args.no_lowlatency else None, connect_timeout_ms=connect_timeout_ms)
+                         lowlatency=False if args.no_lowlatency else None, connect_timeout_ms=connect_timeout_ms,
+                         gossip=gossip)
+
+
+def hard_deadline(seconds: float, what: str) -> threading.Timer:
+    """Exit the process with a one-line message and status 3 if it is still running after
+    `seconds`, whatever zenoh does (a CLI client must never hang its operator)."""
+
+    def expire() -> None:
+        print(f"{what}: no answer within {seconds:.0f} s; giving up", file=sys.stderr, flush=True)
+        os._exit(3)
+
+    t = threading.Timer(seconds, expire)
+    t.daemon = True
+    t.start()
+    return t
 
 
 def positive(text: str) -> float:

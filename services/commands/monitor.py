@@ -43,7 +43,7 @@ def track_monitor(robot: str, endpoints: list[str], stop: threading.Event, every
         try:
             # a peer of the mesh (like `wmm status`): same transport, no routing through the plant
             session = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=tuple(endpoints),
-                                                 connect_timeout_ms=1000))
+                                                 connect_timeout_ms=1000, gossip=False))
             break
         except Exception as e:  # the monitor is optional; the nodes keep running
             err = e

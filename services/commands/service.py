@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 
+import scenarios
 from services.commands.common import add_run_args, add_session_args, session_config
 from services.cpu import hold_cpu_latency, pin_cpus, start_keep_warm
 from services.host import HostConfig, ServiceHost
@@ -25,6 +26,7 @@ from services.launch import DEFAULT_PORT, endpoint
 from services.logs import install_signal_handlers, setup_logging
 from services.nodes import NodeConfig, make_node, parse_group, schedule_fields
 from services.session import open_session
+from vdc_core.run_config import ConfigError, load_run_config
 
 log = logging.getLogger("wmm.service")
 
@@ -44,6 +46,28 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _factory(spec: str | None):
+    """`module:function` building the nodes (None: services.nodes.make_node)."""
+    if not spec:
+        return make_node
+    mod, _, fn = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), fn)
+    except (ImportError, AttributeError, ValueError) as e:
+        raise ValueError(f"--node-factory {spec!r}: {e}") from None
+
+
+def _check_scenario(name: str | None, with_plant: bool) -> None:
+    """The scenario resolves and loads (the plant's sections too when the plant runs here)."""
+    try:
+        path = scenarios.resolve(name)
+        load_run_config(path)
+        if with_plant:
+            importlib.import_module("plant_sim.scenario").load_scenario(path)
+    except (FileNotFoundError, ConfigError) as e:
+        raise ValueError(str(e)) from None
+
+
 def main(argv: list[str]) -> int:
     """Host the nodes until SIGINT/SIGTERM (or the run's end)."""
     stop = threading.Event()
@@ -51,6 +75,9 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     try:
         names = parse_group(args.nodes)
+        factory = _factory(args.node_factory)
+        if not args.node_factory:
+            _check_scenario(args.scenario, "plant" in names)
     except ValueError as e:
         print(f"wmm service: {e}", file=sys.stderr)
         return 2
@@ -66,10 +93,6 @@ def main(argv: list[str]) -> int:
         sc = session_config(args, [endpoint(0)], [endpoint(DEFAULT_PORT)])
     ncfg = NodeConfig(scenario=args.scenario, duration=args.duration, noise=False if args.no_noise else None,
                       **schedule_fields(args.schedule))
-    factory = make_node
-    if args.node_factory:
-        mod, fn = args.node_factory.split(":")
-        factory = getattr(importlib.import_module(mod), fn)
     nodes = []
     for n in names:
         if stop.is_set():

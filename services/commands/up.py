@@ -9,15 +9,18 @@ one host, and stop a set started that way.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
+import scenarios
 from services.commands.common import add_run_args, run_argv
 from services.commands.monitor import track_monitor
 from services.launch import (
@@ -30,6 +33,8 @@ from services.launch import (
     stop_set,
     topology_groups,
 )
+from services.nodes import NODE_NAMES, parse_group
+from vdc_core.run_config import ConfigError, load_run_config
 
 
 def parser() -> tuple[argparse.ArgumentParser, argparse._ArgumentGroup]:
@@ -39,9 +44,16 @@ def parser() -> tuple[argparse.ArgumentParser, argparse._ArgumentGroup]:
                    help="nodes to co-locate in one process, e.g. --group plant,arm (repeatable)")
     p.add_argument("--topology", default=None, help="full grouping: separate | all | 'plant+arm,platform,admittance'")
     p.add_argument("--robot", default="default")
+    p.add_argument("--without", action="append", default=[],
+                   help="leave these nodes out, e.g. --without plant to run against a robot bridge (repeatable)")
+    p.add_argument("--bridge", default=None,
+                   help="with --without plant: the bridge's endpoint every process connects to "
+                        f"(default {endpoint(DEFAULT_PORT)}, where `wmm service plant` listens)")
     run = add_run_args(p, duration_default=0.0)
     p.set_defaults(pace=1.0)
-    p.add_argument("--port-base", type=int, default=DEFAULT_PORT, help="process i listens on port base+i")
+    p.add_argument("--port-base", type=int, default=None,
+                   help=f"process i listens on port base+i (default {DEFAULT_PORT}, or {DEFAULT_PORT + 1} "
+                        "without the plant)")
     p.add_argument("--pid-file", default=None)
     p.add_argument("--report-dir", default=None, help="each process writes <dir>/<group>.json at exit")
     p.add_argument("--record", default=None, help="plant states .npz path")
@@ -66,16 +78,26 @@ def up_main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     try:
-        groups = topology_groups(args.topology, args.group)
+        groups, base = _validate(args)
     except ValueError as e:
         print(f"wmm up: {e}", file=sys.stderr)
+        return 2
+    pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
+    running = _running_set(pid_file)
+    if running:
+        print(f"wmm up: a set for robot {args.robot!r} is already running (pid {running}, pid file {pid_file}); "
+              "`wmm down` stops it, or choose another --robot", file=sys.stderr)
         return 2
     if args.quiet:
         args.log_level = "WARNING"
     if args.mode != "lockstep":
         args.pace = None
+    if args.duration:  # a finite run ends the whole set: the plant's stop reaches every node
+        args.exit_at_end = True
     extra = run_argv(run_group, args)
-    children = spawn_set(groups, args.port_base, extra, args.robot, args.report_dir, args.record)
+    if "plant" not in {n for g in groups for n in g}:
+        extra += ["--connect", args.bridge or endpoint(DEFAULT_PORT)]
+    children = spawn_set(groups, base, extra, args.robot, args.report_dir, args.record)
     if not args.no_dashboard:
         cmd = [sys.executable, "-m", "services.cli", "service", "dashboard", "--robot", args.robot,
                "--http-port", str(args.dashboard_port), "--viser-port", str(args.dashboard_port + 1)]
@@ -84,9 +106,8 @@ def up_main(argv: list[str]) -> int:
         proc = subprocess.Popen(cmd)
         children.append({"pid": proc.pid, "nodes": ["dashboard"], "listen": "", "proc": proc,
                          "url": f"http://{LOOPBACK}:{args.dashboard_port}/"})
-    pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
     info = {"pid": os.getpid(), "pgid": os.getpgid(0), "robot": args.robot, "mode": args.mode,
-            "connect": endpoint(args.port_base),
+            "connect": endpoint(base),
             "children": [{k: v for k, v in c.items() if k != "proc"} for c in children]}
     try:
         pid_file.write_text(json.dumps(info, indent=1))
@@ -104,14 +125,15 @@ def up_main(argv: list[str]) -> int:
         threading.Thread(target=track_monitor, args=(args.robot, [c["listen"] for c in children if c["listen"]], stop),
                          daemon=True).start()
     rc = 0
+    nodes = [c for c in children if "url" not in c]
     try:
         while not stop.is_set():
             stop.wait(0.2)
-            codes = [c["proc"].poll() for c in children]
-            if all(x is not None for x in codes):
+            codes = [c["proc"].poll() for c in nodes]
+            if all(x is not None for x in codes):  # the run ended (the dashboard is stopped with it)
                 rc = 0 if all(x == 0 for x in codes) else 1
                 break
-            failed = [c for c, x in zip(children, codes, strict=True) if x not in (None, 0)]
+            failed = [c for c, x in zip(nodes, codes, strict=True) if x not in (None, 0)]
             if failed:
                 print(f"wmm up: {'+'.join(failed[0]['nodes'])} exited with {failed[0]['proc'].returncode}; stopping",
                       file=sys.stderr)
@@ -125,6 +147,61 @@ def up_main(argv: list[str]) -> int:
         except (OSError, ValueError):
             pass
     return rc
+
+
+def _validate(args: argparse.Namespace) -> tuple[list[list[str]], int]:
+    """Everything `wmm up` needs checked before it starts anything: the topology, the
+    scenario, the ports. Returns the process groups and the port base.
+
+    Raises:
+        ValueError: with a one-line message.
+    """
+    without = set()
+    for w in args.without:
+        without.update(parse_group(w))
+    groups = [[n for n in g if n not in without] for g in topology_groups(args.topology, args.group)]
+    groups = [g for g in groups if g]
+    if not groups:
+        raise ValueError(f"--without leaves no node to run (nodes: {', '.join(NODE_NAMES)})")
+    if args.bridge and "plant" not in without:
+        raise ValueError("--bridge needs --without plant (the bridge takes the plant's place)")
+    try:
+        path = scenarios.resolve(args.scenario)
+        load_run_config(path)
+        if "plant" not in without:  # the plant's own sections, checked by the plant package
+            importlib.import_module("plant_sim.scenario").load_scenario(path)
+    except (FileNotFoundError, ConfigError) as e:
+        raise ValueError(str(e)) from None
+    base = args.port_base if args.port_base is not None else DEFAULT_PORT + (1 if "plant" in without else 0)
+    if not 1024 <= base <= 65535 - len(groups):
+        raise ValueError(f"--port-base {base} must leave {len(groups)} ports within 1024..65535")
+    for i in range(len(groups)):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # only a live listener counts
+            try:
+                sock.bind((LOOPBACK, base + i))
+            except OSError:
+                raise ValueError(f"port {base + i} on {LOOPBACK} is in use (another set? `wmm status`, "
+                                 f"`wmm down`, or --port-base)") from None
+    if not args.no_dashboard:
+        for port in (args.dashboard_port, args.dashboard_port + 1):
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                try:
+                    sock.bind((LOOPBACK, port))
+                except OSError:
+                    raise ValueError(f"dashboard port {port} on {LOOPBACK} is in use (--dashboard-port, "
+                                     "or --no-dashboard)") from None
+    return groups, base
+
+
+def _running_set(pid_file: Path) -> int | None:
+    """The pid of a live `wmm up` recorded in `pid_file`, if any."""
+    try:
+        pid = int(json.loads(pid_file.read_text())["pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return pid if pid != os.getpid() and _alive(pid) and _is_ours(pid) else None
 
 
 # ---------------------------------------------------------------------------- wmm down

@@ -62,16 +62,19 @@ class PlantNode(Node):
         self.tick = 0
         self.last_state: PlantState | None = None
         self.estop_latched = False
+        self.latched_by = ""  # why the safe stop is latched (run control e-stop, a stale stream)
+        self.resume_ticks = RESUME_TICKS
         self._hold: HoldController | None = None  # the hold law of the current e-stop
         self._ramp = 0  # ticks since the e-stop was reset (blend from the hold)
 
     def latch_estop(self, latched: bool, src: str = "") -> None:
         """E-stop: the plant ignores the commands and holds (wheels to zero velocity, arm held
         by vdc_core.hold) until `latch_estop(False)` (reset); then the commands blend in
-        over RESUME_TICKS ticks."""
+        over `resume_ticks` ticks (RESUME_TICKS)."""
         if latched == self.estop_latched:
             return
         self.estop_latched = latched
+        self.latched_by = src if latched else ""
         if latched:
             self._hold = HoldController.at(self.last_state) if self.last_state is not None else None
         self._ramp = 0
@@ -105,7 +108,7 @@ class PlantNode(Node):
         if self.estop_latched:
             return PlantCommand(tau_arm=tau_hold, wheel_velocity=np.zeros(4))
         self._ramp += 1
-        a = min(1.0, self._ramp / RESUME_TICKS)
+        a = min(1.0, self._ramp / self.resume_ticks)
         if a >= 1.0:
             self._hold = None
         return PlantCommand(tau_arm=tau_hold + a * (np.asarray(cmd.tau_arm) - tau_hold),

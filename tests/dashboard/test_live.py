@@ -119,7 +119,6 @@ def test_scene_is_posed_from_the_newest_state(stack):
     assert _wait(lambda: stack.get("/api/scene")["tick"] > a["tick"], 2.0)
 
 
-@pytest.mark.xfail(reason="needs plant-side estop (services)", strict=False)
 def test_estop_latches_the_safe_stop_until_reset(stack):
     assert stack.request("POST", "/api/run", {"command": "estop"})[0] == 200
     try:

@@ -47,9 +47,11 @@ def test_malformed_messages_are_counted_not_fatal(procs):
         s.declare_subscriber(keys.key(robot, keys.WHEEL_VELOCITY), lambda smp: got.append(smp.payload.to_bytes()))
         pub = s.declare_publisher(keys.key(robot, keys.WHEEL_TORQUE))
         time.sleep(0.5)
-        good = WheelTorque.make(0, 0.0, "test", tau=np.ones(4))
+        good = WheelTorque.make(0, 0.0, "platform", tau=np.ones(4))
         bad = [b"garbage", encode(good)[:-3], encode(WheelVelocity.make(0, 0.0, "x", omega=np.ones(4))),
-               encode(WheelTorque.make(0, 0.0, "x", tau=np.array([1.0, np.nan, 0, 0])))]
+               encode(WheelTorque.make(0, 0.0, "platform", tau=np.array([1.0, np.nan, 0, 0]))),
+               encode(WheelTorque.make(0, 0.0, "intruder", tau=np.ones(4))),  # not the stream's producer
+               encode(WheelTorque.make(10**6, 0.0, "platform", tau=np.ones(4)))]  # far in the future
         for b in bad:
             pub.put(b)
         pub.put(encode(good))
@@ -62,7 +64,8 @@ def test_malformed_messages_are_counted_not_fatal(procs):
         assert out.tick == 1  # pipelined: wheel velocity of tick k+1 from torque of tick k
         replies = list(s.get(keys.status(robot, "admittance"), timeout=2.0))
         st = decode(replies[0].ok.payload.to_bytes(), NodeStatus)
-        assert st.counters["bad_messages"] == len(bad)
+        assert st.counters["bad_messages"] == len(bad) - 1  # the future tick is well formed: refused, not bad
+        assert st.counters["too_early"] == 1 and st.counters["wrong_source"] == 1
         assert st.counters["steps"] == 1
     finally:
         s.close()

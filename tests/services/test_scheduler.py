@@ -145,10 +145,11 @@ def test_realtime_clock_counts_on_time_late_missed_and_holds_back_future_command
     np.testing.assert_array_equal(rec.tau[3], 3.0)  # the late command still beats an older hold
 
 
-def test_realtime_clock_safe_stop_and_ramped_resume():
-    """A stale arm stream brings the hold command; fresh commands are blended in over
-    resume_ticks, so no tick-to-tick jump exceeds the step / resume_ticks (plus the hold's
-    own motion), and the fresh command is applied exactly at the end of the ramp."""
+def test_realtime_clock_safe_stop_latches_until_reset_then_ramps():
+    """A stale arm stream latches the hold: fresh commands alone do not release it; after
+    an explicit reset they are blended in over resume_ticks, so no tick-to-tick jump exceeds
+    the step / resume_ticks (plus the hold's own motion), and the fresh command is applied
+    exactly at the end of the ramp."""
     clock, rec = _clock(stale_ticks=5, resume_ticks=10)
     for k in range(3):
         clock.on_command(keys.ARM_TORQUE, _tau(k, 0.5), 0)
@@ -157,22 +158,28 @@ def test_realtime_clock_safe_stop_and_ramped_resume():
     for _ in range(10):  # silence: stale after 5 ticks of age
         clock.step()
     assert clock.summary()[keys.ARM_TORQUE]["stale_events"] == 1
+    assert clock.node.estop_latched and "cmd/arm/torque" in clock.node.latched_by
     np.testing.assert_array_equal(rec.omega[-1], 0.0)  # wheels stopped
-    k0 = clock.node.tick
     hold = rec.tau[-1].copy()
-    for j in range(15):
-        k = k0 + j
-        clock.on_command(keys.ARM_TORQUE, _tau(k, 20.0), 0)
-        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 4.0), 0)
-        clock.step()
+
+    def feed(n: int) -> None:
+        for _ in range(n):
+            k = clock.node.tick
+            clock.on_command(keys.ARM_TORQUE, _tau(k, 20.0), 0)
+            clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 4.0), 0)
+            clock.step()
+
+    feed(5)  # fresh commands: still latched, still holding
+    assert clock.node.estop_latched
+    assert np.abs(np.array(rec.tau[-5:]) - hold).max() < 0.5 and not np.array(rec.omega[-5:]).any()
+    clock.node.latch_estop(False, "test reset")
+    feed(15)
     applied = np.array(rec.tau[-16:])
     jumps = np.abs(np.diff(applied, axis=0)).max()
     assert jumps <= np.abs(20.0 - hold).max() / 10 + 0.5, jumps
     np.testing.assert_array_equal(rec.tau[-1], 20.0)  # ramp done: the command itself
-    # wheels: still stopped at k0 (their pipelined command for k0 + 1 is not due yet), then
-    # ramped in over the same 10 ticks
     w = np.array(rec.omega[-15:])[:, 0]
-    np.testing.assert_allclose(w[:12], [0.0] + [0.4 * i for i in range(1, 11)] + [4.0], atol=1e-12)
+    np.testing.assert_allclose(w[:11], [0.4 * i for i in range(1, 11)] + [4.0], atol=1e-12)
 
 
 def test_realtime_trigger_uses_the_lagged_velocity_element_even_when_a_newer_one_is_there():
