@@ -1,7 +1,7 @@
 """Flat output buffers of the compiled kernels, described once.
 
 A 1 kHz kernel writes all of its outputs into one freshly allocated float64 buffer
-(docs/decisions.md 12); the result object hands out views into it. This module holds the
+(docs/decisions.md 13); the result object hands out views into it. This module holds the
 one description of such a buffer:
 
 * a result class declares its buffer fields in order, each as an `Out(shape...)`
