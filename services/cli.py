@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.commands.up:up_main", "start every node (and the dashboard) as separate processes"),
     "down": ("services.commands.up:down_main", "stop a running set started by `wmm up`"),
     "status": ("services.commands.status:main", "list live nodes (zenoh liveliness) with their rates"),
+    "stability": ("services.commands.stability:main", "closed loop with the virtual-stability checker (margins, VPFs)"),
     "estop": ("services.commands.run:estop_main", "latch the plant's safe stop (wheels stopped, arm held)"),
     "reset": ("services.commands.run:reset_main", "release a latched safe stop (commands blend in over 50 ms)"),
     "pause": ("services.commands.run:pause_main", "freeze the clock master between ticks"),

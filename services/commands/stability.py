@@ -1,0 +1,192 @@
+"""`wmm stability [--scenario FILE] [--duration S] [--json]`: run the closed loop (the four
+real nodes in lockstep, in this process, MuJoCo plant) and check virtual stability
+(vdc_core.stability) at every tick.
+
+Prints per subsystem the min and max checker margin, the violations, the estimates pinned
+at a bound, and per cut the VPF cancellation error; with --json the report is one JSON
+line, the last on stdout. Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vdc_core import controllers as ctl
+from vdc_core import stability as vs
+
+
+@dataclass
+class Mutation:
+    """A deliberate break of the law, to show the checker fires (tests, README plot).
+
+    Attributes:
+        link_K_sign: index of the body (0-based link) whose K the kernel gets with a flipped sign.
+        dV_r_bias: added to every component of the required acceleration at P_p the arm gets.
+    """
+
+    link_K_sign: int | None = None
+    dV_r_bias: float = 0.0
+
+
+@dataclass
+class StabilityRun:
+    """Hooks the stability terms onto the real controllers of a lockstep run.
+
+    Wraps `arm_step` / `platform_step` as the controllers call them, so the terms see
+    exactly the inputs and outputs of the law (estimated motor side included).
+    """
+
+    window: int = 50
+    mutation: Mutation = field(default_factory=Mutation)
+    checker: vs.StabilityChecker | None = None
+    arm: vs.ArmStability | None = None
+    plat: vs.PlatformStability | None = None
+    history: list[dict] = field(default_factory=list)
+    record: bool = False
+    pinned: dict[str, int] = field(default_factory=dict)
+    tau_t: np.ndarray | None = None
+    lag: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.checker = vs.StabilityChecker(window=self.window)
+        self._tick_a = 0
+        self._tick_p = 0
+        self._p_Pp_plat = 0.0
+
+    def _arm_step(self, inner: Callable) -> Callable:
+        def step(params, state, meas, vel, data, adapt=True):
+            mut = self.mutation
+            K_design = params.K.copy()
+            if mut.link_K_sign is not None:
+                K = params.K.copy()
+                K[mut.link_K_sign] *= -1.0
+                from dataclasses import replace
+                params = replace(params, K=K)
+            if mut.dV_r_bias:
+                vel = ctl.VelocityElement(V=vel.V, V_r=vel.V_r, dV_r=vel.dV_r + mut.dV_r_bias, q_r=vel.q_r,
+                                          dq_r=vel.dq_r, ddq_r=vel.ddq_r)
+            theta_in = state.theta
+            new_state, res = inner(params, state, meas, vel, data, adapt)
+            if self.arm is None:
+                self.arm = vs.ArmStability(params, K_body=K_design)
+            t = self.arm.update(res, meas, vel, theta_in, tau_t=self.tau_t)
+            self.checker.add(t, params.dt, self._tick_a)
+            self._pinned("arm", res.theta, params.lower, params.upper, params.slices)
+            if self.record:
+                self.history.append({"side": "arm", "tick": self._tick_a, **_flat(t),
+                                     **{f"margin/{k}": self.checker.margin.get(k, math.nan) for k in t.residual}})
+            self._tick_a += 1
+            return new_state, res
+        return step
+
+    def _platform_step(self, inner: Callable) -> Callable:
+        def step(params, state, inp, adapt=True):
+            theta_in = state.theta
+            new_state, res = inner(params, state, inp, adapt)
+            if self.plat is None:
+                self.plat = vs.PlatformStability(params)
+            F_act = self.arm.F_Pp_act if self.arm is not None else None
+            t = self.plat.update(res, inp, theta_in, F_Pp_act=F_act)
+            self.checker.add(t, params.dt, self._tick_p)
+            self.lag.append(t.vpf["Pp"])
+            self._pinned("platform", res.theta, params.lower, params.upper, None)
+            if self.record:
+                self.history.append({"side": "platform", "tick": self._tick_p, **_flat(t),
+                                     **{f"margin/{k}": self.checker.margin.get(k, math.nan) for k in t.residual}})
+            self._tick_p += 1
+            return new_state, res
+        return step
+
+    def _pinned(self, side: str, theta, lo, hi, slices) -> None:
+        at = (theta <= lo) | (theta >= hi)
+        for g, sl in vs.theta_groups(side, len(theta), slices).items():
+            if at[sl].any():
+                self.pinned[g] = self.pinned.get(g, 0) + 1
+
+    @contextmanager
+    def hooked(self):
+        """Route the controllers' law calls through the stability terms."""
+        a, p, s = ctl.arm_step, ctl.platform_step, ctl.ArmController.step
+        run = self
+
+        def arm_ctl_step(self_, meas, vel, telemetry=True):
+            run.tau_t = getattr(meas, "tau_t", None)
+            return s(self_, meas, vel, telemetry)
+
+        ctl.arm_step, ctl.platform_step = self._arm_step(a), self._platform_step(p)
+        ctl.ArmController.step = arm_ctl_step  # type: ignore[method-assign]
+        try:
+            yield self
+        finally:
+            ctl.arm_step, ctl.platform_step, ctl.ArmController.step = a, p, s  # type: ignore[method-assign]
+
+    def report(self) -> dict[str, Any]:
+        ck = self.checker
+        subs = {k: {"violations": int(st["violations"]), "min_margin": float(st["min_margin"]),
+                    "max_margin": float(st["max_margin"]), "first_violation_tick": st["first_violation_tick"]}
+                for k, st in ck.stats.items()}
+        cuts = {k: {"cancel_err": float(c["cancel_err"]), "max_abs_vpf": float(c["max_abs_vpf"])}
+                for k, c in ck.cut_stats.items()}
+        lag = np.asarray(self.lag)
+        return {"subsystems": subs, "cuts": cuts, "flagged": ck.flagged(), "pinned": dict(self.pinned),
+                "lagged_cuts": {"Pp": {"max_abs_vpf_platform_side": float(np.abs(lag).max()) if lag.size else 0.0}},
+                "ticks": ck.ticks}
+
+
+def _flat(t: vs.Terms) -> dict[str, float]:
+    out = {f"vpf/{k}": v for k, v in t.vpf.items()}
+    for name in t.nu:
+        out[f"nu/{name}"], out[f"diss/{name}"], out[f"r/{name}"] = t.nu[name], t.diss[name], t.residual[name]
+        out[f"excess/{name}"] = t.excess[name]
+    return out
+
+
+def run(scenario: str | None = None, duration: float = 10.0, mutation: Mutation | None = None,
+        record: bool = False, window: int = 50) -> tuple[dict, StabilityRun]:
+    """Run the closed loop for `duration` s and return (report, the run with its history)."""
+    from services.inprocess import run_lockstep
+    from services.nodes import NodeConfig
+
+    sr = StabilityRun(window=window, mutation=mutation or Mutation(), record=record)
+    with sr.hooked():
+        run_lockstep(NodeConfig(scenario=scenario, duration=duration), ticks=int(round(duration * 1000)))
+    return sr.report(), sr
+
+
+def _print_table(rep: dict) -> None:
+    print(f"{'subsystem':<18}{'min margin':>14}{'max margin':>14}{'violations':>12}")
+    for k, st in rep["subsystems"].items():
+        print(f"{k:<18}{st['min_margin']:>14.3e}{st['max_margin']:>14.3e}{st['violations']:>12d}")
+    print(f"\n{'cut':<10}{'cancel err':>12}{'max |vpf|':>12}")
+    for k, c in rep["cuts"].items():
+        print(f"{k:<10}{c['cancel_err']:>12.1e}{c['max_abs_vpf']:>12.3e}")
+    print(f"\nflagged: {', '.join(rep['flagged']) or 'none'}; pinned at a bound: "
+          f"{', '.join(f'{g} ({n} ticks)' for g, n in rep['pinned'].items()) or 'none'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="wmm stability", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=None, help="scenario file or name (default: the default scenario)")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    ap.add_argument("--json", action="store_true", help="print the report as one JSON line (last on stdout)")
+    args = ap.parse_args(argv)
+    print(f"wmm stability: {args.duration} s closed loop ...", file=sys.stderr)
+    rep, _ = run(args.scenario, args.duration)
+    if args.json:
+        print(json.dumps(rep, default=float))
+    else:
+        _print_table(rep)
+    return 0 if not any(st["violations"] for st in rep["subsystems"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
