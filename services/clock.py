@@ -82,14 +82,21 @@ class RealtimePlantClock:
             an explicit reset (run control "reset").
         resume_ticks: after the reset, the applied commands blend linearly from the hold
             command to the fresh ones over this many ticks (DESIGN 7: no jump on resume).
+        startup_ticks, startup_stale_ticks: during the first `startup_ticks` ticks the limit
+            is `startup_stale_ticks`: a node's first real steps (caches, page faults, a
+            busy host) can take tens of milliseconds, which must not latch a stop that only
+            an operator can release. Measured: a 51-tick gap at tick 70 on a loaded 2-CPU
+            host, none after.
     """
 
-    def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50,
+    def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50, startup_ticks: int = 1000,
+                 startup_stale_ticks: int = 500,
                  resume_ticks: int = 50) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
         node.resume_ticks = max(1, int(resume_ticks))  # type: ignore[attr-defined]
         self.answers = answers
         self.stale_ticks = stale_ticks
+        self.startup_ticks, self.startup_stale_ticks = startup_ticks, startup_stale_ticks
         self.latest: dict[str, Message | None] = {s: None for s in answers}
         self.pending: dict[str, dict[int, Message]] = {s: {} for s in answers}
         self.stats = {s: StreamStats() for s in answers}
@@ -152,16 +159,17 @@ class RealtimePlantClock:
             held = self._take(k)
         inputs: dict[str, Message | None] = {}
         stale_any = False
+        limit = self.startup_stale_ticks if k < self.startup_ticks else self.stale_ticks
         for s, st in self.stats.items():
             m = held[s]
             if m is None:
-                if k >= self.first_tick.get(s, 0) + self.stale_ticks:
+                if k >= self.first_tick.get(s, 0) + limit:
                     stale_any = True
                 inputs[s] = None
                 continue
             age = k - m.tick
             st.hold_age.append(age)
-            if age > self.stale_ticks:
+            if age > limit:
                 if not self.stale[s]:
                     st.stale_events += 1
                     log.warning("stale command stream, safe stop", extra={"fields": {"stream": s, "age_ticks": age}})

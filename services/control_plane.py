@@ -12,8 +12,10 @@ import logging
 import os
 import socket
 import time
+from collections import deque
 from typing import TYPE_CHECKING, Any
 
+import msgpack
 import numpy as np
 import zenoh
 
@@ -48,6 +50,9 @@ class ControlPlane:
     def __init__(self, host: ServiceHost) -> None:
         self.host = host
         self._gains_last: dict[str, float] = {}
+        self._pending: dict[str, deque[GainsUpdate]] = {n.name: deque() for n in host.nodes}
+        for n in host.nodes:
+            n.before_step = self._apply_pending
 
     def declare(self, s: zenoh.Session) -> None:
         h, r = self.host, self.host.robot
@@ -82,17 +87,36 @@ class ControlPlane:
     # --- gains ------------------------------------------------------------------------
     def _gains_cb(self, node: Node):
         def cb(sample: zenoh.Sample) -> None:
+            raw = sample.payload.to_bytes()
             try:
-                m = decode(sample.payload.to_bytes(), GainsUpdate)
+                m = decode(raw, GainsUpdate)
             except MessageError as e:
                 self.host.count_bad(f"config/{node.name}/gains", e)
+                self._refuse(node, raw, e)
                 return
             self.apply_gains(node, m)
 
         return cb
 
-    def apply_gains(self, node: Node, m: GainsUpdate) -> GainsAck:
-        """Apply between ticks (under the step lock), rate-limited, logged, acknowledged."""
+    def apply_gains(self, node: Node, m: GainsUpdate) -> GainsAck | None:
+        """Apply between ticks, rate-limited, logged, acknowledged. If the process is inside
+        a step (a whole lockstep chain runs in one call when every node is local), the
+        update waits for the node's next tick (`_apply_pending`, in the stepping thread)."""
+        if not self.host.lock.acquire(blocking=False):
+            self._pending[node.name].append(m)
+            return None
+        try:
+            return self._apply(node, m)
+        finally:
+            self.host.lock.release()
+
+    def _apply_pending(self, node: Node) -> None:
+        q = self._pending.get(node.name)
+        while q:
+            self._apply(node, q.popleft())
+
+    def _apply(self, node: Node, m: GainsUpdate) -> GainsAck:
+        """Between ticks (the caller holds the step lock or is the stepping thread)."""
         now = time.monotonic()
         ok, err, active = True, "", {}
         c = node.controller
@@ -101,12 +125,11 @@ class ControlPlane:
         elif now - self._gains_last.get(node.name, -1e9) < GAINS_MIN_INTERVAL_S:
             ok, err = False, f"rate limited: at most {1 / GAINS_MIN_INTERVAL_S:.0f} updates/s"
         else:
-            with self.host.lock:
-                try:
-                    active = c.set_gains(dict(m.gains))
-                    self._gains_last[node.name] = now
-                except (ValueError, TypeError) as e:
-                    ok, err = False, str(e)
+            try:
+                active = c.set_gains(dict(m.gains))
+                self._gains_last[node.name] = now
+            except (ValueError, TypeError) as e:
+                ok, err = False, str(e)
         if not active and c is not None and hasattr(c, "get_gains"):
             active = c.get_gains()
         log.info("gains update", extra={"fields": {"node": node.name, "ok": ok, "error": err, "gains": dict(m.gains),
@@ -115,6 +138,22 @@ class ControlPlane:
                        gains=plain_gains(active))
         self.ack_pubs[node.name].put(encode(ack))
         return ack
+
+    def _refuse(self, node: Node, raw: bytes, err: MessageError) -> None:
+        """A malformed update that still names its request id gets a refusing ack (the
+        sender never waits forever); the active set is unchanged."""
+        try:
+            d = msgpack.unpackb(raw, raw=False, strict_map_key=False)
+        except Exception:  # not msgpack at all: nothing to answer
+            return
+        rid = d.get("request_id") if isinstance(d, dict) else None
+        if not isinstance(rid, str):
+            return
+        c = node.controller
+        active = c.get_gains() if c is not None and hasattr(c, "get_gains") else {}
+        ack = GainsAck(tick=0, t=0.0, src=node.name, node=node.name, request_id=rid, ok=False,
+                       error=f"malformed gain update: {err}", gains=plain_gains(active))
+        self.ack_pubs[node.name].put(encode(ack))
 
     def _gains_query(self, node: Node):
         def q(query: zenoh.Query) -> None:
@@ -143,12 +182,14 @@ class ControlPlane:
             "tick": int(tick),
             "paused": int(h.paused and node is h.plant),
             "wrong_source": int(h.wrong_source),
+            "peers_lost": int(h.peers_lost),
         }
         dropped = getattr(h.consumers[node.name], "dropped", None)
         if dropped is not None:
             counters.update({k: int(v) for k, v in dropped().items()})
         if node is h.plant:
             counters["estop_latched"] = int(node.estop_latched)  # type: ignore[attr-defined]
+            counters["latched_at"] = int(node.latched_at)  # type: ignore[attr-defined]
         return NodeStatus(tick=tick, t=tick * DT, src=node.name, node=node.name, mode=h.cfg.mode,
                           rate_hz=float(h.rate_hz(node)), pid=os.getpid(), host=socket.gethostname(),
                           counters=counters)

@@ -27,8 +27,10 @@ import zenoh
 from services import keys
 from services.clock import LockstepMaster, RealtimeMaster, RealtimePlantClock
 from services.control_plane import ControlPlane
+from services.faultinject import Faults, FaultyPut
 from services.messages import Message, MessageError, RunControl, Telemetry, decode, encode
 from services.nodes.base import DT, Node
+from services.persist import SAVE_PERIOD_S, EstimateStore
 from services.recording import save_states
 from services.routing import Consumer, Router
 from services.scheduler import LockstepScheduler, RealtimeScheduler, consumer_for
@@ -68,6 +70,7 @@ class HostConfig:
         start_delay_s: wait after every expected node is live, before state 0.
         max_samples: cap of each timing sample list.
         stale_ticks: real time: a command stream older than this many ticks brings a safe stop.
+        state_dir: save each controller's estimates here once a second (services.persist).
     """
 
     robot: str = "default"
@@ -82,6 +85,7 @@ class HostConfig:
     start_delay_s: float = 0.3
     max_samples: int = 200_000
     stale_ticks: int = 50
+    state_dir: str | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -119,6 +123,7 @@ class ServiceHost:
         # counters and samples
         self.bad: dict[str, int] = defaultdict(int)
         self.wrong_source = 0
+        self.peers_lost = 0
         self._bad_logged: dict[str, float] = {}
         self.received: dict[str, int] = defaultdict(int)
         self.sent: dict[str, int] = defaultdict(int)
@@ -137,18 +142,21 @@ class ServiceHost:
         self.master: LockstepMaster | RealtimeMaster | None = None
         self.watchdog = Watchdog({s: cfg.stale_s for s in self.remote_in})
         self.control = ControlPlane(self)
+        self.faults = Faults.from_env()  # the fault-injection suite only (WMM_FAULTS)
+        if self.faults:
+            log.warning("fault injection on", extra={"fields": {"drop": self.faults.drop, "delay": self.faults.delay}})
         self._declare()
 
     # --- zenoh declarations -----------------------------------------------------------
     def _declare(self) -> None:
         s, r = self.session, self.robot
         rel = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
-        self.pubs: dict[str, zenoh.Publisher] = {}
+        self.pubs: dict[str, Any] = {}  # stream -> put(payload)
         for n in self.nodes:
             for out in n.outputs:
-                self.pubs[out] = s.declare_publisher(keys.key(r, out), express=True, priority=zenoh.Priority.REAL_TIME,
-                                                     congestion_control=rel,
-                                                     allowed_destination=zenoh.Locality.REMOTE)
+                pub = s.declare_publisher(keys.key(r, out), express=True, priority=zenoh.Priority.REAL_TIME,
+                                          congestion_control=rel, allowed_destination=zenoh.Locality.REMOTE)
+                self.pubs[out] = FaultyPut(self.faults, out, pub.put) if self.faults else pub.put
         self.tel_pubs = {n.name: s.declare_publisher(keys.telemetry(r, n.name),
                                                      allowed_destination=zenoh.Locality.REMOTE)
                          for n in self.nodes}
@@ -161,6 +169,7 @@ class ServiceHost:
                                                       allowed_origin=zenoh.Locality.REMOTE)
                          for stream in self.remote_in if stream not in wake}
         self.control.declare(s)
+        self.live_sub = s.liveliness().declare_subscriber(keys.alive(r, "*"), self._on_liveliness)
         self.tokens = [s.liveliness().declare_token(keys.alive(r, n.name)) for n in self.nodes]
         log.info("node up", extra={"fields": {"nodes": [n.name for n in self.nodes], "mode": self.cfg.mode,
                                               "subscribes": self.remote_in, "publishes": sorted(self.pubs)}})
@@ -178,6 +187,17 @@ class ServiceHost:
             if remote:
                 wake.add(n.wake_on if n.wake_on in remote else remote[0])
         return wake
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        """Presence of the other nodes: a lost token (a node that died or left) is logged at once."""
+        node = str(sample.key_expr).rsplit("/", 1)[-1]
+        if node in {n.name for n in self.nodes}:
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.peers_lost += 1
+            log.warning("node lost", extra={"fields": {"peer": node, "lost_total": self.peers_lost}})
+        else:
+            log.info("node live", extra={"fields": {"peer": node}})
 
     # --- message path -----------------------------------------------------------------
     def count_bad(self, stream: str, err: Exception) -> None:
@@ -277,9 +297,9 @@ class ServiceHost:
         for s, m in out:
             if m.tick > 0 and s == keys.STATE and self.cfg.pace:
                 self._pace(m.tick)
-            pub = self.pubs.get(s)
-            if pub is not None:
-                pub.put(encode(m))
+            put = self.pubs.get(s)
+            if put is not None:
+                put(encode(m))
                 self.sent[s] += 1
             if s == keys.STATE:
                 if self.clock is not None:
@@ -383,10 +403,21 @@ class ServiceHost:
             self.t0_wall = time.perf_counter()
             self.master = LockstepMaster(self) if self.lockstep else RealtimeMaster(self, self.clock)  # type: ignore[arg-type]
             return self.master.run()
+        last_save = time.monotonic()
         while not self.stop.wait(0.2):
             if self.lockstep:
                 self.watchdog.check()
+            if self.cfg.state_dir and time.monotonic() - last_save >= SAVE_PERIOD_S:
+                last_save = time.monotonic()
+                self.save_estimates()
         return 0
+
+    def save_estimates(self) -> None:
+        """Persist every controller's estimates (services.persist), between ticks."""
+        for n in self.nodes:
+            if n.controller is not None:
+                with self.lock:
+                    EstimateStore(self.cfg.state_dir, n.name).save(n.controller)
 
     def end_run(self) -> None:
         """The plant's run is over: log it and, with exit_at_end, stop every node."""

@@ -64,8 +64,60 @@ def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: 
         if record and "plant" in g:
             cmd += ["--record", record]
         proc = subprocess.Popen(cmd, env=env, stdout=stdout, stderr=stderr)
-        children.append({"pid": proc.pid, "nodes": g, "listen": endpoint(port_base + i), "proc": proc})
+        children.append({"pid": proc.pid, "nodes": g, "listen": endpoint(port_base + i), "proc": proc,
+                         "cmd": cmd, "popen": {"env": env, "stdout": stdout, "stderr": stderr}, "restarts": 0})
     return children
+
+
+def respawn(child: dict) -> None:
+    """Start a child again with its own command line (same endpoint, same flags)."""
+    child["proc"] = subprocess.Popen(child["cmd"], **child["popen"])
+    child["pid"] = child["proc"].pid
+    child["restarts"] += 1
+
+
+class Supervisor:
+    """Restarts crashed children with exponential back-off; gives up after too many.
+
+    A child that exits with status 0 ended its run (or was stopped) and is not restarted.
+
+    Args:
+        backoff_s: first delay before a restart [s]; doubled on each restart of the same
+            child, up to max_backoff_s.
+        max_restarts: restarts of one child within `window_s` before the set is stopped.
+    """
+
+    def __init__(self, backoff_s: float = 0.5, max_backoff_s: float = 8.0, max_restarts: int = 5,
+                 window_s: float = 60.0) -> None:
+        self.backoff_s, self.max_backoff_s = backoff_s, max_backoff_s
+        self.max_restarts, self.window_s = max_restarts, window_s
+        self.due: dict[int, float] = {}  # id(child) -> monotonic time of its restart
+        self.history: dict[int, list[float]] = {}
+
+    def check(self, children: list[dict], log) -> str | None:
+        """Look at every child once; restart the due ones. Returns a reason to stop the set."""
+        now = time.monotonic()
+        for c in children:
+            code = c["proc"].poll()
+            if code is None or code == 0:
+                continue
+            key = id(c)
+            if key not in self.due:
+                hist = [t for t in self.history.get(key, []) if now - t < self.window_s]
+                if len(hist) >= self.max_restarts:
+                    return (f"{'+'.join(c['nodes'])} crashed {len(hist) + 1} times within {self.window_s:.0f} s "
+                            f"(last exit {code})")
+                delay = min(self.max_backoff_s, self.backoff_s * 2 ** len(hist))
+                self.due[key] = now + delay
+                self.history[key] = hist
+                log(f"{'+'.join(c['nodes'])} exited with {code}; restarting in {delay:.1f} s "
+                    f"(restart {c['restarts'] + 1})")
+            elif now >= self.due[key]:
+                del self.due[key]
+                self.history[key].append(now)
+                respawn(c)
+                log(f"{'+'.join(c['nodes'])} restarted as pid {c['pid']}")
+        return None
 
 
 def stop_set(children: list[dict], timeout: float = 4.0) -> None:

@@ -20,7 +20,6 @@ from services.messages import RunControl, encode
 from services.session import live_nodes, open_session
 
 
-
 def main(argv: list[str], command: str) -> int:
     p = argparse.ArgumentParser(prog=f"wmm {command}", description=f"send run control {command!r} to a running set")
     add_session_args(p)

@@ -21,10 +21,12 @@ import threading
 import scenarios
 from services.commands.common import add_run_args, add_session_args, session_config
 from services.cpu import hold_cpu_latency, pin_cpus, start_keep_warm
+from services.faultinject import Faults
 from services.host import HostConfig, ServiceHost
 from services.launch import DEFAULT_PORT, endpoint
 from services.logs import install_signal_handlers, setup_logging
 from services.nodes import NodeConfig, make_node, parse_group, schedule_fields
+from services.persist import EstimateStore
 from services.session import open_session
 from vdc_core.run_config import ConfigError, load_run_config
 
@@ -40,6 +42,8 @@ def parser() -> argparse.ArgumentParser:
                    help="nodes that must be live before the plant starts")
     p.add_argument("--report", default=None, help="write a JSON report (timings, counters) here at exit")
     p.add_argument("--record", default=None, help="plant: save every state to this .npz at exit")
+    p.add_argument("--state-dir", default=None,
+                   help="keep the controllers' estimates here (saved once a second, loaded at start)")
     p.add_argument("--nice", type=int, default=0, help="raise this process's niceness (off-critical-path nodes)")
     p.add_argument("--node-factory", default=None,
                    help="module:function(name, NodeConfig, **kw) -> Node building the nodes (bridges, test doubles)")
@@ -78,6 +82,7 @@ def main(argv: list[str]) -> int:
         factory = _factory(args.node_factory)
         if not args.node_factory:
             _check_scenario(args.scenario, "plant" in names)
+        Faults.from_env()  # a malformed WMM_FAULTS is refused before anything starts
     except ValueError as e:
         print(f"wmm service: {e}", file=sys.stderr)
         return 2
@@ -101,6 +106,8 @@ def main(argv: list[str]) -> int:
     for n in nodes:
         if stop.is_set():
             return 0
+        if args.state_dir and n.controller is not None:
+            EstimateStore(args.state_dir, n.name).load_into(n.controller)
         spent = n.warmup()
         if spent:
             log.info("warm-up", extra={"fields": {"node": n.name, "s": round(spent, 3)}})
@@ -108,7 +115,8 @@ def main(argv: list[str]) -> int:
         return 0
     hcfg = HostConfig(robot=args.robot, mode=args.mode, telemetry_hz=args.telemetry_hz,
                       expect=tuple(x for x in args.expect.split(",") if x), pace=args.pace or None,
-                      exit_at_end=args.exit_at_end, report=args.report, record=args.record, stale_s=args.stale)
+                      exit_at_end=args.exit_at_end, report=args.report, record=args.record, stale_s=args.stale,
+                      state_dir=args.state_dir)
     session = open_session(sc)
     rc = 0
     host = None

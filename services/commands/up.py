@@ -12,10 +12,12 @@ import argparse
 import importlib
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -27,6 +29,7 @@ from services.launch import (
     DASHBOARD_PORT,
     DEFAULT_PORT,
     LOOPBACK,
+    Supervisor,
     default_pid_file,
     endpoint,
     spawn_set,
@@ -59,6 +62,8 @@ def parser() -> tuple[argparse.ArgumentParser, argparse._ArgumentGroup]:
     p.add_argument("--record", default=None, help="plant states .npz path")
     p.add_argument("--quiet", action="store_true", help="children log warnings only")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--no-restart", action="store_true",
+                   help="stop the whole set when a node crashes (default: restart it with back-off)")
     p.add_argument("--dashboard-port", type=int, default=DASHBOARD_PORT,
                    help="dashboard HTTP port (the 3-D scene uses the next one); default %(default)s")
     return p, run
@@ -95,6 +100,8 @@ def up_main(argv: list[str]) -> int:
     if args.duration:  # a finite run ends the whole set: the plant's stop reaches every node
         args.exit_at_end = True
     extra = run_argv(run_group, args)
+    state_dir = tempfile.mkdtemp(prefix=f"wmm-{args.robot}-estimates-")  # a restarted node reloads its own
+    extra += ["--state-dir", state_dir]
     if "plant" not in {n for g in groups for n in g}:
         extra += ["--connect", args.bridge or endpoint(DEFAULT_PORT)]
     children = spawn_set(groups, base, extra, args.robot, args.report_dir, args.record)
@@ -104,15 +111,11 @@ def up_main(argv: list[str]) -> int:
         for c in children:
             cmd += ["--connect", c["listen"]]
         proc = subprocess.Popen(cmd)
-        children.append({"pid": proc.pid, "nodes": ["dashboard"], "listen": "", "proc": proc,
-                         "url": f"http://{LOOPBACK}:{args.dashboard_port}/"})
+        children.append({"pid": proc.pid, "nodes": ["dashboard"], "listen": "", "proc": proc, "cmd": cmd,
+                         "popen": {}, "restarts": 0, "url": f"http://{LOOPBACK}:{args.dashboard_port}/"})
     info = {"pid": os.getpid(), "pgid": os.getpgid(0), "robot": args.robot, "mode": args.mode,
-            "connect": endpoint(base),
-            "children": [{k: v for k, v in c.items() if k != "proc"} for c in children]}
-    try:
-        pid_file.write_text(json.dumps(info, indent=1))
-    except OSError as e:
-        print(f"wmm up: cannot write pid file {pid_file}: {e}", file=sys.stderr)
+            "connect": endpoint(base)}
+    _write_pid_file(pid_file, info, children)
     print(f"wmm up: robot {args.robot!r}, mode {args.mode}, peer mode on loopback, no router; pid file {pid_file}")
     print(f"  {'pid':>7}  {'listen':<22}  nodes")
     for c in children:
@@ -126,21 +129,32 @@ def up_main(argv: list[str]) -> int:
                          daemon=True).start()
     rc = 0
     nodes = [c for c in children if "url" not in c]
+    supervisor = Supervisor()
+
+    def note(text: str) -> None:
+        print(f"wmm up: {text}", file=sys.stderr, flush=True)
+        _write_pid_file(pid_file, info, children)
+
     try:
         while not stop.is_set():
             stop.wait(0.2)
-            codes = [c["proc"].poll() for c in nodes]
-            if all(x is not None for x in codes):  # the run ended (the dashboard is stopped with it)
-                rc = 0 if all(x == 0 for x in codes) else 1
+            if all(c["proc"].poll() == 0 for c in nodes):  # the run ended (the dashboard is stopped with it)
                 break
-            failed = [c for c, x in zip(nodes, codes, strict=True) if x not in (None, 0)]
-            if failed:
-                print(f"wmm up: {'+'.join(failed[0]['nodes'])} exited with {failed[0]['proc'].returncode}; stopping",
-                      file=sys.stderr)
+            if args.no_restart:
+                failed = [c for c in nodes if c["proc"].poll() not in (None, 0)]
+                if failed:
+                    note(f"{'+'.join(failed[0]['nodes'])} exited with {failed[0]['proc'].returncode}; stopping")
+                    rc = 1
+                    break
+                continue
+            reason = supervisor.check(children, note)
+            if reason:
+                note(f"{reason}; stopping")
                 rc = 1
                 break
     finally:
         stop_set(children, timeout=4.0)
+        shutil.rmtree(state_dir, ignore_errors=True)
         try:
             if pid_file.exists() and json.loads(pid_file.read_text()).get("pid") == os.getpid():
                 pid_file.unlink()
@@ -193,6 +207,16 @@ def _validate(args: argparse.Namespace) -> tuple[list[list[str]], int]:
                     raise ValueError(f"dashboard port {port} on {LOOPBACK} is in use (--dashboard-port, "
                                      "or --no-dashboard)") from None
     return groups, base
+
+
+def _write_pid_file(pid_file: Path, info: dict, children: list[dict]) -> None:
+    """This set's pid file: its own pid, every child's pid, nodes, endpoint, restarts."""
+    keep = ("pid", "nodes", "listen", "url", "restarts")
+    data = dict(info, children=[{k: c[k] for k in keep if k in c} for c in children])
+    try:
+        pid_file.write_text(json.dumps(data, indent=1))
+    except OSError as e:
+        print(f"wmm up: cannot write pid file {pid_file}: {e}", file=sys.stderr)
 
 
 def _running_set(pid_file: Path) -> int | None:

@@ -121,6 +121,7 @@ class Node(ABC):
         self.steps = 0
         self.tel_every = 0  # set by the host: build telemetry on ticks k % tel_every == 0 (0: never)
         self.after_step: Callable[[Node, int], None] | None = None
+        self.before_step: Callable[[Node], None] | None = None  # e.g. apply queued gain edits
 
     def telemetry_due(self, k: int) -> bool:
         """Telemetry is built only on the ticks that publish it (decimated, 50 Hz default)."""
@@ -132,6 +133,8 @@ class Node(ABC):
 
     def run(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         """One timed step of tick k (what schedulers call)."""
+        if self.before_step is not None:
+            self.before_step(self)
         t0 = time.perf_counter()
         out = self.step(k, inputs)
         self.step_us = (time.perf_counter() - t0) * 1e6

@@ -15,7 +15,7 @@ import scenarios
 from plant_sim.plant import Plant, PlantCommand
 from plant_sim.scenario import load_scenario
 from services import keys
-from services.messages import Message, PlantState
+from services.messages import Message, PlantState, PlantTruth
 from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
 from vdc_core.hold import HoldController
 
@@ -24,8 +24,13 @@ RESUME_TICKS = 50  # after an e-stop reset, commands blend in from the hold over
 
 
 def state_msg(s: Any, src: str = "plant") -> PlantState:
-    """A plant state record (plant_sim.plant.PlantState or a bridge's) -> wire message."""
+    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message."""
     return PlantState.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantState.ARRAYS})
+
+
+def truth_msg(s: Any, src: str = "plant") -> PlantTruth:
+    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message."""
+    return PlantTruth.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantTruth.ARRAYS})
 
 
 class PlantNode(Node):
@@ -40,7 +45,7 @@ class PlantNode(Node):
 
     name = "plant"
     clock_master = True
-    outputs = (keys.STATE,)
+    outputs = (keys.STATE, keys.TRUTH)
 
     def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, plant: Any = None, record: bool = False) -> None:
         super().__init__()
@@ -59,10 +64,12 @@ class PlantNode(Node):
         self.n_ticks = int(round(duration / DT)) if duration and duration > 0 else None  # None: forever
         self.record = record
         self.states: list[PlantState] = []
+        self.truth_states: list[PlantTruth] = []  # with record: the exact state of every tick
         self.tick = 0
         self.last_state: PlantState | None = None
         self.estop_latched = False
         self.latched_by = ""  # why the safe stop is latched (run control e-stop, a stale stream)
+        self.latched_at = -1  # the tick it latched at
         self.resume_ticks = RESUME_TICKS
         self._hold: HoldController | None = None  # the hold law of the current e-stop
         self._ramp = 0  # ticks since the e-stop was reset (blend from the hold)
@@ -76,17 +83,26 @@ class PlantNode(Node):
         self.estop_latched = latched
         self.latched_by = src if latched else ""
         if latched:
-            self._hold = HoldController.at(self.last_state) if self.last_state is not None else None
+            self.latched_at = self.tick
+        if latched:
+            self._hold = HoldController.at(self._hold_state()) if self.last_state is not None else None
         self._ramp = 0
         log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
 
     def _publish(self, s: Any) -> list[tuple[str, Message]]:
         m = state_msg(s)
+        out: list[tuple[str, Message]] = [(keys.STATE, m)]
+        truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
+        if truth is not None:
+            tm = truth_msg(truth)
+            out.append((keys.TRUTH, tm))
+            if self.record:
+                self.truth_states.append(tm)
         if self.record:
             self.states.append(m)
         self.last_state = m
         self.tick = m.tick
-        return [(keys.STATE, m)]
+        return out
 
     def start(self) -> list[tuple[str, Message]]:
         s = self.plant.reset(self.scenario) if self.scenario is not None else self.plant.reset()
@@ -101,9 +117,15 @@ class PlantNode(Node):
             cmd = self._held(cmd)
         return self._publish(self.plant.step(cmd))
 
+    def _hold_state(self) -> Any:
+        """What the hold law reads: the simulator's exact motor side (a robot's own safe stop
+        reads its motor encoders), else the sensor state's estimate (RobotState.phi)."""
+        truth = getattr(self.plant, "truth", None)
+        return truth if truth is not None else self.last_state
+
     def _held(self, cmd: PlantCommand) -> PlantCommand:
         """The e-stop hold, or the blend from it back to `cmd` after a reset."""
-        s = self.last_state
+        s = self._hold_state()
         tau_hold = self._hold.torque(s.phi, s.dphi)  # type: ignore[union-attr]
         if self.estop_latched:
             return PlantCommand(tau_arm=tau_hold, wheel_velocity=np.zeros(4))

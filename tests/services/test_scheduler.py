@@ -108,13 +108,33 @@ def test_schedules_apply_the_documented_command_ticks(schedule):
         np.testing.assert_array_equal(rec.tau[0], answers[0])  # tick 0: the boundary answer
 
 
-def _clock(answers=None, stale_ticks=5, resume_ticks=10):
+def _clock(answers=None, stale_ticks=5, resume_ticks=10, startup_ticks=0):
     cfg = NodeConfig(duration=1.0)
     rec = _Recorder()
     node = PlantNode(cfg, plant=rec)
     node.start()
     return RealtimePlantClock(node, answers or {keys.ARM_TORQUE: 0, keys.WHEEL_VELOCITY: 1},
-                              stale_ticks=stale_ticks, resume_ticks=resume_ticks), rec
+                              stale_ticks=stale_ticks, resume_ticks=resume_ticks, startup_ticks=startup_ticks,
+                              startup_stale_ticks=20), rec
+
+
+def test_realtime_clock_tolerates_a_slow_start_but_not_a_stall_after_it():
+    """A gap longer than the limit during the first startup_ticks only holds; the same gap
+    after them latches the safe stop."""
+    clock, rec = _clock(stale_ticks=5, startup_ticks=30)
+    for k in range(12):  # ticks 0..11 without any arm torque: 12 > 5, but < 20 (start-up)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
+        clock.step()
+    assert not clock.node.estop_latched
+    for _ in range(25):  # commands flow until tick 36, past the start-up window
+        k = clock.node.tick
+        clock.on_command(keys.ARM_TORQUE, _tau(k, 0.5), 0)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
+        clock.step()
+    assert not clock.node.estop_latched
+    for _ in range(7):  # 7 ticks of silence after start-up: latched
+        clock.step()
+    assert clock.node.estop_latched
 
 
 def _tau(k, v):

@@ -1,0 +1,36 @@
+"""`wmm faults [--cases a,b] [--quick] [--json]`: the fault-injection suite (services.faults).
+
+    wmm faults --json                 # every case, full size (a few minutes)
+    wmm faults --quick --cases fuzz,gains,churn
+
+Progress goes to stderr; the JSON (`{"cases": {name: {"passed": ..., figures}}, "passed"}`)
+is the last line on stdout. Exit status 0 when every case passed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from services.faults import CASES, run_suite
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="wmm faults", description="fault-injection suite")
+    p.add_argument("--cases", default=",".join(CASES), help=f"comma list (default all): {', '.join(CASES)}")
+    p.add_argument("--quick", action="store_true", help="smaller cases (the test suite's size)")
+    p.add_argument("--json", action="store_true", help="print only the JSON result on stdout")
+    args = p.parse_args(argv)
+    names = [c.strip() for c in args.cases.split(",") if c.strip()]
+    bad = [n for n in names if n not in CASES]
+    if bad:
+        print(f"wmm faults: unknown case {bad[0]!r}; valid: {', '.join(CASES)}", file=sys.stderr)
+        return 2
+    res = run_suite(names, args.quick, progress=lambda m: print(f"wmm faults: {m}", file=sys.stderr, flush=True))
+    if not args.json:
+        for name, c in res["cases"].items():
+            print(f"{'PASS' if c['passed'] else 'FAIL'}  {name:<16} "
+                  + ", ".join(f"{k}={v}" for k, v in c.items() if k != "passed" and not isinstance(v, dict)))
+    print(json.dumps(res, default=str))
+    return 0 if res["passed"] else 1

@@ -1,0 +1,514 @@
+"""The fault-injection suite behind `wmm faults --json`: what the set does when things break.
+
+Each case starts its own set of node processes on free loopback ports (unique robot name,
+multicast off), breaks something, measures, and stops only the processes it started:
+
+- ``kill_<node>``: real time; SIGKILL a controller mid-run. Figures: ticks from the kill to
+  the plant's latched safe stop, how long the loss of its liveliness took to be seen,
+  non-finite values or out-of-limit commands on the wire; then the node is restarted, the
+  stop reset, and the jump at resume measured (EE position and wheel-rate step per tick).
+- ``drop_5`` / ``drop_20``: real time; every process drops that share of its outgoing
+  control messages at random. Figures: tracking error, stale events, latched or not.
+- ``delay_1ms`` / ``delay_5ms`` / ``delay_50ms``: real time; the arm torque published late.
+  It must hold (zero-order hold) and, beyond the 50-tick staleness limit, latch the stop.
+- ``fuzz``: lockstep; malformed, wrong-type, non-finite, wrong-source, stale and future
+  payloads on every control key. Every node stays alive and its refusal counters grow by
+  exactly what was sent to it.
+- ``gains``: out-of-bounds, unknown, mis-shaped and malformed gain edits on every node:
+  each refused with the reason named, the active set unchanged.
+- ``churn``: observers join and leave the running mesh (a session, a liveliness query, a
+  status query, close): no join may hang, and the loop's rate must not fall.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import socket
+import tempfile
+import threading
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from services import keys
+from services.launch import endpoint, free_port_base, respawn, spawn_set, stop_set
+from services.messages import (
+    GainsAck,
+    GainsUpdate,
+    MessageError,
+    NodeStatus,
+    RunControl,
+    Telemetry,
+    decode,
+    encode,
+)
+from services.session import SessionConfig, live_nodes, open_session
+from vdc_core.robot_params import ARM_JOINTS
+
+TAU_LIMIT = np.array([j.tau_limit for j in ARM_JOINTS])  # [N m], Gen3 (robot_params)
+WHEEL_RATE_LIMIT = 20.0  # [rad/s], the plant's saturation (plant_sim.plant.WHEEL_RATE_LIMIT)
+SAFE_STOP_TICKS = 50  # the plant latches after a command stream is 50 ticks old
+CONTROLLERS = ("platform", "arm", "admittance")
+# Real time with the plant alone on CPU 0 and the controllers on CPU 1: the commands cross
+# processes (where the faults are injected) and the plant keeps its slots on a busy host.
+RT_CPUS = "plant:0,arm:1,platform:1,admittance:1"
+
+
+@dataclass
+class Case:
+    """One case's outcome: passed, and the figures that decided it."""
+
+    passed: bool
+    figures: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"passed": bool(self.passed), **self.figures}
+
+
+# ---------------------------------------------------------------------------- the set under test
+
+
+class Rig:
+    """A set of node processes and an observer session on it (the suite's view of the robot)."""
+
+    def __init__(self, groups: list[list[str]], mode: str, extra: list[str] = (), env: dict | None = None,
+                 log_dir: str | None = None) -> None:
+        self.robot = "f" + uuid.uuid4().hex[:10]
+        self.base = free_port_base(len(groups))
+        self.dir = tempfile.mkdtemp(prefix="wmm-faults-")
+        self.log = open(Path(log_dir or self.dir) / f"{self.robot}.log", "wb")
+        full_env = dict(os.environ, OPENBLAS_NUM_THREADS="1", **(env or {}))
+        args = ["--mode", mode, "--duration", "0", "--log-level", "WARNING", "--telemetry-hz", "50",
+                "--state-dir", self.dir] + list(extra)
+        self.children = spawn_set(groups, self.base, args, self.robot, env=full_env, stdout=self.log,
+                                  stderr=self.log)
+        self.endpoints = [c["listen"] for c in self.children]
+        _await_listening([self.base + i for i in range(len(groups))], timeout=120.0)
+        self.session = open_session(SessionConfig(listen=(endpoint(0),), connect=tuple(self.endpoints),
+                                                  connect_timeout_ms=2000, gossip=False))
+        self.states: deque = deque(maxlen=20000)  # (tick, wall, ee xyz, wheel_rate, finite)
+        self.tel: dict[str, deque] = {}
+        self.bad_cmds = 0  # non-finite or beyond-limit commands seen on the wire
+        self.lost: dict[str, float] = {}  # node -> wall time its liveliness was lost
+        self._subs = [
+            self.session.declare_subscriber(keys.key(self.robot, keys.STATE), self._on_state),
+            self.session.declare_subscriber(keys.telemetry(self.robot, "*"), self._on_tel),
+            self.session.declare_subscriber(keys.key(self.robot, keys.ARM_TORQUE), self._on_cmd),
+            self.session.declare_subscriber(keys.key(self.robot, keys.WHEEL_VELOCITY), self._on_cmd),
+            self.session.liveliness().declare_subscriber(keys.alive(self.robot, "*"), self._on_live),
+        ]
+
+    # observer callbacks
+    def _on_state(self, sample) -> None:
+        try:
+            m = decode(sample.payload.to_bytes())
+        except MessageError:
+            return
+        self.states.append((m.tick, time.monotonic(), np.array(m.ee_pose[:3]), np.array(m.wheel_rate)))
+
+    def _on_tel(self, sample) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), Telemetry)
+        except MessageError:
+            return
+        self.tel.setdefault(m.node, deque(maxlen=5000)).append((m.t, m.arrays))
+
+    def _on_cmd(self, sample) -> None:
+        raw = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+        arr = raw.get("tau") or raw.get("omega")
+        a = np.frombuffer(arr[1], dtype="<f8") if isinstance(arr, list) else np.array([np.nan])
+        lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
+        if not np.isfinite(a).all() or (raw.get("type") == "arm_torque" and np.any(np.abs(a) > 10 * lim)):
+            self.bad_cmds += 1  # the plant saturates anything finite; a 10x excess means a broken law
+
+    def _on_live(self, sample) -> None:
+        import zenoh
+
+        node = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.lost[node] = time.monotonic()
+
+    # queries
+    def wait_live(self, names: set[str], timeout: float = 90.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if names <= set(live_nodes(self.session, self.robot, timeout=0.3)):
+                return True
+            time.sleep(0.1)
+        return False
+
+    def tick(self) -> int:
+        return self.states[-1][0] if self.states else -1
+
+    def wait_tick(self, k: int, timeout: float = 120.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and self.tick() < k:
+            time.sleep(0.02)
+        return self.tick() >= k
+
+    def status(self, node: str, timeout: float = 2.0) -> dict:
+        for r in self.session.get(keys.status(self.robot, node), timeout=timeout):
+            if r.ok is not None:
+                try:
+                    return decode(r.ok.payload.to_bytes(), NodeStatus).counters
+                except MessageError:
+                    pass
+        return {}
+
+    def run_control(self, command: str) -> None:
+        self.session.put(keys.key(self.robot, keys.RUN), encode(RunControl(tick=0, t=0.0, src="faults",
+                                                                           command=command)))
+
+    def child(self, node: str) -> dict:
+        return next(c for c in self.children if node in c["nodes"])
+
+    def close(self) -> None:
+        try:
+            self.session.close()
+        except Exception:  # the session may already be gone
+            pass
+        stop_set(self.children, timeout=4.0)
+        self.log.close()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _await_listening(ports: list[int], timeout: float) -> None:
+    """Wait until every node process accepts TCP on its port (they import and compile first)."""
+    deadline = time.monotonic() + timeout
+    for port in ports:
+        while time.monotonic() < deadline:
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                sock.settimeout(0.5)
+                if sock.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+
+
+def _rig_rt(env: dict | None = None) -> Rig:
+    e = {"WMM_CPUS": RT_CPUS, **(env or {})}
+    return Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "realtime", env=e)
+
+
+def _tracking(rig: Rig, since: float) -> dict[str, float]:
+    """Max joint error [rad] and platform error [m] in the platform's telemetry after `since` [s]."""
+    e_q, e_p = [], []
+    for t, a in list(rig.tel.get("platform", [])):
+        if t >= since:
+            if "e_q" in a:
+                e_q.append(np.abs(a["e_q"]).max())
+            if "e_pose" in a:
+                e_p.append(np.abs(a["e_pose"][:2]).max())
+    return {"max_joint_error_rad": float(max(e_q)) if e_q else math.nan,
+            "max_platform_error_m": float(max(e_p)) if e_p else math.nan}
+
+
+# ---------------------------------------------------------------------------- cases
+
+
+def case_kill(node: str, settle_ticks: int = 1500) -> Case:
+    rig = _rig_rt()
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(settle_ticks):
+            return Case(False, {"error": "set did not start"})
+        ee_before = np.array([s[2] for s in list(rig.states)[-500:]])
+        typical_ee = float(np.median(np.abs(np.diff(ee_before, axis=0)).max(axis=1)))
+        k_kill, t_kill = rig.tick(), time.monotonic()
+        os.kill(rig.child(node)["pid"], signal.SIGKILL)
+        latched_tick, deadline = None, time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            st = rig.status("plant", timeout=0.5)
+            if st.get("estop_latched"):
+                latched_tick = int(st.get("latched_at", rig.tick()))
+                break
+            time.sleep(0.01)
+        lost_ms = (rig.lost[node] - t_kill) * 1e3 if node in rig.lost else math.nan
+        # restart it, as the supervisor of `wmm up` would, and release the stop
+        rig.child(node)["proc"].wait(timeout=5)
+        respawn(rig.child(node))
+        back = rig.wait_live({node}, timeout=90.0)
+        time.sleep(1.0)
+        still_latched = bool(rig.status("plant").get("estop_latched"))
+        k_reset = rig.tick()
+        rig.run_control("reset")
+        rig.wait_tick(k_reset + 600, timeout=30.0)
+        after = [s for s in list(rig.states) if s[0] >= k_reset - 5]
+        ee = np.array([s[2] for s in after])
+        wr = np.array([s[3] for s in after])
+        ee_step = float(np.abs(np.diff(ee, axis=0)).max()) if len(ee) > 1 else math.nan
+        wheel_step = float(np.abs(np.diff(wr, axis=0)).max()) if len(wr) > 1 else math.nan
+        released = not rig.status("plant").get("estop_latched", 1)
+        to_stop = (latched_tick - k_kill) if latched_tick is not None else None
+        figures = {
+            "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1),
+            "held_until_reset": still_latched, "restarted": back, "released_by_reset": released,
+            "resume_ee_step_mm": round(ee_step * 1e3, 4), "typical_ee_step_mm": round(typical_ee * 1e3, 4),
+            "resume_wheel_rate_step": round(wheel_step, 4), "bad_commands_on_wire": rig.bad_cmds,
+        }
+        ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and still_latched and back and released
+              and rig.bad_cmds == 0 and ee_step < 1e-3 and wheel_step < 0.5)
+        return Case(ok, figures)
+    finally:
+        rig.close()
+
+
+def case_drop(p: float, seconds: float = 6.0) -> Case:
+    spec = ",".join(f"drop:{s}:{p}" for s in keys.CONTROL_STREAMS)
+    rig = _rig_rt({"WMM_FAULTS": spec})
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(500):
+            return Case(False, {"error": "set did not start"})
+        t0 = rig.tick() * 1e-3
+        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
+        st = rig.status("plant")
+        tr = _tracking(rig, t0 + 1.0)
+        finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
+        figures = {"drop": p, "latched": bool(st.get("estop_latched")), "late": st.get("late"), **tr,
+                   "finite": finite, "bad_commands_on_wire": rig.bad_cmds}
+        ok = (not figures["latched"] and finite and rig.bad_cmds == 0 and tr["max_joint_error_rad"] < 0.02)
+        return Case(ok, figures)
+    finally:
+        rig.close()
+
+
+def case_delay(delay_s: float, seconds: float = 3.0) -> Case:
+    rig = _rig_rt({"WMM_FAULTS": f"delay:{keys.ARM_TORQUE}:{delay_s}"})
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(800):
+            return Case(False, {"error": "set did not start"})
+        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
+        st = rig.status("plant")
+        latched = bool(st.get("estop_latched"))
+        expect_latch = delay_s * 1000 > SAFE_STOP_TICKS
+        finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
+        figures = {"delay_ms": delay_s * 1e3, "latched": latched, "expected_latch": expect_latch,
+                   "late": st.get("late"), "finite": finite,
+                   **_tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
+        return Case(latched == expect_latch and finite, figures)
+    finally:
+        rig.close()
+
+
+def _fuzz_payloads(stream: str, n: int, rng: np.random.Generator, tick_now: int) -> list[bytes]:
+    """n payloads for `stream`, none of which a node may use (module docstring)."""
+    cls = keys.stream_type(stream)
+    want_src = keys.STREAMS[stream].src or "x"
+
+    def valid(tick: int, src: str, fill: float = 0.0) -> dict:
+        m = cls(tick=tick, t=0.0, src=src, **{k: np.full(sh, fill) for k, sh in cls.ARRAYS.items()},
+                **({"command": "pause"} if cls is RunControl else {}))
+        return msgpack.unpackb(encode(m), raw=False)
+
+    out = []
+    for i in range(n):
+        kind = i % 9
+        if kind == 0:
+            out.append(rng.bytes(int(rng.integers(1, 200))))
+            continue
+        if kind == 1:
+            d = valid(tick_now, want_src)
+            d["v"] = 99
+        elif kind == 2:
+            d = valid(tick_now, want_src)
+            d["type"] = "arm_torque" if cls.TYPE != "arm_torque" else "wheel_torque"
+        elif kind == 3 and cls.ARRAYS:
+            d = valid(tick_now, want_src)
+            d[next(iter(cls.ARRAYS))] = [[2], np.zeros(2).tobytes()]
+        elif kind in (4, 5) and cls.ARRAYS:
+            d = valid(tick_now, want_src, np.nan if kind == 4 else np.inf)
+        elif kind == 6 and cls is RunControl:
+            d = valid(0, "intruder")
+            d["command"] = "self-destruct"  # not a run command
+        elif kind == 6:
+            d = valid(tick_now, "intruder", 1e300)  # huge values from a peer that may not publish here
+        elif kind == 7 and cls is not RunControl:
+            d = valid(max(tick_now - 5000, -10**6), want_src)  # long past: too late
+        elif kind == 8 and cls is not RunControl:
+            d = valid(tick_now + 10**6, want_src)  # far future: too early
+        else:
+            d = {"v": 1, "type": cls.TYPE}  # missing every field
+        out.append(msgpack.packb(d, use_bin_type=True))
+    return out
+
+
+def _refusals(counters: dict) -> int:
+    return sum(int(counters.get(k, 0)) for k in ("bad_messages", "too_early", "too_late", "duplicates"))
+
+
+def case_fuzz(per_key: int = 2000) -> Case:
+    rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(300):
+            return Case(False, {"error": "set did not start"})
+        before = {n: _refusals(rig.status(n)) for n in ("plant", *CONTROLLERS)}
+        consumers = {"plant": (keys.ARM_TORQUE, keys.WHEEL_VELOCITY), "platform": (keys.STATE, keys.FORCE),
+                     "arm": (keys.STATE, keys.VELOCITY), "admittance": (keys.WHEEL_TORQUE,)}
+        rng = np.random.default_rng(7)
+        sent: dict[str, int] = {}
+        t0 = time.monotonic()
+        for stream in keys.CONTROL_STREAMS:
+            pub = rig.session.declare_publisher(keys.key(rig.robot, stream))
+            for payload in _fuzz_payloads(stream, per_key, rng, rig.tick()):
+                pub.put(payload)
+            sent[stream] = per_key
+            pub.undeclare()
+        run_payloads = _fuzz_payloads(keys.RUN, per_key // 4, rng, 0)
+        pub = rig.session.declare_publisher(keys.key(rig.robot, keys.RUN))
+        for payload in run_payloads:
+            pub.put(payload)
+        send_s = time.monotonic() - t0
+        k = rig.tick()
+        advancing = rig.wait_tick(k + 500, timeout=30.0)
+        time.sleep(1.0)  # the last payloads drain
+        after = {n: _refusals(rig.status(n)) for n in ("plant", *CONTROLLERS)}
+        per_node = {}
+        ok = advancing
+        for n, streams in consumers.items():
+            expect = sum(sent[s] for s in streams) + len(run_payloads)  # every node consumes ctl/run
+            got = after[n] - before[n]
+            alive = rig.child(n)["proc"].poll() is None
+            per_node[n] = {"sent": expect, "refused": got, "alive": alive}
+            ok = ok and alive and got == expect
+        return Case(ok, {"per_key": per_key, "payloads": sum(sent.values()) + len(run_payloads),
+                         "send_s": round(send_s, 2), "loop_advances": advancing, "nodes": per_node})
+    finally:
+        rig.close()
+
+
+def _gain_ack(rig: Rig, node: str, payload: bytes, rid: str, timeout: float = 3.0) -> GainsAck | None:
+    got: list[GainsAck] = []
+    sub = rig.session.declare_subscriber(keys.gains_ack(rig.robot, node), lambda s: got.append(
+        decode(s.payload.to_bytes(), GainsAck)))
+    time.sleep(0.2)
+    rig.session.put(keys.gains(rig.robot, node), payload)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not any(a.request_id == rid for a in got):
+        time.sleep(0.02)
+    sub.undeclare()
+    return next((a for a in got if a.request_id == rid), None)
+
+
+def _active(rig: Rig, node: str) -> dict:
+    for r in rig.session.get(keys.gains(rig.robot, node), timeout=2.0):
+        if r.ok is not None:
+            return decode(r.ok.payload.to_bytes(), GainsAck).gains
+    return {}
+
+
+def case_gains() -> Case:
+    rig = Rig([["plant", "platform", "arm", "admittance"]], "lockstep", extra=["--pace", "1"])
+    edits = {"arm": [{"k_vphi": -5}, {"K_EE": [1.0, 2.0]}, {"no_such_gain": 1.0}, {"rho_kf": 1e12}],
+             "platform": [{"K_Pc": 1e9}, {"damping": 0.0}, {"lambda_x": "fast"}],
+             "admittance": [{"damping": 1e9}, {"inertia": -1.0}, {"v_limit": [1, 2]}]}
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}):
+            return Case(False, {"error": "set did not start"})
+        results, ok = {}, True
+        for node, cases in edits.items():
+            base = _active(rig, node)
+            for i, g in enumerate(cases):
+                rid = f"{node}-{i}"
+                if any(isinstance(v, str) for v in g.values()):  # a malformed update (not a number)
+                    payload = msgpack.packb({**msgpack.unpackb(encode(GainsUpdate(
+                        tick=0, t=0.0, src="faults", node=node, request_id=rid, gains={})), raw=False), "gains": g},
+                        use_bin_type=True)
+                else:
+                    payload = encode(GainsUpdate(tick=0, t=0.0, src="faults", node=node, request_id=rid, gains=g))
+                ack = _gain_ack(rig, node, payload, rid)
+                time.sleep(0.12)  # stay under the 10 updates/s limit
+                refused = ack is not None and not ack.ok and ack.error != ""
+                results[rid] = {"edit": {k: str(v) for k, v in g.items()}, "refused": refused,
+                                "error": ack.error if ack else "no ack"}
+                ok = ok and refused
+            unchanged = _active(rig, node) == base
+            results[f"{node}-unchanged"] = unchanged
+            ok = ok and unchanged
+        return Case(ok, results)
+    finally:
+        rig.close()
+
+
+def _observe(rig: Rig, result: dict, done: threading.Event) -> None:
+    """One observer's visit: join the mesh, look at liveliness and status, leave."""
+    s = open_session(SessionConfig(listen=(endpoint(0),), connect=tuple(rig.endpoints), connect_timeout_ms=1000,
+                                   gossip=False))
+    try:
+        result["live"] = live_nodes(s, rig.robot, timeout=0.5)
+        result["status"] = len(list(s.get(keys.status(rig.robot, "*"), timeout=0.5)))
+    finally:
+        s.close()
+    done.set()
+
+
+def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
+    rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
+    try:
+        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(500):
+            return Case(False, {"error": "set did not start"})
+
+        def rate(seconds: float) -> float:
+            k0, t0 = rig.tick(), time.monotonic()
+            time.sleep(seconds)
+            return (rig.tick() - k0) / (time.monotonic() - t0)
+
+        before = rate(2.0)
+        hangs, seen_all, t_start = 0, 0, time.monotonic()
+        k0 = rig.tick()
+        for _ in range(joins):
+            done, result = threading.Event(), {}
+            threading.Thread(target=_observe, args=(rig, result, done), daemon=True).start()
+            if not done.wait(join_timeout):
+                hangs += 1
+                continue
+            seen_all += int({"plant", *CONTROLLERS} <= set(result.get("live", [])))
+        during = (rig.tick() - k0) / (time.monotonic() - t_start)
+        after = rate(2.0)
+        figures = {"joins": joins, "hangs": hangs, "saw_every_node": seen_all, "rate_before_hz": round(before, 1),
+                   "rate_during_hz": round(during, 1), "rate_after_hz": round(after, 1)}
+        return Case(hangs == 0 and seen_all == joins and after > 0.8 * before, figures)
+    finally:
+        rig.close()
+
+
+CASES: dict[str, Callable[[bool], Case]] = {
+    "kill_platform": lambda q: case_kill("platform"),
+    "kill_arm": lambda q: case_kill("arm"),
+    "kill_admittance": lambda q: case_kill("admittance"),
+    "drop_5": lambda q: case_drop(0.05, 3.0 if q else 6.0),
+    "drop_20": lambda q: case_drop(0.20, 3.0 if q else 6.0),
+    "delay_1ms": lambda q: case_delay(0.001),
+    "delay_5ms": lambda q: case_delay(0.005),
+    "delay_50ms": lambda q: case_delay(0.050),
+    "fuzz": lambda q: case_fuzz(500 if q else 100_000 // len(keys.CONTROL_STREAMS)),
+    "gains": lambda q: case_gains(),
+    "churn": lambda q: case_churn(40 if q else 500),
+}
+
+
+def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+    """Run the named cases (CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
+    out: dict[str, Any] = {}
+    for name in names:
+        if progress:
+            progress(f"{name} ...")
+        t0 = time.monotonic()
+        try:
+            case = CASES[name](quick)
+        except Exception as e:  # a broken case is a failed case, with the reason
+            case = Case(False, {"error": f"{type(e).__name__}: {e}"})
+        d = case.as_dict()
+        d["wall_s"] = round(time.monotonic() - t0, 1)
+        out[name] = d
+        if progress:
+            progress(f"{name}: {'PASS' if case.passed else 'FAIL'} ({d['wall_s']} s)")
+    return {"cases": out, "passed": all(c["passed"] for c in out.values())}
+
