@@ -54,7 +54,7 @@ def sim_main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     last = t0
     for k in range(n):
-        state = plant.step(open_cmd if args.mode == "open" else ctl(state))
+        state = plant.step(open_cmd if args.mode == "open" else ctl(plant.truth))  # collocated: the rotors
         now = time.perf_counter()
         if now - last >= 1.0 or k == n - 1:
             last = now

@@ -177,7 +177,7 @@ def _add_arm(spec: mujoco.MjSpec, pp: mujoco.MjsBody, robot: RobotParams, phys: 
         body = parent.add_body(name=link.name, pos=pos, quat=quat)
         body.explicitinertial = True
         body.mass = link.mass * mm.link_mass[i]
-        body.ipos = list(link.com)
+        body.ipos = [c + dc for c, dc in zip(link.com, mm.link_com_offset[i], strict=True)]
         body.fullinertia = [v * mm.link_inertia[i] for v in link.inertia]
         limited = math.isfinite(jp.q_limit)
         body.add_joint(
@@ -274,7 +274,7 @@ def _add_ideal_wheel(spec: mujoco.MjSpec, platform: mujoco.MjsBody, k: int, robo
     wheel.mass = pf.wheel_mass
     wheel.inertia = [IDEAL_FREE_AXIS_INERTIA] * 3
     wheel.add_joint(name=f"wheel_{name}_free", type=mujoco.mjtJoint.mjJNT_HINGE, axis=a_axis)
-    wheel.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[pf.wheel_radius, 0, 0],
+    wheel.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[pf.wheel_radius * phys.mismatch.wheel_radius[k], 0, 0],
                    contype=_WHEEL_BITS[0], conaffinity=_WHEEL_BITS[1],
                    friction=[phys.floor_friction, 0.005, 0.0001], solref=list(SOLREF_CONTACT),
                    rgba=[0.15, 0.15, 0.15, 1])
@@ -392,6 +392,8 @@ def build_spec(wheels: Wheels = "ideal", physics: Physics | None = None,
         for k in range(4):
             _add_ideal_wheel(spec, platform, k, robot, physics)
     else:
+        if any(r != 1.0 for r in physics.mismatch.wheel_radius):
+            raise ValueError("mismatch.wheel_radius applies to the ideal wheels only")
         ellipsoid = roller_ellipsoid(robot)
         for k in range(4):
             _add_roller_wheel(spec, platform, k, robot, physics, ellipsoid)

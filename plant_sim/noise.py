@@ -18,21 +18,32 @@ import numpy as np
 # resolution, 2 pi / 2^18 = 24 urad, plus 20 urad white noise [D].
 Q_QUANTUM = 2 * math.pi / 2**18
 Q_STD = 2e-5
-# Motor side: a 14-bit motor encoder behind the 100:1 gear (ROBOT_FACTS 1.4), 2 pi /
-# (2^14 * 100) = 3.8 urad in link-side units [D].
-PHI_QUANTUM = 2 * math.pi / (2**14 * 100)
-# Rates are differentiated positions on a real robot: 1 mrad/s white noise [D].
-DQ_STD = 1e-3
+# Joint rates are not a separate sensor: the robot differences the position over one
+# tick, dq = (q_k - q_k-1) / dt, so their noise follows from the position's:
+# sqrt(2 (Q_STD^2 + Q_QUANTUM^2 / 12)) / 1 ms = 3.0e-2 rad/s (DQ_STD_IMPLIED, not a knob).
+DQ_STD_IMPLIED = math.sqrt(2 * (Q_STD**2 + Q_QUANTUM**2 / 12)) / 1e-3
 # Joint torque sensor: 0.05 N m white noise, 0.01 N m quantum (about 0.05 % of the
-# 105 N m hard limit of ROBOT_FACTS 1.3) [D].
+# 105 N m hard limit of ROBOT_FACTS 1.3) [D], plus a constant offset per joint drawn at
+# reset with 0.1 N m standard deviation (strain-gauge zero drift; Kinova recommends a
+# torque-offset calibration, Gen3 user guide) [D].
 TAU_STD = 0.05
 TAU_QUANTUM = 0.01
-# Wheel encoders: 4 x 1024-count encoder on the motor, 20:1 gear -> 2 pi / 81920 [D].
+TAU_OFFSET_STD = 0.1
+# Motor current: the Gen3 reports each actuator's current. The applied motor torque over
+# an assumed torque constant at the joint output (gear included), 10 N m/A for the large
+# actuators and 4 N m/A for the small ones, 1 % of the 10 A class range as noise [D].
+MOTOR_TORQUE_CONSTANT = (10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 4.0)  # [N m/A]
+MOTOR_CURRENT_STD = 0.02  # [A]
+# Wheel encoders: 4 x 1024-count encoder on the motor, 20:1 gear -> 2 pi / 81920 [D]. The
+# drives' rate is the count differenced over one tick (quantum / 1 ms = 0.077 rad/s).
 WHEEL_QUANTUM = 2 * math.pi / (4 * 1024 * 20)
-WHEEL_RATE_STD = 0.01  # [rad/s] [D]
-# Platform pose and twist (e.g. motion capture / fused odometry) [D].
-POSE_STD = (1e-4, 1e-4, 2e-4)  # x [m], y [m], yaw [rad]
-TWIST_STD = (2e-3, 2e-3, 2e-3)  # vx, vy [m/s], wz [rad/s]
+# External localisation (motion capture or a lidar localiser), optional: a fix of the
+# platform pose every 1 / localisation_hz s, delivered localisation_latency s after it
+# was taken, with white noise POSE_STD [D] (lidar localisers reach about 1 cm, motion
+# capture a few tenths of a mm and mrad; the default is the motion-capture class).
+POSE_STD = (3e-4, 3e-4, 3e-4)  # x [m], y [m], yaw [rad]
+LOCALISATION_HZ = 0.0  # 0: no localisation (odometry only)
+LOCALISATION_LATENCY = 0.02  # [s]
 # Base F/T sensor: resolution class of a mid-size 6-axis sensor (e.g. ATI Mini58:
 # 1/16 N, 1/376 N m resolution) with noise a few counts [D].
 FT_FORCE_STD = 0.2  # [N]
@@ -43,24 +54,26 @@ FT_TORQUE_STD = 0.01  # [N m]
 class NoiseConfig:
     """Per-signal noise standard deviations and quantisation steps (0 = none).
 
-    Attributes mirror the PlantState fields: `<field>_std` is a Gaussian standard
-    deviation in the field's units, `<field>_quantum` a rounding step. The EE pose
-    (monitoring only) is always exact.
+    Attributes mirror the sensor fields of vdc_core.signals.RobotState: `<field>_std` is
+    a Gaussian standard deviation in the field's units, `<field>_quantum` a rounding
+    step. Rates (dq, wheel_rate) are positions differenced over one tick, so they have
+    no noise of their own. `localisation_hz` > 0 adds the external localisation
+    (`pose`, `pose_stamp`): a fix every 1 / localisation_hz s with noise `pose_std`,
+    delivered `localisation_latency` s late. The EE pose (monitoring only) is exact.
+    `enabled = False`: every sensor exact (the rates too), localisation without noise.
     """
 
     enabled: bool = True
     q_std: float = Q_STD
     q_quantum: float = Q_QUANTUM
-    dq_std: float = DQ_STD
-    phi_std: float = 0.0
-    phi_quantum: float = PHI_QUANTUM
-    dphi_std: float = DQ_STD
     tau_t_std: float = TAU_STD
     tau_t_quantum: float = TAU_QUANTUM
+    tau_t_offset_std: float = TAU_OFFSET_STD
+    motor_current_std: float = MOTOR_CURRENT_STD
     wheel_angle_quantum: float = WHEEL_QUANTUM
-    wheel_rate_std: float = WHEEL_RATE_STD
     pose_std: tuple[float, float, float] = POSE_STD
-    twist_std: tuple[float, float, float] = TWIST_STD
+    localisation_hz: float = LOCALISATION_HZ
+    localisation_latency: float = LOCALISATION_LATENCY
     ft_force_std: float = FT_FORCE_STD
     ft_torque_std: float = FT_TORQUE_STD
 

@@ -49,6 +49,9 @@ class Mismatch:
         viscous_friction: scale of f_vq and f_vphi, (7,).
         coulomb_friction: scale of f_cq and f_cphi, (7,).
         platform_mass: scale of the chassis mass and inertia (scalar).
+        link_com_offset: shift of each link's centre of mass, link axes [m], (7, 3).
+        wheel_radius: scale of each wheel's rolling radius, fl, fr, bl, br, (4,)
+            (ideal wheels only; the odometry keeps the nominal radius).
     """
 
     link_mass: tuple[float, ...] = (1.0,) * N_ARM
@@ -58,6 +61,8 @@ class Mismatch:
     viscous_friction: tuple[float, ...] = (1.0,) * N_ARM
     coulomb_friction: tuple[float, ...] = (1.0,) * N_ARM
     platform_mass: float = 1.0
+    link_com_offset: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),) * N_ARM
+    wheel_radius: tuple[float, ...] = (1.0,) * 4
 
 
 @dataclass(frozen=True)

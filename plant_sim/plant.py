@@ -6,8 +6,9 @@
 
 Frames: world z up; Pc = platform centre at axle height (the free-joint body frame);
 P_p = arm base. Wheel order fl, fr, bl, br. Spatial vectors [v; w], wrenches [f; m].
-The state record is `vdc_core.signals.RobotState` (declared once; the noise model and
-the wire message derive their layouts from it).
+`step` and `reset` return what the sensors give, `vdc_core.signals.RobotState` (declared
+once; the noise model and the wire message derive their layouts from it); `plant.truth`
+is the exact state of the same tick (`TrueState`), for scoring only.
 """
 
 from __future__ import annotations
@@ -18,11 +19,11 @@ import mujoco
 import numpy as np
 
 from plant_sim.mjcf import Wheels, build_model, mat_to_quat
-from plant_sim.noise import NoiseConfig
+from plant_sim.noise import MOTOR_TORQUE_CONSTANT, NoiseConfig
 from plant_sim.physics import Physics
 from plant_sim.scenario import Scenario, ee_wrench
 from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM
-from vdc_core.signals import ROBOT_STATE_ARRAYS, PlantCommand, RobotState
+from vdc_core.signals import ROBOT_STATE_ARRAYS, TRUE_STATE_ARRAYS, PlantCommand, RobotState, TrueState
 
 SUBSTEPS = round(CONTROL_DT / PLANT_DT)  # 4 [ROBOT_FACTS 4]
 # Wheel velocity command bound: Ridgeback top speed 1.1 m/s [R] is 14.5 rad/s on a
@@ -134,6 +135,7 @@ class Plant:
             self._wheel_qpos0 = d.qpos[ix.wheel_qpos].copy()
         self.rng = np.random.default_rng(self.seed)
         self._prepare_sensing()
+        self._reset_sensors()
         return self._measure()
 
     def _prepare_sensing(self) -> None:
@@ -216,19 +218,19 @@ class Plant:
         return self.data.qvel[self.index.wheel_dof].copy()
 
     # --- sensing ---------------------------------------------------------------------
-    def exact_state(self) -> RobotState:
-        """Noise-free measurement of the current state."""
-        return self._state_from(self._exact_flat())
+    def exact_state(self) -> TrueState:
+        """The exact state now (for scoring, oracles and the hold law; no controller reads it)."""
+        return self._truth_from(self._exact_flat())
 
-    # The measured fields in the order of the flat vectors, from the one declaration
-    # (RobotState); the EE pose is monitoring only and stays exact, so it goes last.
-    _SLICES = _field_slices({**{n: sh for n, sh in ROBOT_STATE_ARRAYS.items() if n != "ee_pose"},
-                             "ee_pose": ROBOT_STATE_ARRAYS["ee_pose"]})
-    _N_NOISY = _SLICES[-1][1].start  # size of the noisy part (ee_pose excluded)
+    _SLICES = _field_slices(TRUE_STATE_ARRAYS)  # the exact fields, in TrueState order
     _N_ALL = _SLICES[-1][1].stop
+    _MEAS_SLICES = _field_slices(ROBOT_STATE_ARRAYS)
+    _N_MEAS = _MEAS_SLICES[-1][1].stop
+    # Direct sensors that get noise and quantisation (in this order, one rng call per tick).
+    _NOISY = ("q", "tau_t", "motor_current", "ft_pp", "wheel_angle")
 
     def _exact_flat(self) -> np.ndarray:
-        """Every measured field, exact, in `_SLICES` order (one fresh float64 vector)."""
+        """Every TrueState field, exact, in `_SLICES` order (one fresh float64 vector)."""
         d, ix = self.data, self.index
         a, v = ix.free_qpos, ix.free_dof
         qpos, qvel = d.qpos, d.qvel
@@ -248,37 +250,82 @@ class Plant:
         f["q"][:], f["phi"][:] = qa[:7], qa[7:]
         f["dq"][:], f["dphi"][:] = va[:7], va[7:]
         f["tau_t"][:] = ix.k_f * (qa[7:] - qa[:7])  # tau_t = k_f (phi - q)
-        # MuJoCo's force/torque sensors give the wrench the parent (platform) applies to
-        # the site's body subtree (links 1..7), in site (P_p) axes, torque about the site
-        # origin (sign checked against statics in the tests).
-        f["ft_pp"][:] = d.sensordata[self._ix_ft]
         ee = f["ee_pose"]
         ee[:3] = d.site_xpos[ix.ee_site]
         mujoco.mju_mat2Quat(ee[3:], d.site_xmat[ix.ee_site])
         return out
 
-    def _state_from(self, flat: np.ndarray) -> RobotState:
-        """A RobotState whose arrays are views of `flat` (owned by the state alone)."""
-        return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
+    def _truth_from(self, flat: np.ndarray) -> TrueState:
+        return TrueState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
 
-    def _noise_vectors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-element std and quantum of the noisy fields, in `_SLICES` order (one rng call per tick)."""
-        per = [self.noise.of_field(n, ROBOT_STATE_ARRAYS[n]) for n, _ in self._SLICES[:-1]]
-        return np.concatenate([p[0] for p in per]), np.concatenate([p[1] for p in per])
+    def _reset_sensors(self) -> None:
+        """Sensor state at reset: torque offsets, the previous readings the rates difference,
+        the localisation queue (fixes in flight) and the held fix."""
+        nz = self.noise
+        self._tau_offset = (nz.tau_t_offset_std * self.rng.standard_normal(7) if nz.enabled
+                            else np.zeros(7))
+        self._prev_q: np.ndarray | None = None
+        self._prev_wheel: np.ndarray | None = None
+        self._loc_queue: list[tuple[int, float, np.ndarray]] = []  # (delivery tick, stamp, pose)
+        self._loc_pose = np.array(self.scenario.run.initial_pose, dtype=float)
+        self._loc_stamp = -1.0
+        self._noise_cfg = None
+
+    def _localisation(self, true_pose: np.ndarray) -> None:
+        """Take a fix on the localisation's own clock and deliver the ones whose latency has passed."""
+        nz = self.noise
+        if nz.localisation_hz <= 0.0:
+            return
+        period = max(1, round(1.0 / (nz.localisation_hz * CONTROL_DT)))
+        if self.tick % period == 0:
+            fix = true_pose.copy()
+            if nz.enabled:
+                fix += np.asarray(nz.pose_std) * self.rng.standard_normal(3)
+            late = round(nz.localisation_latency / CONTROL_DT)
+            self._loc_queue.append((self.tick + late, self.tick * CONTROL_DT, fix))
+        while self._loc_queue and self._loc_queue[0][0] <= self.tick:
+            _, self._loc_stamp, self._loc_pose = self._loc_queue.pop(0)
 
     def _measure(self) -> RobotState:
+        """The sensors' reading of the current state; the exact state goes to `self.truth`."""
         flat = self._exact_flat()
-        if self.noise.enabled:
-            if getattr(self, "_noise_cfg", None) is not self.noise:
-                self._noise_cfg = self.noise
-                self._std, quantum = self._noise_vectors()
+        self.truth = self._truth_from(flat)
+        tr = {n: flat[sl] for n, sl in self._SLICES}
+        out = np.empty(self._N_MEAS)
+        f = {n: out[sl] for n, sl in self._MEAS_SLICES}
+        f["q"][:] = tr["q"]
+        f["tau_t"][:] = tr["tau_t"]
+        f["motor_current"][:] = self.data.ctrl[self._arm_act] / np.asarray(MOTOR_TORQUE_CONSTANT)
+        f["ft_pp"][:] = self.data.sensordata[self._ix_ft]  # what the platform applies to links 1..7, P_p axes
+        f["wheel_angle"][:] = tr["wheel_angle"]
+        f["ee_pose"][:] = tr["ee_pose"]
+        nz = self.noise
+        if nz.enabled:
+            if self._noise_cfg is not nz:
+                self._noise_cfg = nz
+                per = [nz.of_field(n, ROBOT_STATE_ARRAYS[n]) for n in self._NOISY]
+                self._std = np.concatenate([p[0] for p in per])
+                quantum = np.concatenate([p[1] for p in per])
+                self._noisy_idx = np.concatenate([np.arange(self._N_MEAS)[dict(self._MEAS_SLICES)[n]]
+                                                  for n in self._NOISY])
                 self._qidx = np.flatnonzero(quantum > 0)
                 self._qval = quantum[self._qidx]
-            noisy = flat[:self._N_NOISY]
-            noisy += self._std * self.rng.standard_normal(self._N_NOISY)
-            qi, qv = self._qidx, self._qval
-            noisy[qi] = np.round(noisy[qi] / qv) * qv
-        return self._state_from(flat)
+            f["tau_t"] += self._tau_offset
+            x = out[self._noisy_idx] + self._std * self.rng.standard_normal(self._std.size)
+            x[self._qidx] = np.round(x[self._qidx] / self._qval) * self._qval
+            out[self._noisy_idx] = x
+            # Rates: the measured positions differenced over one tick (0 at reset: at rest).
+            for name, rate, prev in (("q", "dq", "_prev_q"), ("wheel_angle", "wheel_rate", "_prev_wheel")):
+                p = getattr(self, prev)
+                f[rate][:] = 0.0 if p is None else (f[name] - p) / CONTROL_DT
+                setattr(self, prev, f[name].copy())
+        else:
+            f["dq"][:] = tr["dq"]
+            f["wheel_rate"][:] = tr["wheel_rate"]
+        self._localisation(tr["pose"])
+        f["pose"][:] = self._loc_pose
+        f["pose_stamp"][0] = self._loc_stamp
+        return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: out[sl] for n, sl in self._MEAS_SLICES})
 
     # --- dashboard helpers -----------------------------------------------------------
     def geoms(self) -> list[dict[str, object]]:

@@ -38,6 +38,8 @@ MAX_EE_FORCE = 500.0  # [N]
 MAX_EE_TORQUE = 50.0  # [N m]
 SCALE_BOUNDS = (0.05, 20.0)  # mismatch scale factors (friction may also be 0)
 FLOOR_BOUNDS = (0.01, 5.0)  # Coulomb friction coefficient
+MAX_COM_OFFSET = 0.1  # [m], per axis: a link is at most ~0.2 m long (ROBOT_FACTS 1.1)
+WHEEL_RADIUS_BOUNDS = (0.9, 1.1)  # scale; a worn or compressed roller changes R_w by a few %
 
 
 class ScenarioError(ConfigError):
@@ -155,6 +157,17 @@ class _Ctx:
 _TOP = RUN_SECTIONS + PLANT_SECTIONS
 
 
+def _com_offsets(c: _Ctx, raw: Any) -> tuple[tuple[float, float, float], ...]:
+    """mismatch.link_com_offset: one [dx, dy, dz] for every link, or a list of 7 of them [m]."""
+    key = "mismatch.link_com_offset"
+    if isinstance(raw, list | tuple) and len(raw) == 3 and all(not isinstance(v, list | tuple) for v in raw):
+        return (c.vec(raw, key, 3, -MAX_COM_OFFSET, MAX_COM_OFFSET),) * N_ARM  # type: ignore[return-value]
+    if not isinstance(raw, list | tuple) or len(raw) != N_ARM:
+        raise c.err(key, f"expected [dx, dy, dz] or a list of {N_ARM} of them, got {raw!r}")
+    return tuple(c.vec(v, f"{key}[{i}]", 3, -MAX_COM_OFFSET, MAX_COM_OFFSET)  # type: ignore[misc]
+                 for i, v in enumerate(raw))
+
+
 def _parse(raw: Any, path: str) -> Scenario:
     c = _Ctx(path)
     top = c.table(raw, "", _TOP)
@@ -183,6 +196,10 @@ def _parse(raw: Any, path: str) -> Scenario:
             klo = 0.0 if "friction" in k else lo
             if k == "platform_mass":
                 kw[k] = c.num(mm[k], f"mismatch.{k}", lo, hi)
+            elif k == "link_com_offset":
+                kw[k] = _com_offsets(c, mm[k])
+            elif k == "wheel_radius":
+                kw[k] = c.vec(mm[k], f"mismatch.{k}", 4, *WHEEL_RADIUS_BOUNDS, scalar_ok=True)
             else:
                 kw[k] = c.vec(mm[k], f"mismatch.{k}", N_ARM, klo, hi, scalar_ok=True)
     mismatch = Mismatch(**kw)
@@ -217,7 +234,7 @@ def _parse(raw: Any, path: str) -> Scenario:
             if not isinstance(v, bool):
                 raise c.err("noise.enabled", f"expected true or false, got {v!r}")
             nkw[k] = v
-        elif k in ("pose_std", "twist_std"):
+        elif k == "pose_std":
             nkw[k] = c.vec(v, f"noise.{k}", 3, 0.0)
         else:
             nkw[k] = c.num(v, f"noise.{k}", 0.0)

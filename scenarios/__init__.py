@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 SCENARIO_DIR = Path(__file__).parent
-DEFAULT_SCENARIO = SCENARIO_DIR / "default.toml"
+DEFAULT_SCENARIO = SCENARIO_DIR / "realistic.toml"  # the default for experiments
 
 
 def names() -> list[str]:
@@ -20,12 +20,13 @@ def names() -> list[str]:
 
 
 def resolve(name_or_path: str | Path | None) -> Path:
-    """A shipped scenario by name (``payload``) or any file path; None: the default.
+    """A shipped scenario by name (``payload``) or any file path; None or "default": the
+    default (``realistic``).
 
     Raises:
         FileNotFoundError: neither a file nor a shipped name (lists the shipped ones).
     """
-    if name_or_path is None:
+    if name_or_path is None or name_or_path == "default":
         return DEFAULT_SCENARIO
     p = Path(name_or_path)
     if p.is_file():

@@ -79,7 +79,9 @@ def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wir
         nodes: pre-built nodes (tests); default the four real nodes.
 
     Returns:
-        {"states": [PlantState messages, tick 0..N], "wall_s": float, "ticks": N, "nodes": [...]}
+        {"states": [PlantState messages, tick 0..N], "truth_states": [PlantTruth messages, tick
+        0..N] (the exact state, for scoring; empty for a plant without one), "wall_s": float,
+        "ticks": N, "nodes": [...]}
     """
     if nodes is None:
         if ticks is not None:
@@ -94,4 +96,5 @@ def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wir
     bus.publish(plant.start())
     bus.run()
     wall = time.perf_counter() - t0
-    return {"states": plant.states, "wall_s": wall, "ticks": plant.tick, "nodes": nodes}  # type: ignore[attr-defined]
+    return {"states": plant.states, "truth_states": getattr(plant, "truth_states", []), "wall_s": wall,
+            "ticks": plant.tick, "nodes": nodes}  # type: ignore[attr-defined]

@@ -18,6 +18,7 @@ WHEEL_VELOCITY = "cmd/wheels/velocity"
 VELOCITY = "vcp/Pp/velocity"
 FORCE = "vcp/Pp/force"
 RUN = "ctl/run"
+TRUTH = "sim/truth"
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ STREAMS: dict[str, Stream] = {s.suffix: s for s in (
     Stream(WHEEL_TORQUE, m.WheelTorque, "platform", "admittance", "platform"),
     Stream(WHEEL_VELOCITY, m.WheelVelocity, "admittance", "plant", "admittance"),
     Stream(RUN, m.RunControl, "dashboard, CLI", "every node", None),
+    Stream(TRUTH, m.PlantTruth, "plant (simulation only)", "scoring, observers; never a controller", "plant"),
 )}
 CONTROL_STREAMS = (STATE, ARM_TORQUE, WHEEL_TORQUE, WHEEL_VELOCITY, VELOCITY, FORCE)
 

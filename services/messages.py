@@ -30,7 +30,16 @@ from typing import Any, ClassVar, get_args, get_origin, get_type_hints
 import msgpack
 import numpy as np
 
-from vdc_core.signals import ROBOT_STATE_ARRAYS, RobotState, Vec4, Vec6, Vec7, array_fields
+from vdc_core.signals import (
+    ROBOT_STATE_ARRAYS,
+    TRUE_STATE_ARRAYS,
+    RobotState,
+    TrueState,
+    Vec4,
+    Vec6,
+    Vec7,
+    array_fields,
+)
 
 SCHEMA_VERSION = 1
 _HEADER = ("tick", "t", "stamp_ns", "src")
@@ -105,18 +114,29 @@ class Message:
 # ---------------------------------------------------------------------------- control streams
 
 
-def _state_message() -> type[Message]:
-    """The wire form of vdc_core.signals.RobotState: the header plus its array fields."""
-    hints = get_type_hints(RobotState, include_extras=True)
-    cls = make_dataclass("PlantState", [(n, hints[n], field(default=None)) for n in array_fields(RobotState)],
-                         bases=(Message,), frozen=True, namespace={"TYPE": "plant_state", "__module__": __name__})
-    cls.__doc__ = ("Plant (or robot bridge) state at one tick, key ``plant/state``: the arrays of "
-                   "vdc_core.signals.RobotState (names, shapes, units and frames declared there).")
+def _record_message(record: type, name: str, tag: str, doc: str, **namespace: Any) -> type[Message]:
+    """The wire form of a vdc_core.signals record: the header plus its array fields."""
+    hints = get_type_hints(record, include_extras=True)
+    cls = make_dataclass(name, [(n, hints[n], field(default=None)) for n in array_fields(record)],
+                         bases=(Message,), frozen=True,
+                         namespace={"TYPE": tag, "__module__": __name__, **namespace})
+    cls.__doc__ = doc
     return cls
 
 
-PlantState = _state_message()
+# The sensors' state; `phi` / `dphi` are RobotState's documented estimates (hold law, displays).
+PlantState = _record_message(
+    RobotState, "PlantState", "plant_state",
+    "Plant (or robot bridge) state at one tick, key ``plant/state``: the arrays of "
+    "vdc_core.signals.RobotState (names, shapes, units and frames declared there).",
+    phi=RobotState.phi, dphi=RobotState.dphi)
 assert PlantState.ARRAYS == ROBOT_STATE_ARRAYS
+# The exact state, for scoring only (the simulated plant publishes it; no controller reads it).
+PlantTruth = _record_message(
+    TrueState, "PlantTruth", "plant_truth",
+    "The simulated plant's exact state at one tick, key ``sim/truth``: the arrays of "
+    "vdc_core.signals.TrueState. For scoring and displays; no controller subscribes to it.")
+assert PlantTruth.ARRAYS == TRUE_STATE_ARRAYS
 
 
 @dataclass(frozen=True)
@@ -235,6 +255,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     m.TYPE: m
     for m in (
         PlantState,
+        PlantTruth,
         ArmTorque,
         WheelTorque,
         WheelVelocity,

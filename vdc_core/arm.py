@@ -20,7 +20,7 @@ One tick, `arm_step(params, state, meas, vel) -> (state, result)`:
 
 Cost is linear in n: one pass down and one pass up the chain, plus per-body and
 per-joint work (Section IV-E). Everything after pinocchio's kinematics runs in one
-compiled kernel (`_arm_tick`, numba; docs/decisions.md 11).
+compiled kernel (`_arm_tick`, numba; docs/decisions.md 12).
 """
 
 from __future__ import annotations
@@ -172,6 +172,10 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
     rho_body[-1] = g.rho_ee
     rho = np.concatenate([rho_body.ravel(), np.full(2 * n, g.rho_q), np.full(3 * n, g.rho_phi),
                           np.full(n, g.rho_kf), np.full(N_E, g.rho_e)])
+    # Per parameter, the group's gain times the square of its bound half-width (a prior
+    # variance): every estimate crosses its own admissible range on the group's time
+    # scale, whatever its units (docs/decisions.md, "Adaptation gains").
+    rho = rho * (0.5 * (upper - lower)) ** 2
     K = np.vstack([np.repeat(np.asarray(g.K_B, float)[:, None], 6, 1), np.asarray(g.K_EE, float)[None, :]])
     d1 = filtered_derivative(g.lp_cutoff_hz, dt, 4, 1)
     layout = arm_output_layout(n, lay.size, d1.order)

@@ -4,6 +4,12 @@ Each wraps a pure step function (arm_step, platform_step, admittance_step) with 
 parameters and state, applies gain edits between ticks, and returns the node outputs of
 `vdc_core.signals` with a telemetry dict (named float64 arrays). Deterministic: the
 same inputs give bit-identical outputs.
+
+The controllers take what the robot's sensors give (`ArmSensors`, `PlatformSensors`) and
+estimate the rest (`vdc_core.estimation`): the arm its motor side from the torque
+sensors and its own k_f_hat, the platform its pose and twist by wheel odometry (plus a
+localisation fix when there is one). A full `ArmMeasurement` / `PlatformMeasurement` is
+used as given (the pinocchio reference plant of the oracle tests and `wmm demo`).
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ import numpy as np
 
 from vdc_core.admittance import AdmittanceConfig, admittance_step
 from vdc_core.arm import ArmResult, arm_step, initial_arm_state, make_arm_params
-from vdc_core.filters import derivative_initial_state, filtered_derivative
+from vdc_core.estimation import MotorSideEstimator, Odometry
+from vdc_core.filters import filtered_derivative
 from vdc_core.gains import ArmGains, PlatformGains, apply_overrides, gains_to_dict
 from vdc_core.mecanum import inverse_matrix
 from vdc_core.model import ChainModel, gen3_chain
@@ -29,7 +36,16 @@ from vdc_core.platform import (
     platform_step,
 )
 from vdc_core.robot_params import CONTROL_DT, ROBOT, RobotParams
-from vdc_core.signals import ArmMeasurement, ArmOutput, PlatformMeasurement, PlatformOutput, VelocityElement
+from vdc_core.signals import (
+    ArmMeasurement,
+    ArmOutput,
+    ArmSensors,
+    PlatformMeasurement,
+    PlatformOutput,
+    PlatformSensors,
+    VelocityElement,
+)
+from vdc_core.stability import StabilityTelemetry, stability_telemetry
 from vdc_core.task import TaskLevel, make_reference
 
 
@@ -43,7 +59,11 @@ class ArmController:
         self.params = make_arm_params(self.chain, self._gains, dt)
         self.state = initial_arm_state(self.params)
         self.data = self.chain.pin_model.createData()
+        self.motor = MotorSideEstimator(dt)
         self.last: ArmResult | None = None
+        self.vs = StabilityTelemetry("arm")  # stability telemetry (vdc_core.stability)
+        self._vs_prev: tuple | None = None
+        self._ticks = 0
 
     def get_gains(self) -> dict:
         return gains_to_dict(self._gains)
@@ -54,11 +74,18 @@ class ArmController:
         self.params = make_arm_params(self.chain, self._gains, self.params.dt)
         return self.get_gains()
 
-    def step(self, meas: ArmMeasurement, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
+    def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
+        tau_t = getattr(meas, "tau_t", None)
+        if isinstance(meas, ArmSensors):  # estimate the motor side (vdc_core.estimation)
+            phi, dphi = self.motor.step(meas.q, meas.dq, meas.tau_t, self.state.theta[self.params.slices["kf"]])
+            meas = ArmMeasurement(q=meas.q, dq=meas.dq, phi=phi, dphi=dphi)
+        theta_in = self.state.theta
         self.state, res = arm_step(self.params, self.state, meas, vel, self.data)
         self.last = res
+        prev, self._vs_prev = self._vs_prev, (res, meas, vel, theta_in, tau_t)  # references, no copies
+        self._ticks += 1
         if not telemetry:
             return ArmOutput(tau=res.tau, F_r_Pp=res.F_r_Pp)
         dt_us = (time.perf_counter() - t0) * 1e6
@@ -71,6 +98,7 @@ class ArmController:
             "e_V_norm": np.linalg.norm(res.e, axis=1), "tau": res.tau, "tau_t_d": res.tau_t_d,
             "f_e_hat": res.f_e_hat, "step_us": np.array([dt_us]),
         }
+        tel.update(stability_telemetry(self.vs, p, prev, self._vs_prev, self._ticks - 1))
         return ArmOutput(tau=res.tau, F_r_Pp=res.F_r_Pp, telemetry=tel)
 
 
@@ -91,7 +119,11 @@ class PlatformController:
         self.diff = filtered_derivative(self._gains.lp_cutoff_hz, dt, 4, 1)
         self._x_diff: np.ndarray | None = None
         self.q_r: np.ndarray | None = None
+        self.odometry = Odometry(self.reference.pose0, dt, robot)
         self.last: PlatformResult | None = None
+        self.vs = StabilityTelemetry("platform")  # stability telemetry (vdc_core.stability)
+        self._vs_prev: tuple | None = None
+        self._ticks = 0
 
     def get_gains(self) -> dict:
         return gains_to_dict(self._gains)
@@ -107,10 +139,15 @@ class PlatformController:
         return self.get_gains()
 
     def _required(self, meas: PlatformMeasurement):
-        """Required body twist, arm rates and their derivatives (filtered, DESIGN 4.3)."""
+        """Required body twist, arm rates and their time derivatives (DESIGN 4.3).
+
+        Feedforward parts have analytic derivatives. The feedback part fb (e.g.
+        lambda (q_d - q)) is differentiated exactly in discrete time: (fb_k - fb_k-1) / dt,
+        which is lambda (dq_d - dq) with the robot's own differenced dq. So the reported
+        accelerations are the time derivatives of the required velocities the law uses
+        (docs/decisions.md 9); no filter delays them.
+        """
         xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
-        # Feedforward parts have analytic derivatives; the feedback parts are differentiated
-        # by the Butterworth differentiator.
         c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
         RzT = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
         if d.mode == "joint":
@@ -121,32 +158,48 @@ class PlatformController:
         else:
             xi_ff, a_xi_ff, dq_ff, a_q_ff = np.zeros(3), np.zeros(3), np.zeros(7), np.zeros(7)
         fb = np.concatenate([xi_r - xi_ff, dq_r - dq_ff])
-        if self._x_diff is None:
-            self._x_diff = derivative_initial_state(self.diff, fb)
+        if self._x_diff is None:  # at rest: the feedback's derivative starts at 0
+            self._x_diff = fb
             self.q_r = np.asarray(meas.q, dtype=float).copy()
-        self._x_diff, dfb = self.diff.step(self._x_diff, fb)
+        dfb = (fb - self._x_diff) / self.dt
+        self._x_diff = fb
         return xi_r, a_xi_ff + dfb[:3], dq_r, a_q_ff + dfb[3:], d, x_ee
 
-    def initial_velocity_element(self, meas: PlatformMeasurement) -> VelocityElement:
+    def estimate(self, meas: PlatformSensors) -> PlatformMeasurement:
+        """Pose and twist by odometry (and localisation): the measurement the law needs."""
+        fix = meas.pose if meas.pose_stamp >= 0.0 else None
+        rate_prev = self.odometry._angle_prev
+        pose, twist = self.odometry.step(meas.t, meas.wheel_angle, fix, meas.pose_stamp)
+        wa = np.asarray(meas.wheel_angle, dtype=float)
+        rate = np.zeros(4) if rate_prev is None else (wa - rate_prev) / self.dt
+        return PlatformMeasurement(t=meas.t, pose=pose, twist=twist, wheel_angle=wa, wheel_rate=rate,
+                                   q=meas.q, dq=meas.dq)
+
+    def initial_velocity_element(self, meas: PlatformMeasurement | PlatformSensors) -> VelocityElement:
         """The velocity element at rest at the measured state (used before tick 0's answer)."""
         U = self.params.U_Pc_Pp
-        V = U.T @ planar_twist(meas.twist)
+        V = U.T @ planar_twist(getattr(meas, "twist", np.zeros(3)))
         z = np.zeros(len(meas.q))
         return VelocityElement(V=V, V_r=V.copy(), dV_r=np.zeros(6), q_r=np.asarray(meas.q, float).copy(),
                                dq_r=z, ddq_r=z.copy())
 
-    def step(self, meas: PlatformMeasurement, F_r_Pp: np.ndarray, F_Pp_measured: np.ndarray | None = None,
-             telemetry: bool = True) -> PlatformOutput:
+    def step(self, meas: PlatformMeasurement | PlatformSensors, F_r_Pp: np.ndarray,
+             F_Pp_measured: np.ndarray | None = None, telemetry: bool = True) -> PlatformOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
+        if isinstance(meas, PlatformSensors):
+            meas = self.estimate(meas)
         xi_r, dxi_r, dq_r, ddq_r, d, x_ee = self._required(meas)
         q_r = self.q_r.copy()  # integral of dq_r: phi_r - q_r of eq. (38) needs q_r
         self.q_r = self.q_r + dq_r * self.dt
         inp = PlatformInputs(twist=meas.twist, wheel_angle=meas.wheel_angle, wheel_rate=meas.wheel_rate,
                              xi_r=xi_r, dxi_r=dxi_r, omega_r=self.K @ xi_r, domega_r=self.K @ dxi_r,
                              F_r_Pp=F_r_Pp, F_Pp_measured=F_Pp_measured)
+        theta_in = self.state.theta
         self.state, res = platform_step(self.params, self.state, inp)
         self.last = res
+        prev, self._vs_prev = self._vs_prev, (res, inp, theta_in)  # references, no copies
+        self._ticks += 1
         U = self.params.U_Pc_Pp
         vel = VelocityElement(V=U.T @ res.V_Pc, V_r=U.T @ res.V_r_Pc, dV_r=U.T @ res.dV_r_Pc,
                               q_r=q_r, dq_r=dq_r, ddq_r=ddq_r)
@@ -164,6 +217,7 @@ class PlatformController:
             tel["e_ee"] = d.x_ee - x_ee
             if d.mode == "dual":  # the platform has an (x, y) reference only in dual tracking
                 tel["e_pose"] = d.q_p - meas.pose
+        tel.update(stability_telemetry(self.vs, self.params, prev, self._vs_prev, self._ticks - 1))
         return PlatformOutput(velocity=vel, tau_wheels=res.tau, telemetry=tel)
 
 

@@ -38,6 +38,8 @@ class ArmGains:
         rho_q, rho_phi: friction / rotor-inertia update gains (eq. 40).
         rho_kf: stiffness update gain (eq. 40).
         rho_e: contact-force update gain (eq. 30).
+        Each rho_* is per squared bound half-width: parameter i steps by
+        rho_* ((upper_i - lower_i) / 2)^2 s_i dt.
         lp_cutoff_hz: Butterworth cutoff for the filtered derivatives (Section V-A).
     """
 
@@ -47,12 +49,15 @@ class ArmGains:
     # Table II has 40, 200, 40, ...; 100 on the 40s keeps the simulated Gen3 stable where
     # joints 1 and 3 align (q2 -> 0, the end of the eq. 87 trajectory). README "Gains".
     k_vphi: np.ndarray = field(default_factory=lambda: _arr(100, 200, 100, 100, 100, 100, 100))
-    rho_link: float = 1e-3
-    rho_ee: float = 1e-2
-    rho_q: float = 1.0
-    rho_phi: float = 0.1
-    rho_kf: float = 1e5
-    rho_e: float = 50.0
+    # Update gains per group, each times the squared bound half-width of every parameter
+    # (arm.make_arm_params; docs/decisions.md "Adaptation gains"). rho_e = 0: no contact in
+    # free motion, so f_e_hat would only integrate model error (the rigid bodies learn it).
+    rho_link: float = 10.0
+    rho_ee: float = 1.5
+    rho_q: float = 20.0
+    rho_phi: float = 20.0
+    rho_kf: float = 0.02
+    rho_e: float = 0.0
     lp_cutoff_hz: float = 3.0
 
     @staticmethod

@@ -30,21 +30,77 @@ def array_fields(cls: type) -> dict[str, tuple[int, ...]]:
     return out
 
 
+Vec1 = Annotated[np.ndarray, (1,)]
+
+
 @dataclass
 class RobotState:
     """What the robot's sensors give at one tick (the plant's or a bridge's state record).
 
+    Only what a Kinova Gen3 on a Clearpath Ridgeback measures (DESIGN 4.9, docs/decisions.md
+    "Sensing"); the controllers estimate the rest (`vdc_core.estimation`). The plant's
+    exact state, for scoring only, is `TrueState` on a separate stream.
+
     Attributes:
         tick: control tick number (0 after reset); t: tick * 1 ms [s].
+        pose: the latest external localisation fix (x, y, yaw) of Pc in the world
+            [m, m, rad], held between fixes; the start pose when there is none.
+        pose_stamp: time at which `pose` was measured [s] (-1: no fix yet / no localisation).
+        wheel_angle: wheel encoder angles [rad] (0 at reset, quantised to counts); fl, fr, bl, br.
+        wheel_rate: the drives' rate, encoder angle differenced over one tick [rad/s].
+        q: link-side joint positions (Gen3 joint encoders) [rad].
+        dq: link-side joint rates, the position differenced over one tick [rad/s].
+        tau_t: joint torque sensors, k_f (phi - q) plus offset and noise [N m].
+        motor_current: motor currents [A] (applied motor torque / MOTOR_TORQUE_CONSTANT).
+        ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes [N, N m]
+            (a base F/T sensor; read by no controller, VPF telemetry only).
+        ee_pose: EE position in the world [m] and quaternion (w, x, y, z), exact: monitoring
+            for displays, read by no controller; paper coordinates = world -
+            PAPER_FRAME_OFFSET (ROBOT_FACTS 3).
+    """
+
+    tick: int
+    t: float
+    pose: Vec3
+    pose_stamp: Vec1
+    wheel_angle: Vec4
+    wheel_rate: Vec4
+    q: Vec7
+    dq: Vec7
+    tau_t: Vec7
+    motor_current: Vec7
+    ft_pp: Vec6
+    ee_pose: Vec7
+
+    @property
+    def phi(self) -> np.ndarray:
+        """Motor side estimated from the sensors with the nominal stiffness, q + tau_t / k_f
+        (vdc_core.estimation.motor_side); for the hold law and displays."""
+        from vdc_core.estimation import NOMINAL_K_F
+        return np.asarray(self.q) + np.asarray(self.tau_t) / NOMINAL_K_F
+
+    @property
+    def dphi(self) -> np.ndarray:
+        """Motor-side rate for the hold law: the link-side rate dq (the spring's rate is
+        below the torque sensor's noise at hold)."""
+        return np.asarray(self.dq)
+
+
+@dataclass
+class TrueState:
+    """The plant's exact state at one tick: for scoring and oracles only.
+
+    Published on its own stream (``sim/truth``) by the simulated plant alone; no
+    controller reads it (DESIGN 4.9). A real robot has none.
+
+    Attributes:
+        tick, t: as RobotState.
         pose: (x, y, yaw) of Pc in the world [m, m, rad].
         twist: (vx, vy, wz) of Pc in Pc axes [m/s, m/s, rad/s].
-        wheel_angle: encoder angles [rad] (0 at reset); wheel_rate [rad/s]; fl, fr, bl, br.
-        q, dq: link-side joints [rad], [rad/s].
-        phi, dphi: motor-side joints (link-side units).
-        tau_t: joint torque sensors k_f (phi - q) [N m].
-        ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes [N, N m].
-        ee_pose: EE position in the world [m] and quaternion (w, x, y, z); paper
-            coordinates = world - PAPER_FRAME_OFFSET (ROBOT_FACTS 3).
+        wheel_angle, wheel_rate: wheel spin angle since reset [rad] and rate [rad/s].
+        q, dq: link side [rad], [rad/s]; phi, dphi: motor side (link-side units).
+        tau_t: spring torques k_f (phi - q) [N m].
+        ee_pose: EE position in the world [m] and quaternion (w, x, y, z).
     """
 
     tick: int
@@ -58,11 +114,11 @@ class RobotState:
     phi: Vec7
     dphi: Vec7
     tau_t: Vec7
-    ft_pp: Vec6
     ee_pose: Vec7
 
 
 ROBOT_STATE_ARRAYS = array_fields(RobotState)  # name -> shape, in declaration order
+TRUE_STATE_ARRAYS = array_fields(TrueState)
 
 
 @dataclass
@@ -78,6 +134,42 @@ class ArmMeasurement:
     dq: np.ndarray
     phi: np.ndarray
     dphi: np.ndarray
+
+
+@dataclass
+class ArmSensors:
+    """What a Gen3 gives the arm controller at one tick (the controller estimates phi, dphi).
+
+    Attributes:
+        q, dq: link-side joint positions [rad] and rates [rad/s], shape (n,).
+        tau_t: joint torque sensors [N m], shape (n,).
+        motor_current: motor currents [A], shape (n,) (None: not wired).
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    tau_t: np.ndarray
+    motor_current: np.ndarray | None = None
+
+
+@dataclass
+class PlatformSensors:
+    """What the platform controller reads at one tick (it estimates pose and twist).
+
+    Attributes:
+        t: time [s].
+        wheel_angle: wheel encoder angles [rad], shape (4,).
+        pose: latest localisation fix (x, y, yaw) [m, m, rad]; pose_stamp: its time [s]
+            (-1: none).
+        q, dq: arm link-side joints (the task level needs them for J), shape (n,).
+    """
+
+    t: float
+    wheel_angle: np.ndarray
+    pose: np.ndarray
+    pose_stamp: float
+    q: np.ndarray
+    dq: np.ndarray
 
 
 @dataclass

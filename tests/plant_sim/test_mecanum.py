@@ -34,14 +34,14 @@ def test_twist_follows_eq2(plant, case):
     rates = IK @ twist_cmd
     predicted = FK @ rates
     state = plant.reset()
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     twists, rates_meas = [], []
     for k in range(1500):  # 1 s to reach steady state, then average 0.5 s
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.wheel_velocity = rates
         state = plant.step(cmd)
         if k >= 1000:
-            twists.append(state.twist)
+            twists.append(plant.truth.twist)
             rates_meas.append(state.wheel_rate)
     twist = np.mean(twists, axis=0)
     # Compare in velocity units at the wheels: yaw rate times l (eq. 2's lever).
@@ -58,16 +58,16 @@ def test_wheel_angle_integrates_wheel_rate(wheels):
     """The encoder angle is the time integral of the wheel rate (trapezoid oracle)."""
     plant = Plant(wheels, noise=False)
     state = plant.reset()
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     rates = IK @ np.array([0.2, -0.1, 0.3])
     for _ in range(100):  # spin-up (steps of the rate are not resolved by a trapezoid)
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.wheel_velocity = rates
         state = plant.step(cmd)
     angle = state.wheel_angle.copy()
     prev = state.wheel_rate
     for _ in range(400):
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.wheel_velocity = rates
         state = plant.step(cmd)
         angle += 0.5e-3 * (prev + state.wheel_rate)

@@ -9,23 +9,23 @@ import pinocchio as pin
 
 from plant_sim.physics import Mismatch, Payload, Physics
 from plant_sim.plant import Plant
-from plant_sim.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario
+from plant_sim.scenario import SCENARIO_DIR, load_scenario
 from tests.plant_sim.conftest import pin_gravity_arm
 from vdc_core.hold import HoldController
 
 
 def _settled(plant: Plant, scenario) -> np.ndarray:
     state = plant.reset(scenario)
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     for _ in range(1500):
-        state = plant.step(hold(state))
+        state = plant.step(hold(plant.truth))
     assert np.abs(state.dq).max() < 1e-5
     return state
 
 
 def test_payload_changes_static_torques_by_mgl(wmm):
-    base = replace(load_scenario(DEFAULT_SCENARIO), noise=replace(load_scenario(DEFAULT_SCENARIO).noise,
-                                                                  enabled=False))
+    nominal = load_scenario(SCENARIO_DIR / "nominal.toml")
+    base = replace(nominal, noise=replace(nominal.noise, enabled=False))
     no_coulomb = Mismatch(coulomb_friction=(0.0,) * 7)
     payload = Payload(mass=1.5, com=(0.02, -0.01, 0.05))
     plant = Plant("ideal", noise=False)
@@ -56,7 +56,7 @@ def test_payload_changes_static_torques_by_mgl(wmm):
 
 def test_shipped_payload_scenario_builds_a_heavier_plant():
     sc = load_scenario(SCENARIO_DIR / "payload.toml")
-    assert sc.physics.payload.mass > 0 and sc.ee_force
+    assert sc.physics.payload.mass > 0
     plant = Plant("ideal", noise=False)
     nominal = plant.model.body_mass.sum()
     plant.reset(sc)

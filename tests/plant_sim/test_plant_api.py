@@ -9,7 +9,7 @@ from plant_sim.noise import NoiseConfig
 from plant_sim.plant import Plant, PlantCommand
 from vdc_core.hold import HoldController
 from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0
-from vdc_core.signals import ROBOT_STATE_ARRAYS, ArmMeasurement, PlatformMeasurement, RobotState
+from vdc_core.signals import ROBOT_STATE_ARRAYS, TRUE_STATE_ARRAYS, RobotState, TrueState
 
 
 def _run(plant: Plant, n: int, seed: int = 5) -> list[RobotState]:
@@ -18,7 +18,7 @@ def _run(plant: Plant, n: int, seed: int = 5) -> list[RobotState]:
     hold = HoldController.at(plant.exact_state())
     out = [state]
     for _ in range(n):
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.tau_arm = cmd.tau_arm + rng.uniform(-2, 2, 7)
         cmd.wheel_velocity = rng.uniform(-3, 3, 4)
         state = plant.step(cmd)
@@ -48,12 +48,12 @@ def test_noise_off_is_exact_and_noise_on_is_bounded():
     noisy = Plant("ideal", noise=True, seed=1)
     se, sn = exact.reset(), noisy.reset()
     assert np.array_equal(se.q, np.array(Q_PAPER0))
-    for name in ("q", "phi", "tau_t", "ft_pp", "pose"):
+    for name in ("q", "tau_t", "motor_current", "ft_pp"):
         diff = np.abs(getattr(sn, name) - getattr(se, name))
         assert diff.max() > 0, name
     nz = NoiseConfig()
     assert np.abs(sn.q - se.q).max() < 6 * nz.q_std + nz.q_quantum
-    assert np.abs(sn.tau_t - se.tau_t).max() < 6 * nz.tau_t_std + nz.tau_t_quantum
+    assert np.abs(sn.tau_t - se.tau_t).max() < 6 * np.hypot(nz.tau_t_std, nz.tau_t_offset_std) + nz.tau_t_quantum
     # quantised signals sit on their grid
     np.testing.assert_allclose(np.round(sn.q / nz.q_quantum) * nz.q_quantum, sn.q, atol=1e-15)
     np.testing.assert_array_equal(sn.ee_pose, se.ee_pose)  # monitoring signal is exact
@@ -65,7 +65,10 @@ def test_state_layout_follows_the_one_declaration_and_wire_round_trip():
     from services.messages import PlantState as PlantStateMsg
     from services.messages import decode, encode
 
-    state = _run(Plant("rollers", noise=True), 5)[-1]
+    plant = Plant("rollers", noise=True)
+    state = _run(plant, 5)[-1]
+    _truth = plant.truth
+    assert isinstance(_truth, TrueState) and _truth.tick == 5
     assert isinstance(state, RobotState) and state.tick == 5
     for k, shape in ROBOT_STATE_ARRAYS.items():
         a = getattr(state, k)
@@ -74,22 +77,23 @@ def test_state_layout_follows_the_one_declaration_and_wire_round_trip():
     msg = PlantStateMsg.make(state.tick, state.t, "plant", **{k: getattr(state, k) for k in ROBOT_STATE_ARRAYS})
     back = decode(encode(msg), PlantStateMsg)
     assert _same([back], [state])
-    arm = ArmMeasurement(q=state.q, dq=state.dq, phi=state.phi, dphi=state.dphi)
-    plat = PlatformMeasurement(t=state.t, pose=state.pose, twist=state.twist, wheel_angle=state.wheel_angle,
-                               wheel_rate=state.wheel_rate, q=state.q, dq=state.dq)
-    assert arm.q.shape == (7,) and plat.pose.shape == (3,)
+    from services.messages import PlantTruth
+
+    assert PlantTruth.ARRAYS == TRUE_STATE_ARRAYS
+    truth = PlantTruth.make(state.tick, state.t, "plant", **{k: getattr(_truth, k) for k in TRUE_STATE_ARRAYS})
+    assert decode(encode(truth), PlantTruth).tick == 5
 
 
 def test_reset_starts_at_rest_in_equilibrium_at_paper_q0():
     plant = Plant("ideal", noise=False)
     state = plant.reset()
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     for _ in range(500):
-        state = plant.step(hold(state))
+        state = plant.step(hold(plant.truth))
     # the EE starts at the paper's x_ee0 = (0.8435, -0.0246, 0.4921) in paper coordinates
     np.testing.assert_allclose(state.ee_pose[:3] - PAPER_FRAME_OFFSET, [0.8435, -0.0246, 0.4921], atol=1e-3)
     np.testing.assert_allclose(state.q, Q_PAPER0, atol=1e-6)  # nothing sagged or drifted
-    assert np.abs(state.pose).max() < 1e-6 and np.abs(state.twist).max() < 1e-6
+    assert np.abs(plant.truth.pose).max() < 1e-6 and np.abs(plant.truth.twist).max() < 1e-6
 
 
 def test_initial_pose_and_yaw_are_reported():
@@ -97,18 +101,18 @@ def test_initial_pose_and_yaw_are_reported():
     from vdc_core.run_config import RunConfig
 
     plant = Plant("ideal", noise=False)
-    state = plant.reset(Scenario(run=RunConfig(initial_pose=(1.0, -2.0, 2.5)), noise=NoiseConfig.off()))
-    np.testing.assert_allclose(state.pose, [1.0, -2.0, 2.5], atol=1e-6)
+    plant.reset(Scenario(run=RunConfig(initial_pose=(1.0, -2.0, 2.5)), noise=NoiseConfig.off()))
+    np.testing.assert_allclose(plant.truth.pose, [1.0, -2.0, 2.5], atol=1e-6)
     # driving forward moves along the heading
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     for _ in range(1000):
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.wheel_velocity = np.full(4, 3.0)
-        state = plant.step(cmd)
-    d = state.pose[:2] - [1.0, -2.0]
+        plant.step(cmd)
+    d = plant.truth.pose[:2] - [1.0, -2.0]
     assert np.dot(d, [np.cos(2.5), np.sin(2.5)]) > 0.1
     assert abs(np.cos(2.5) * d[1] - np.sin(2.5) * d[0]) < 1e-3  # no sideways drift
-    assert state.twist[0] > 0.2
+    assert plant.truth.twist[0] > 0.2
 
 
 def test_bad_commands_are_rejected():

@@ -10,12 +10,28 @@ from plant_sim.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, ScenarioError, lo
 from vdc_core.robot_params import Q_PAPER0
 
 
-def test_default_is_the_papers_joint_experiment():
+def test_default_is_the_papers_joint_experiment_on_the_realistic_robot():
     sc = load_scenario(DEFAULT_SCENARIO)
+    assert DEFAULT_SCENARIO.stem == "realistic"
     assert sc.run.trajectory == "joint" and sc.run.duration == 20.0
     assert sc.run.initial_q == pytest.approx(Q_PAPER0)
     assert sc.run.trajectory_params.platform_x == (0.0, 0.5)
     assert sc.physics.payload.mass == 0.0
+    mm = sc.physics.mismatch  # the plant is not the controller's model
+    assert min(mm.link_mass) < 0.95 and max(mm.link_mass) > 1.1
+    assert min(mm.k_f) <= 0.85 and max(mm.k_f) >= 1.15
+    assert max(abs(c) for off in mm.link_com_offset for c in off) >= 0.01
+
+
+def test_nominal_is_the_table_and_the_shipped_set_is_complete():
+    import scenarios
+    from plant_sim.physics import Physics
+
+    assert {"nominal", "realistic", "payload", "rollers"} <= set(scenarios.names())
+    assert load_scenario(scenarios.resolve("nominal")).physics == Physics()
+    assert load_scenario(scenarios.resolve("rollers")).wheels == "rollers"
+    assert load_scenario(scenarios.resolve("payload")).physics.payload.mass == 1.5
+    assert scenarios.resolve("default") == DEFAULT_SCENARIO
 
 
 def test_every_shipped_scenario_loads():

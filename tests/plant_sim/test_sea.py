@@ -26,11 +26,11 @@ def test_sensed_spring_torque_is_the_applied_spring_force():
     for _ in range(300):
         tau = state.tau_t + rng.uniform(-3, 3, 7)
         state = plant.step(PlantCommand(tau, rng.uniform(-2, 2, 4)))
-        np.testing.assert_allclose(state.tau_t, k_f * (state.phi - state.q), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(state.tau_t, k_f * (plant.truth.phi - plant.truth.q), rtol=0, atol=1e-9)
         d, ix = plant.data, plant.index
         np.testing.assert_allclose(d.qfrc_spring[ix.q_dof], state.tau_t, rtol=0, atol=1e-9)
         np.testing.assert_allclose(d.qfrc_spring[ix.phi_dof], -state.tau_t, rtol=0, atol=1e-9)
-    assert np.abs(state.phi - state.q).max() > 1e-5  # the springs were really loaded
+    assert np.abs(plant.truth.phi - plant.truth.q).max() > 1e-5  # the springs were really loaded
 
 
 def test_motor_torque_acts_on_the_rotor_only():
@@ -57,16 +57,16 @@ def test_arm_held_under_gravity_settles_at_the_gravity_torque(wmm):
     no_coulomb = Physics(mismatch=Mismatch(coulomb_friction=(0.0,) * 7))
     plant = Plant("ideal", noise=False)
     state = plant.reset(Scenario(physics=no_coulomb, noise=plant.noise))
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     hold.phi0 = hold.phi0 + np.array([0.1, -0.15, 0.2, 0.1, -0.2, 0.3, 0.1])  # new set point
     for _ in range(3000):
-        state = plant.step(hold(state))
-    assert np.abs(state.dq).max() < 1e-5 and np.abs(state.dphi).max() < 1e-5
+        state = plant.step(hold(plant.truth))
+    assert np.abs(state.dq).max() < 1e-5 and np.abs(plant.truth.dphi).max() < 1e-5
     assert np.abs(state.q - np.array(plant.scenario.run.initial_q)).max() > 0.05  # it moved
     g = pin_gravity_arm(wmm, plant, state.q)
     np.testing.assert_allclose(state.tau_t, g, atol=1e-3)
     # and the rotor is in equilibrium too: spring torque = motor torque
-    np.testing.assert_allclose(hold(state).tau_arm, state.tau_t, atol=1e-3)
+    np.testing.assert_allclose(hold(plant.truth).tau_arm, state.tau_t, atol=1e-3)
 
 
 def _base_wrench_oracle(q: np.ndarray, f_ext_world: np.ndarray | None = None) -> np.ndarray:
@@ -89,9 +89,9 @@ def _base_wrench_oracle(q: np.ndarray, f_ext_world: np.ndarray | None = None) ->
 def test_base_ft_sensor_statics():
     plant = Plant("ideal", noise=False)
     state = plant.reset()
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     for _ in range(200):
-        state = plant.step(hold(state))
+        state = plant.step(hold(plant.truth))
     np.testing.assert_allclose(state.ft_pp, _base_wrench_oracle(state.q), atol=2e-3)
     assert state.ft_pp[2] > 60.0  # the platform carries the arm's weight (6.5 kg)
 
@@ -104,9 +104,9 @@ def test_external_ee_force_enters_the_base_wrench():
                   physics=Physics(mismatch=Mismatch(coulomb_friction=(0.0,) * 7)))
     plant = Plant("ideal", noise=False)
     state = plant.reset(replace(sc, noise=plant.noise))
-    hold = HoldController.at(state)
+    hold = HoldController.at(plant.truth)
     for _ in range(3000):
-        state = plant.step(hold(state))
+        state = plant.step(hold(plant.truth))
     assert np.abs(state.dq).max() < 1e-5
     # The platform creeps under the push (velocity-servoed wheels): express the world
     # force in P_p axes (tilt ~1e-5 rad is left in the tolerance).

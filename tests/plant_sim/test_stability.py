@@ -25,7 +25,7 @@ def test_60s_of_random_bounded_commands(wheels):
         if k % 500 == 0:  # new random command every 0.5 s
             tau_rand = rng.uniform(-0.3, 0.3, 7) * limits
             wheel = rng.uniform(-8.0, 8.0, 4)
-        cmd = hold(state)
+        cmd = hold(plant.truth)
         cmd.tau_arm = cmd.tau_arm + tau_rand
         cmd.wheel_velocity = wheel
         state = plant.step(cmd)
@@ -35,7 +35,7 @@ def test_60s_of_random_bounded_commands(wheels):
             e_kin_max = max(e_kin_max, float(d.energy[1]))
             # wheel rates stay near the commands, joints within their physical rates
             assert np.abs(state.wheel_rate).max() < 25.0, k
-            assert np.abs(state.dq).max() < 20.0 and np.abs(state.dphi).max() < 20.0, k
+            assert np.abs(state.dq).max() < 20.0 and np.abs(plant.truth.dphi).max() < 20.0, k
     # Platform at 8 rad/s wheel rates: 1/2 * 200 kg * (8 * 0.0759 * sqrt 2)^2 ~ 74 J, plus
     # the rotating drives and the arm; a blow-up is orders of magnitude above.
     assert e_kin_max < 300.0

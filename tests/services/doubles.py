@@ -31,9 +31,10 @@ class DoublePlant:
 
     def _state(self):
         z4 = np.zeros(4)
-        return SimpleNamespace(tick=self.k, t=self.k * DT, pose=self.p.copy(), twist=self.p * 0.5, wheel_angle=self.w,
-                               wheel_rate=z4 + self.w.sum(), q=self.x.copy(), dq=self.v.copy(), phi=self.x + 0.01,
-                               dphi=self.v, tau_t=np.sin(self.x), ft_pp=np.zeros(6), ee_pose=np.r_[self.p, 1, 0, 0, 0])
+        return SimpleNamespace(tick=self.k, t=self.k * DT, pose=self.p.copy(), pose_stamp=-np.ones(1),
+                               wheel_angle=self.w, wheel_rate=z4 + self.w.sum(), q=self.x.copy(), dq=self.v.copy(),
+                               tau_t=np.sin(self.x), motor_current=np.cos(self.x), ft_pp=np.zeros(6),
+                               ee_pose=np.r_[self.p, 1, 0, 0, 0])
 
     def step(self, cmd):
         tau, wv = np.asarray(cmd.tau_arm), np.asarray(cmd.wheel_velocity)
@@ -63,7 +64,7 @@ class DoublePlatform:
 
     def step(self, meas, F, telemetry=True):
         self.acc = 0.9 * self.acc + np.tanh(F) + 0.01 * meas.t
-        V = np.r_[meas.twist, self.acc[:3]]
+        V = np.r_[0.5 * meas.pose, self.acc[:3]]
         ve = VelocityElement(V=V, V_r=V + 0.1 * self.acc, dV_r=np.sin(self.acc), q_r=np.cos(meas.q),
                              dq_r=0.1 * np.sin(meas.q * 3), ddq_r=np.zeros(7))
         tau_w = np.array([self.acc[0], -self.acc[1], self.acc[2], np.sin(meas.t * 5)])
