@@ -5,10 +5,10 @@ STAMP := $(VENV)/.installed
 
 .PHONY: up test lint bench chromium clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml deploy/requirements.lock
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -c deploy/requirements.lock -e '.[dev]'  # runtime deps as locked (deploy/README.md)
 	touch $(STAMP)
 
 # Every service plus the dashboard on localhost (Ctrl-C stops them all).

@@ -25,7 +25,8 @@ def add_session_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default="peer")
     g.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     g.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
-    g.add_argument("--zenoh-config", default=None, help="JSON5 zenoh config file (flags override it)")
+    g.add_argument("--zenoh-config", "--config", dest="zenoh_config", default=None,
+                   help="JSON5 zenoh config file (deploy/*.json5; flags override it)")
     g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
     g.add_argument("--no-lowlatency", action="store_true",
                    help="zenoh's standard unicast transport (default in peer mode: the low-latency one)")

@@ -1,0 +1,120 @@
+"""The secured zenoh configs (deploy/zenoh-router-secure.json5, deploy/secure/*.json5) at
+work: mutual TLS with throwaway certificates, user/password, and the default-deny ACL.
+
+The router and clients are zenoh sessions in this process, on loopback, with the files'
+paths to keys and dictionary replaced by the tmp dir's."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from .certs import make_ca, make_cert
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+IDS = ("plant", "platform", "arm", "admittance", "controllers", "dashboard", "operator")
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pki")
+    ca = make_ca(d, "wmm-ca")
+    rogue_ca = make_ca(d, "rogue-ca")
+    certs = {"ca": ca, "router": make_cert(d, "router", ca)}
+    for i in IDS:
+        certs[i] = make_cert(d, i, ca)
+    certs["rogue"] = make_cert(d, "rogue", rogue_ca)
+    users = d / "users.txt"
+    users.write_text("".join(f"{i}:pw-{i}\n" for i in IDS))
+    return {"dir": d, "certs": certs, "users": users}
+
+
+@pytest.fixture(scope="module")
+def router(pki):
+    port = _port()
+    c = zenoh.Config.from_file(str(DEPLOY / "zenoh-router-secure.json5"))
+    ca, (cert, key) = pki["certs"]["ca"], pki["certs"]["router"]
+    c.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{port}"]))
+    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(ca[0])))
+    c.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(cert)))
+    c.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(key)))
+    c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(pki["users"])))
+    s = zenoh.open(c)
+    yield port
+    s.close()
+
+
+def _client(pki, port: int, ident: str, password: str | None = None, cert: str | None = None) -> zenoh.Session:
+    c = zenoh.Config.from_file(str(DEPLOY / "secure" / f"client-{ident}.json5"))
+    crt, key = pki["certs"][cert or ident]
+    c.insert_json5("connect/endpoints", json.dumps([f"tls/localhost:{port}"]))
+    c.insert_json5("connect/timeout_ms", "3000")
+    c.insert_json5("connect/exit_on_failure", "true")
+    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(pki["certs"]["ca"][0])))
+    c.insert_json5("transport/link/tls/connect_certificate", json.dumps(str(crt)))
+    c.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(key)))
+    c.insert_json5("transport/auth/usrpwd/password", json.dumps(password or f"pw-{ident}"))
+    return zenoh.open(c)
+
+
+def _delivered(pub: zenoh.Session, sub: zenoh.Session, key: str, n: int = 5) -> int:
+    got: list[bytes] = []
+    s = sub.declare_subscriber(key, lambda smp: got.append(smp.payload.to_bytes()))
+    try:
+        time.sleep(0.4)  # the declaration reaches the router
+        for i in range(n):
+            pub.put(key, f"m{i}".encode())
+        deadline = time.monotonic() + 1.0
+        while len(got) < n and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.1)
+        return len(got)
+    finally:
+        s.undeclare()
+
+
+def test_every_secure_config_loads():
+    for p in [DEPLOY / "zenoh-router-secure.json5", *sorted((DEPLOY / "secure").glob("*.json5"))]:
+        c = zenoh.Config.from_file(str(p))
+        assert json.loads(c.get_json("transport/link/protocols")) == ["tls"], p
+    ids = {p.stem.removeprefix("client-") for p in (DEPLOY / "secure").glob("client-*.json5")}
+    assert ids == set(IDS)
+
+
+def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
+    op = _client(pki, router, "operator")
+    arm = _client(pki, router, "arm")
+    dash = _client(pki, router, "dashboard")
+    try:
+        assert _delivered(arm, op, "wmm/r/cmd/arm/torque") == 5  # its own stream
+        assert _delivered(arm, op, "wmm/r/plant/state") == 0  # another node's stream: dropped
+        assert _delivered(arm, op, "wmm/r/ctl/run") == 0  # run control: the dashboard only
+        assert _delivered(arm, op, "wmm/r/config/platform/gains") == 0
+        assert _delivered(dash, op, "wmm/r/ctl/run") == 5
+        assert _delivered(dash, op, "wmm/r/config/arm/gains") == 5
+        assert _delivered(dash, op, "wmm/r/cmd/arm/torque") == 0
+        assert _delivered(op, arm, "wmm/r/telemetry/arm") == 0  # the operator is read only
+    finally:
+        for s in (op, arm, dash):
+            s.close()
+
+
+def test_wrong_password_is_refused(pki, router):
+    with pytest.raises(zenoh.ZError):
+        _client(pki, router, "arm", password="not-the-password").close()
+
+
+def test_certificate_of_another_ca_is_refused(pki, router):
+    with pytest.raises(zenoh.ZError):
+        _client(pki, router, "arm", cert="rogue").close()
