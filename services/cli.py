@@ -33,6 +33,8 @@ BENCHES: dict[str, tuple[str, str]] = {
     "scaling": ("benchmarks.control:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
     "plant": ("benchmarks.plant:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
     "loop": ("benchmarks.loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
+    "experiment": ("services.commands.experiment:main", "the paper's Section V experiments: vdc | pid | asmc | nnsmc | ctc"),
+    "report": ("services.commands.experiment:report_main", "every experiment with every controller -> one report"),
 }
 
 
