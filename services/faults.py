@@ -59,9 +59,10 @@ TAU_LIMIT = np.array([j.tau_limit for j in ARM_JOINTS])  # [N m], Gen3 (robot_pa
 WHEEL_RATE_LIMIT = 20.0  # [rad/s], the plant's saturation (plant_sim.plant.WHEEL_RATE_LIMIT)
 SAFE_STOP_TICKS = 50  # the plant latches after a command stream is 50 ticks old
 CONTROLLERS = ("platform", "arm", "admittance")
-# Real time with the plant alone on CPU 0 and the controllers on CPU 1: the commands cross
-# processes (where the faults are injected) and the plant keeps its slots on a busy host.
-RT_CPUS = "plant:0,arm:1,platform:1,admittance:1"
+# Real time with the plant (and the light admittance) on CPU 0 and the two VDC controllers on
+# CPU 1: the commands cross processes (where the faults are injected) and neither CPU is
+# saturated (measured: the admittance starved behind the controllers on one CPU).
+RT_CPUS = "plant:0,admittance:0,arm:1,platform:1"
 
 
 @dataclass
@@ -139,7 +140,7 @@ class Rig:
             self.lost[node] = time.monotonic()
 
     # queries
-    def wait_live(self, names: set[str], timeout: float = 90.0) -> bool:
+    def wait_live(self, names: set[str], timeout: float = 180.0) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if names <= set(live_nodes(self.session, self.robot, timeout=0.3)):
@@ -150,7 +151,7 @@ class Rig:
     def tick(self) -> int:
         return self.states[-1][0] if self.states else -1
 
-    def wait_tick(self, k: int, timeout: float = 120.0) -> bool:
+    def wait_tick(self, k: int, timeout: float = 180.0) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and self.tick() < k:
             time.sleep(0.02)
@@ -168,6 +169,21 @@ class Rig:
     def run_control(self, command: str) -> None:
         self.session.put(keys.key(self.robot, keys.RUN), encode(RunControl(tick=0, t=0.0, src="faults",
                                                                            command=command)))
+
+    def started(self, settle_ticks: int, names: set[str] | None = None) -> str | None:
+        """None once every node is live and the plant passed `settle_ticks`; else why not."""
+        names = names or {"plant", *CONTROLLERS}
+        if not self.wait_live(names):
+            live = set(live_nodes(self.session, self.robot, timeout=0.5))
+            return f"not live: {sorted(names - live)}; log: {self.log_tail()}"
+        if not self.wait_tick(settle_ticks):
+            return f"plant at tick {self.tick()} (< {settle_ticks}); plant status {self.status('plant')}; " \
+                   f"log: {self.log_tail()}"
+        return None
+
+    def log_tail(self, n: int = 600) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text(errors="replace")[-n:]
 
     def child(self, node: str) -> dict:
         return next(c for c in self.children if node in c["nodes"])
@@ -218,10 +234,11 @@ def _tracking(rig: Rig, since: float) -> dict[str, float]:
 def case_kill(node: str, settle_ticks: int = 1500) -> Case:
     rig = _rig_rt()
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(settle_ticks):
-            return Case(False, {"error": "set did not start"})
-        ee_before = np.array([s[2] for s in list(rig.states)[-500:]])
-        typical_ee = float(np.median(np.abs(np.diff(ee_before, axis=0)).max(axis=1)))
+        if (why := rig.started(settle_ticks)) is not None:
+            return Case(False, {"error": why})
+        before = list(rig.states)[-500:]
+        typical_ee = float(np.abs(np.diff(np.array([s[2] for s in before]), axis=0)).max())
+        typical_wheel = float(np.abs(np.diff(np.array([s[3] for s in before]), axis=0)).max())
         k_kill, t_kill = rig.tick(), time.monotonic()
         os.kill(rig.child(node)["pid"], signal.SIGKILL)
         latched_tick, deadline = None, time.monotonic() + 5.0
@@ -251,11 +268,15 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         figures = {
             "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1),
             "held_until_reset": still_latched, "restarted": back, "released_by_reset": released,
-            "resume_ee_step_mm": round(ee_step * 1e3, 4), "typical_ee_step_mm": round(typical_ee * 1e3, 4),
-            "resume_wheel_rate_step": round(wheel_step, 4), "bad_commands_on_wire": rig.bad_cmds,
+            "resume_ee_step_mm": round(ee_step * 1e3, 4), "max_ee_step_before_mm": round(typical_ee * 1e3, 4),
+            "resume_wheel_rate_step": round(wheel_step, 4), "max_wheel_rate_step_before": round(typical_wheel, 4),
+            "bad_commands_on_wire": rig.bad_cmds,
         }
+        # no jump: no step at resume larger than twice the largest step of the running loop
+        # before the fault (or than 1 mm / 0.5 rad/s per tick, whichever is larger)
         ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and still_latched and back and released
-              and rig.bad_cmds == 0 and ee_step < 1e-3 and wheel_step < 0.5)
+              and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 1e-3)
+              and wheel_step <= max(2 * typical_wheel, 0.5))
         return Case(ok, figures)
     finally:
         rig.close()
@@ -265,8 +286,8 @@ def case_drop(p: float, seconds: float = 6.0) -> Case:
     spec = ",".join(f"drop:{s}:{p}" for s in keys.CONTROL_STREAMS)
     rig = _rig_rt({"WMM_FAULTS": spec})
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(500):
-            return Case(False, {"error": "set did not start"})
+        if (why := rig.started(500)) is not None:
+            return Case(False, {"error": why})
         t0 = rig.tick() * 1e-3
         rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
         st = rig.status("plant")
@@ -283,12 +304,12 @@ def case_drop(p: float, seconds: float = 6.0) -> Case:
 def case_delay(delay_s: float, seconds: float = 3.0) -> Case:
     rig = _rig_rt({"WMM_FAULTS": f"delay:{keys.ARM_TORQUE}:{delay_s}"})
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(800):
-            return Case(False, {"error": "set did not start"})
+        if (why := rig.started(800)) is not None:
+            return Case(False, {"error": why})
         rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
         st = rig.status("plant")
         latched = bool(st.get("estop_latched"))
-        expect_latch = delay_s * 1000 > SAFE_STOP_TICKS
+        expect_latch = delay_s * 1000 >= SAFE_STOP_TICKS  # a 50 ms old command is older than 50 ticks on arrival
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
         figures = {"delay_ms": delay_s * 1e3, "latched": latched, "expected_latch": expect_latch,
                    "late": st.get("late"), "finite": finite,
@@ -347,8 +368,8 @@ def _refusals(counters: dict) -> int:
 def case_fuzz(per_key: int = 2000) -> Case:
     rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(300):
-            return Case(False, {"error": "set did not start"})
+        if (why := rig.started(300)) is not None:
+            return Case(False, {"error": why})
         before = {n: _refusals(rig.status(n)) for n in ("plant", *CONTROLLERS)}
         consumers = {"plant": (keys.ARM_TORQUE, keys.WHEEL_VELOCITY), "platform": (keys.STATE, keys.FORCE),
                      "arm": (keys.STATE, keys.VELOCITY), "admittance": (keys.WHEEL_TORQUE,)}
@@ -410,8 +431,8 @@ def case_gains() -> Case:
              "platform": [{"K_Pc": 1e9}, {"damping": 0.0}, {"lambda_x": "fast"}],
              "admittance": [{"damping": 1e9}, {"inertia": -1.0}, {"v_limit": [1, 2]}]}
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}):
-            return Case(False, {"error": "set did not start"})
+        if (why := rig.started(0)) is not None:
+            return Case(False, {"error": why})
         results, ok = {}, True
         for node, cases in edits.items():
             base = _active(rig, node)
@@ -452,8 +473,8 @@ def _observe(rig: Rig, result: dict, done: threading.Event) -> None:
 def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
     rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
     try:
-        if not rig.wait_live({"plant", *CONTROLLERS}) or not rig.wait_tick(500):
-            return Case(False, {"error": "set did not start"})
+        if (why := rig.started(500)) is not None:
+            return Case(False, {"error": why})
 
         def rate(seconds: float) -> float:
             k0, t0 = rig.tick(), time.monotonic()

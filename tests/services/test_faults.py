@@ -1,0 +1,40 @@
+"""The fault-injection suite's cases as tests (quick sizes), and the injection spec."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from services import keys
+from services.faultinject import Faults, FaultyPut
+from services.faults import run_suite
+
+
+def test_fault_spec_parses_and_refuses_with_the_reason():
+    f = Faults.parse(f"drop:{keys.ARM_TORQUE}:0.05,delay:{keys.WHEEL_VELOCITY}:0.005")
+    assert f.drop == {keys.ARM_TORQUE: 0.05} and f.delay == {keys.WHEEL_VELOCITY: 0.005}
+    for bad, why in [("drop:cmd/arm/torque:1.5", "in [0, 1]"), ("lose:cmd/arm/torque:0.1", "drop or delay"),
+                     ("drop:cmd/nope:0.1", "unknown stream"), ("delay:cmd/arm/torque:x", "not a number")]:
+        with pytest.raises(ValueError, match=re.escape(why)):
+            Faults.parse(bad)
+
+
+def test_drop_probability_is_what_was_asked():
+    got: list[bytes] = []
+    put = FaultyPut(Faults(drop={keys.ARM_TORQUE: 0.2}, seed=3), keys.ARM_TORQUE, got.append)
+    for i in range(20000):
+        put(bytes([i % 256]))
+    assert abs(len(got) / 20000 - 0.8) < 0.015 and put.dropped == 20000 - len(got)
+
+
+@pytest.mark.slow
+def test_fuzz_gain_edits_and_observer_churn():
+    """Every node survives fuzzed payloads and counts exactly what was sent to it; bad gain
+    edits are refused with the reason and change nothing; observers never hang the mesh."""
+    res = run_suite(["fuzz", "gains", "churn"], quick=True)
+    for name, case in res["cases"].items():
+        assert case["passed"], (name, case)
+    assert res["cases"]["churn"]["hangs"] == 0
+    nodes = res["cases"]["fuzz"]["nodes"]
+    assert all(n["refused"] == n["sent"] > 0 and n["alive"] for n in nodes.values())
