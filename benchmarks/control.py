@@ -89,7 +89,7 @@ def time_rnea(chain: ChainModel, iters: int) -> list[int]:
 
 def bench_control(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="wmm bench control", description="VDC arm and platform step cost")
-    ap.add_argument("--iters", type=int, default=5000)
+    ap.add_argument("--iters", type=_positive_int, default=5000)
     ap.add_argument("--json", action="store_true", help="print only the JSON line")
     a = ap.parse_args(argv)
     chain = gen3_chain()
@@ -109,13 +109,34 @@ def bench_control(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if n <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return n
+
+
+def _dof_list(text: str) -> list[int]:
+    try:
+        dofs = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a comma list of integers, got {text!r}") from None
+    if len(set(dofs)) < 2 or not all(1 <= n <= 200 for n in dofs):
+        raise argparse.ArgumentTypeError(f"need at least two distinct sizes in 1..200, got {text!r}")
+    return dofs
+
+
 def bench_scaling(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="wmm bench scaling", description="VDC step cost vs DoF (Section IV-E)")
-    ap.add_argument("--dofs", default="3,6,9,12,18,24,32,40,48")
-    ap.add_argument("--iters", type=int, default=1500)
+    ap.add_argument("--dofs", type=_dof_list, default="3,6,9,12,18,24,32,40,48",
+                    help="comma list of chain sizes (at least 2, each 1..200)")
+    ap.add_argument("--iters", type=_positive_int, default=1500)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    dofs = [int(x) for x in a.dofs.split(",")]
+    dofs = a.dofs
     chains = {n: random_chain(n, seed=n) for n in dofs}
     per_round: dict[int, list[float]] = {n: [] for n in dofs}
     rounds = 9

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -186,4 +187,7 @@ def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str
         p = Path(tmp) / f"{name}.json"
         if p.exists():
             reports[name] = json.loads(p.read_text())
-    return {"reports": reports, "dir": tmp, "codes": [c["proc"].returncode for c in children]}
+    codes = [c["proc"].returncode for c in children]
+    if len(reports) == len(groups) and log_dir is None:  # complete: nothing left behind
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"reports": reports, "dir": tmp, "codes": codes}

@@ -186,6 +186,11 @@ def _validate(args: argparse.Namespace) -> tuple[list[list[str]], int]:
             importlib.import_module("plant_sim.scenario").load_scenario(path)
     except (FileNotFoundError, ConfigError) as e:
         raise ValueError(str(e)) from None
+    if args.report_dir:
+        try:
+            Path(args.report_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ValueError(f"--report-dir {args.report_dir}: {e.strerror or e}") from None
     base = args.port_base if args.port_base is not None else DEFAULT_PORT + (1 if "plant" in without else 0)
     if not 1024 <= base <= 65535 - len(groups):
         raise ValueError(f"--port-base {base} must leave {len(groups)} ports within 1024..65535")
