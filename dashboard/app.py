@@ -154,10 +154,26 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     return rc
 
 
+def yield_cpu() -> str:
+    """Run this process at SCHED_IDLE (nice 19 where that is refused): on a machine shared
+    with the control nodes the dashboard only takes CPU they leave idle, so viewers can
+    never slow the loop (README "Dashboard", the viewer-load bench)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return "idle"
+    except (AttributeError, OSError):
+        try:
+            os.nice(19)
+            return "nice 19"
+        except OSError:
+            return "normal"
+
+
 def main(argv: list[str]) -> int:
     cfg = parse(argv)
     logging.basicConfig(level=cfg.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("wmm.dashboard").info("CPU priority: %s", yield_cpu())
     stop = threading.Event()
     _install_signals(stop)
     return run(cfg, stop)

@@ -22,6 +22,7 @@ import zenoh
 from services import keys
 from services.messages import GainsAck, GainsUpdate, MessageError, NodeStatus, RunControl, decode, encode
 from services.nodes.base import DT, Node
+from vdc_core.task import TRAJECTORIES
 
 if TYPE_CHECKING:
     from services.host import ServiceHost
@@ -75,6 +76,8 @@ class ControlPlane:
         if m.command == "stop":
             log.info("run stop received", extra={"fields": {"from": m.src}})
             h.stop.set()
+        elif m.command == "restart":
+            self._restart(m)
         elif h.plant is None:  # the rest acts on the clock master only
             return
         elif m.command in ("pause", "resume"):
@@ -83,6 +86,17 @@ class ControlPlane:
             h.plant.latch_estop(m.command == "estop", m.src)
         else:
             log.warning("run command not supported by this plant", extra={"fields": {"command": m.command}})
+
+    def _restart(self, m: RunControl) -> None:
+        """Every process ends with RESTART_EXIT and its supervisor (`wmm up`) starts the whole
+        set again from the scenario's initial state, with `arg` as the trajectory if given."""
+        if m.arg and m.arg not in TRAJECTORIES:
+            self.host.count_bad(keys.RUN, MessageError(f"run_control.arg: unknown trajectory {m.arg!r}; "
+                                                       f"valid: {', '.join(TRAJECTORIES)}"))
+            return
+        log.info("restart requested", extra={"fields": {"from": m.src, "trajectory": m.arg}})
+        self.host.restart = m.arg
+        self.host.stop.set()
 
     # --- gains ------------------------------------------------------------------------
     def _gains_cb(self, node: Node):

@@ -123,6 +123,7 @@ class ServiceHost:
         # counters and samples
         self.bad: dict[str, int] = defaultdict(int)
         self.wrong_source = 0
+        self.restart: str | None = None  # a restart was requested (the trajectory, "" for the scenario's)
         self.peers_lost = 0
         self._bad_logged: dict[str, float] = {}
         self.received: dict[str, int] = defaultdict(int)

@@ -14,6 +14,7 @@ import threading
 
 from services.nodes.base import SCHEDULES, NodeConfig
 from services.session import SessionConfig
+from vdc_core.task import TRAJECTORIES
 
 MODES = ("lockstep", "realtime")
 
@@ -87,6 +88,8 @@ def add_run_args(p: argparse.ArgumentParser, duration_default: float | None = No
                         "pipelined (velocity element and wheel velocity one tick late), delayed (also the arm "
                         "torque one tick late: a one-sample computation delay); default %(default)s")
     g.add_argument("--no-noise", action="store_true", help="plant without sensor noise")
+    g.add_argument("--trajectory", choices=TRAJECTORIES, default=None,
+                   help="run this reference instead of the scenario's")
     g.add_argument("--telemetry-hz", type=non_negative, default=50.0, help="telemetry rate per node [Hz] (0: off)")
     g.add_argument("--pace", type=non_negative, default=None, help="lockstep: cap at this x real time (0: unpaced)")
     g.add_argument("--exit-at-end", action="store_true", help="stop every node when the plant's run ends")

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import logging
 import os
 import sys
 import threading
+from pathlib import Path
 
 import scenarios
 from services.commands.common import add_run_args, add_session_args, session_config
@@ -31,6 +33,9 @@ from services.session import open_session
 from vdc_core.run_config import ConfigError, load_run_config
 
 log = logging.getLogger("wmm.service")
+
+RESTART_EXIT = 75  # a restart was requested on ctl/run: the supervisor starts the set again
+RESTART_FILE = "restart.json"  # in --state-dir: the trajectory the restarted set runs
 
 
 def parser() -> argparse.ArgumentParser:
@@ -97,7 +102,7 @@ def main(argv: list[str]) -> int:
     else:
         sc = session_config(args, [endpoint(0)], [endpoint(DEFAULT_PORT)])
     ncfg = NodeConfig(scenario=args.scenario, duration=args.duration, noise=False if args.no_noise else None,
-                      **schedule_fields(args.schedule))
+                      trajectory=args.trajectory, **schedule_fields(args.schedule))
     nodes = []
     for n in names:
         if stop.is_set():
@@ -127,6 +132,10 @@ def main(argv: list[str]) -> int:
                                               "zid": str(session.zid()), "cpu_latency_us": latency_us,
                                               "cpus": sorted(os.sched_getaffinity(0))}})
         rc = host.run()
+        if host.restart is not None:  # the supervisor restarts the set (services.commands.up)
+            if args.state_dir:
+                Path(args.state_dir, RESTART_FILE).write_text(json.dumps({"trajectory": host.restart}))
+            rc = RESTART_EXIT
     except Exception:
         log.exception("service failed")
         rc = 1

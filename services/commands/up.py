@@ -25,6 +25,7 @@ from pathlib import Path
 import scenarios
 from services.commands.common import add_run_args, run_argv
 from services.commands.monitor import track_monitor
+from services.commands.service import RESTART_EXIT, RESTART_FILE
 from services.launch import (
     DASHBOARD_PORT,
     DEFAULT_PORT,
@@ -32,6 +33,7 @@ from services.launch import (
     Supervisor,
     default_pid_file,
     endpoint,
+    respawn,
     spawn_set,
     stop_set,
     topology_groups,
@@ -140,6 +142,9 @@ def up_main(argv: list[str]) -> int:
             stop.wait(0.2)
             if all(c["proc"].poll() == 0 for c in nodes):  # the run ended (the dashboard is stopped with it)
                 break
+            if any(c["proc"].poll() == RESTART_EXIT for c in nodes):  # ctl/run "restart"
+                _restart_set(nodes, state_dir, note)
+                continue
             if args.no_restart:
                 failed = [c for c in nodes if c["proc"].poll() not in (None, 0)]
                 if failed:
@@ -212,6 +217,31 @@ def _validate(args: argparse.Namespace) -> tuple[list[list[str]], int]:
                     raise ValueError(f"dashboard port {port} on {LOOPBACK} is in use (--dashboard-port, "
                                      "or --no-dashboard)") from None
     return groups, base
+
+
+def _restart_set(nodes: list[dict], state_dir: str, note) -> None:
+    """Start every node again from the scenario's initial state (run control "restart"),
+    with the requested trajectory, from nominal estimates. The dashboard stays up."""
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(c["proc"].poll() is None for c in nodes):
+        time.sleep(0.05)
+    stop_set([c for c in nodes if c["proc"].poll() is None], timeout=2.0)
+    try:
+        trajectory = json.loads((Path(state_dir) / RESTART_FILE).read_text()).get("trajectory", "")
+    except (OSError, ValueError):
+        trajectory = ""
+    for f in Path(state_dir).glob("*"):
+        f.unlink(missing_ok=True)  # estimates start from nominal again
+    for c in nodes:
+        cmd = list(c["cmd"])
+        if "--trajectory" in cmd:
+            i = cmd.index("--trajectory")
+            del cmd[i:i + 2]
+        if trajectory:
+            cmd += ["--trajectory", trajectory]
+        c["cmd"] = cmd
+        respawn(c)
+    note(f"restart: every node from the initial state, trajectory {trajectory or 'of the scenario'}")
 
 
 def _write_pid_file(pid_file: Path, info: dict, children: list[dict]) -> None:

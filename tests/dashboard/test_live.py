@@ -130,10 +130,18 @@ def test_estop_latches_the_safe_stop_until_reset(stack):
     assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 0, 3.0)
 
 
-@pytest.mark.xfail(reason="needs plant-side restart (services)", strict=False)
 def test_restart_with_a_reference_goes_back_to_the_initial_state(stack):
+    """`wmm up` restarts every node from the initial state (the tick starts again from 0) with
+    the chosen reference; the dashboard stays up and sees the nodes come back."""
     t_before = stack.tick()
     assert t_before > 2000
     assert stack.request("POST", "/api/run", {"command": "restart", "arg": "hold"})[0] == 200
-    assert _wait(lambda: stack.tick() < t_before - 1000, 5.0)
+    def tick() -> int:  # -1 while the plant is down (it is not in the status then)
+        try:
+            return stack.tick()
+        except (KeyError, OSError):
+            return -1
+
+    assert _wait(lambda: 0 <= tick() < t_before - 1000, 90.0)
+    assert _wait(lambda: tick() > 500, 60.0)  # and runs on
     assert stack.request("POST", "/api/run", {"command": "restart", "arg": "circle"})[0] == 422
