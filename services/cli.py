@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reset": ("services.commands.run:reset_main", "release a latched safe stop (commands blend in over 50 ms)"),
     "pause": ("services.commands.run:pause_main", "freeze the clock master between ticks"),
     "resume": ("services.commands.run:resume_main", "continue after a pause"),
+    "replay-bridge": ("services.bridges.replay:main", "clock master replaying a recorded run's plant/state in lockstep"),
+    "netem": ("services.bridges.netem:main", "relay adding delay, jitter and loss between two key prefixes"),
     "router": ("services.commands.router:main", "run a zenoh router from a JSON5 config (nodes connect as clients)"),
 }
 DASHBOARD = "dashboard.app:main"  # `wmm service dashboard`
