@@ -30,6 +30,13 @@ Where the actual forces come from (the "reference world", docs/decisions.md):
   law commands (model mismatch, sensor noise, saturation); that difference is the joint's
   *drive port* p_drive (eq. 67's derivation with the measured motion), reported on its own.
   Wheel joints likewise (their drive is the admittance interface and velocity drive).
+* Wheel-ground contacts C_i (eqs. 45, 71-72; the paper's "wheel-ground subsystems"): the
+  required and actual contact forces are the law's wrench distribution (decisions 7) of the
+  required and of the reference world's wrench. They lie along the constrained directions
+  (roller axis, normal), where a rolling contact has no velocity (eq. 13), so only slip in
+  the measured motion makes the VPF at C_i non-zero: that part is the ground's p_drive.
+  The modelled part, along the rollers' free direction, is eq. (71)'s
+  (chi_r - chi)^T Y_c (theta_c_hat - theta_c), and nu_Ci = 0 (theta_c is not adapted).
 * The VPF at P_p is computed on both sides, but the force element reaches the platform one
   tick late (DESIGN 5): the two sides differ by that lag, reported as `lag/Pp`, not as a
   cancellation error.
@@ -48,6 +55,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vdc_core.mecanum import ROLLER_SIGN
 from vdc_core.model import N_THETA
 from vdc_core.rigid_body import coriolis_matrix, mass_matrix, regressor_explicit
 
@@ -60,8 +68,10 @@ def arm_subsystems(n: int = 7) -> list[str]:
 
 
 def platform_subsystems() -> list[str]:
-    """Names of the platform's subsystems: body, wheels, wheel joints, virtual manipulator."""
-    return ["Pc_body"] + [f"wheel_{w}" for w in WHEELS] + [f"wheel_joint_{w}" for w in WHEELS] + ["vm"]
+    """Names of the platform's subsystems: body, wheels, wheel joints, virtual manipulator,
+    and the four wheel-ground contacts C_i (eqs. 45, 71-72; docs/decisions.md 31)."""
+    return (["Pc_body"] + [f"wheel_{w}" for w in WHEELS] + [f"wheel_joint_{w}" for w in WHEELS] + ["vm"]
+            + [f"ground_{w}" for w in WHEELS])
 
 
 def arm_cuts(n: int = 7) -> list[str]:
@@ -70,8 +80,8 @@ def arm_cuts(n: int = 7) -> list[str]:
 
 
 def platform_cuts() -> list[str]:
-    """Cuts whose two sides are both in the platform: Pc, A_i, W_i (C_i: the ground is not modelled)."""
-    return ["Pc"] + [f"A_{w}" for w in WHEELS] + [f"W_{w}" for w in WHEELS]
+    """Cuts whose two sides are both in the platform: Pc, A_i, W_i, C_i (wheel | ground contact)."""
+    return ["Pc"] + [f"A_{w}" for w in WHEELS] + [f"W_{w}" for w in WHEELS] + [f"C_{w}" for w in WHEELS]
 
 
 @dataclass
@@ -95,6 +105,7 @@ class Terms:
     vpf: dict[str, float] = field(default_factory=dict)
     cancel: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     valid: bool = False
+    arrays: tuple | None = None  # (nu, diss, p_in, p_out, p_drive, excess, residual) in `nu`'s order
 
 
 def _par_energy(theta_ref: np.ndarray, theta: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -186,13 +197,13 @@ class ArmStability:
         p_env_in = (R_ee @ e[n, :3]) @ (f_e_hat - f_e_ref)  # C, P_p axes (eq. 58)
         p_joint_out = np.einsum("bi,bi->b", e_root[:n], dF[:n])  # B_i
         p_joint_in = np.concatenate([[e_Pp @ dF[0]], np.einsum("bi,bi->b", e_root[:n - 1], dF[1:n])])  # Pp, T_i
-        ne, nf = np.linalg.norm(e_root, axis=1), np.linalg.norm(dF, axis=1)  # |e| |dF| >= |p|: the scale
+        ne, nf = _norm(e_root), _norm(dF)  # |e| |dF| >= |p|: the scale
         for i in range(n):
             t.cancel[f"B{i + 1}"] = (p_joint_out[i], p_link_in[i], ne[i] * nf[i])
             if i >= 1:
                 t.cancel[f"T{i + 1}"] = (p_link_out[i - 1], p_joint_in[i], ne[i - 1] * nf[i])
         t.cancel["TEE"] = (p_link_out[n - 1], p_ee_in, ne[n - 1] * nf[n])
-        t.cancel["C"] = (p_ee_out, p_env_in, np.linalg.norm(e[n, :3]) * np.linalg.norm(f_e_hat - f_e_ref))
+        t.cancel["C"] = (p_ee_out, p_env_in, _norm(e[n, :3]) * _norm(f_e_hat - f_e_ref))
         t.vpf = {k: float(v[0]) for k, v in t.cancel.items()}
         t.vpf["Pp"] = float(p_joint_in[0])
 
@@ -240,6 +251,27 @@ class ArmStability:
         return t
 
 
+
+    def prime(self, res, meas, vel, theta_in: np.ndarray, tau_t: np.ndarray | None = None) -> None:
+        """Only what the next `update` needs from this tick (its state and nu): the same
+        values `update` would leave, at a fraction of the cost (telemetry pairs)."""
+        del theta_in
+        p, n = self.p, self.n
+        sl, ref = p.slices, self.theta_ref
+        kf_ref = ref[sl["kf"]]
+        tau_t = kf_ref * (meas.phi - meas.q) if tau_t is None else np.asarray(tau_t, float)
+        d, u = tau_t / kf_ref, res.phi_r - vel.q_r
+        self.prev = {"V": res.V.copy(), "dphi": np.array(meas.dphi, float), "dV_r": res.dV_r.copy(),
+                     "ddphi_r": res.ddphi_r.copy(), "d": d}
+        par = _par_energy(ref, res.theta, p.rho)
+        e = res.e
+        nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[sl["body"]].reshape(n + 1, N_THETA).sum(1)
+        e_p = res.dphi_r - self.prev["dphi"]
+        par_j = (par[sl["q"]].reshape(n, 2).sum(1) + par[sl["phi"]].reshape(n, 3).sum(1) + par[sl["kf"]])
+        nu_j = 0.5 * ref[sl["phi"]].reshape(n, 3)[:, 0] * e_p**2 + 0.5 * kf_ref * (u - d) ** 2 + par_j
+        self._nu_prev = np.concatenate([nu_b, nu_j, [par[sl["e"]].sum()]])
+
+
 class PlatformStability:
     """Per-tick stability terms of the platform (Theorems 4-7).
 
@@ -259,6 +291,7 @@ class PlatformStability:
         self.th_A_ref = self.theta_ref[5 * N_THETA:].reshape(4, 3)
         self.M_ref = mass_matrix(self.th_b_ref)
         self.U_A_inv = np.linalg.inv(params.U_Pc_A)
+        self.n_free = np.stack([-ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)  # Pc axes
         self.names = platform_subsystems()
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
@@ -306,15 +339,24 @@ class PlatformStability:
         p_W_joint = np.einsum("ij,ij->i", e_W_root, dF_A)
         p_W_wheel = np.einsum("ij,ij->i", e[1:], np.einsum("bij,bj->bi", U_W_inv, dF_A))
         p_C_wheel = np.einsum("ij,ij->i", e[1:], np.einsum("bij,bj->bi", U_W_inv, dF_C))
-        nA = np.linalg.norm(dF_A, axis=1)
-        t.cancel["Pc"] = (p_Pc_vm, p_Pc_body, np.linalg.norm(e_Pc) * np.linalg.norm(res.F_Pc_r))
+        nA, neW, ne_Pc = _norm(dF_A), _norm(e_W_root), _norm(e_Pc)
+        t.cancel["Pc"] = (p_Pc_vm, p_Pc_body, ne_Pc * _norm(res.F_Pc_r))
         for i, wn in enumerate(WHEELS):
-            t.cancel[f"A_{wn}"] = (p_A_body[i], p_A_joint[i], np.linalg.norm(e_Pc) * nA[i])
-            t.cancel[f"W_{wn}"] = (p_W_joint[i], p_W_wheel[i], np.linalg.norm(e_W_root[i]) * nA[i])
+            t.cancel[f"A_{wn}"] = (p_A_body[i], p_A_joint[i], ne_Pc * nA[i])
+            t.cancel[f"W_{wn}"] = (p_W_joint[i], p_W_wheel[i], neW[i] * nA[i])
+        # wheel-ground contacts C_i (eqs. 13, 45, 71-72), the ground's side: point forces at
+        # the contact points (the wrench's moment part is c x f), contact-point velocity error
+        v_c = e_W_root[:, :3] + _cross(e_W_root[:, 3:], p.contacts)
+        df_c = dF_C[:, :3]
+        p_C_ground = np.einsum("ij,ij->i", v_c, df_c)
+        # free direction of each contact (the roller spins: perpendicular to the traction
+        # (1, s_i), in the ground plane) vs the constrained ones (roller axis, normal)
+        p_C_free = np.einsum("ij,ij->i", v_c, self.n_free) * np.einsum("ij,ij->i", df_c, self.n_free)
+        nC = _norm(dF_C)
+        for i, wn in enumerate(WHEELS):
+            t.cancel[f"C_{wn}"] = (p_C_wheel[i], p_C_ground[i], neW[i] * nC[i])
         t.vpf = {k: float(v[0]) for k, v in t.cancel.items()}
         t.vpf["Pp"] = float(p_Pp)
-        for i, wn in enumerate(WHEELS):
-            t.vpf[f"C_{wn}"] = float(p_C_wheel[i])
 
         # rigid bodies: body and wheels (eqs. 69-70, 75-76); s = Y^T e (eq. 32)
         a_root = (inp_planar(inp.dxi_r) - p.g6 + p.S * dw_r[:, None]
@@ -342,15 +384,39 @@ class PlatformStability:
         exc_A = 0.5 * (rho_A * s_A**2).sum(1) * dt + 0.5 * np.abs(rA[:, 0] * e_w * (dw_r - prev["dw_r"]))
         diss_vm = e_Pc @ (self.K_vm * e_Pc)
 
-        nu = np.concatenate([nu_b, nu_A, [0.0]])
-        diss = np.concatenate([diss_b, self.k_A * e_w**2, [diss_vm]])
-        p_in = np.concatenate([[p_Pc_body], p_W_wheel, p_A_joint, [0.0]])
-        p_out = np.concatenate([[p_Pp + p_A_body.sum()], p_C_wheel, p_W_joint, [p_Pc_vm]])
-        drv = np.concatenate([np.zeros(5), p_drv_A, [0.0]])
-        ex = np.concatenate([exc_b, exc_A, [0.0]])
+        # ground contacts (eqs. 71-72): nu_Ci = sum (theta_c - theta_c_hat)^2 / (2 rho_c) = 0, as
+        # theta_c is not adapted (decisions 7); the modelled VPF is the free-direction part
+        # (chi_r - chi)^T Y_c (theta_c_hat - theta_c); the constrained-direction part, zero for a
+        # rolling contact (eq. 13), is the measured motion's slip: the ground's port p_drive.
+        z4 = np.zeros(4)
+        nu = np.concatenate([nu_b, nu_A, [0.0], z4])
+        diss = np.concatenate([diss_b, self.k_A * e_w**2, [diss_vm], z4])
+        p_in = np.concatenate([[p_Pc_body], p_W_wheel, p_A_joint, [0.0], p_C_ground])
+        p_out = np.concatenate([[p_Pp + p_A_body.sum()], p_C_wheel, p_W_joint, [p_Pc_vm], z4])
+        drv = np.concatenate([np.zeros(5), p_drv_A, [0.0], p_C_free - p_C_ground])
+        ex = np.concatenate([exc_b, exc_A, [0.0], z4])
         _fill(t, self.names, nu, diss, p_in, p_out, drv, ex, self._nu_prev if t.valid else nu, dt)
         self._nu_prev = nu
         return t
+
+    def prime(self, res, inp, theta_in: np.ndarray, F_Pp_act: np.ndarray | None = None) -> None:
+        """Only what the next `update` needs from this tick (its state and nu), cheaply."""
+        del theta_in, F_Pp_act
+        p = self.p
+        V, V_r = res.V, res.V_r
+        e = V_r - V
+        w, w_r, dw_r = np.asarray(inp.wheel_rate, float), np.asarray(inp.omega_r, float), np.asarray(inp.domega_r)
+        c, s_ = np.cos(inp.wheel_angle), np.sin(inp.wheel_angle)
+        U_W = c[:, None, None] * p.UW_c + s_[:, None, None] * p.UW_s + p.UW_1
+        a_root = (inp_planar(inp.dxi_r) - p.g6 + p.S * dw_r[:, None]
+                  - _motion_cross(p.S * w[:, None], inp_planar(inp.xi_r) + p.S * w_r[:, None]))
+        dV_r = np.vstack([inp_planar(inp.dxi_r), np.einsum("bk,bkj->bj", a_root + p.g6, U_W)])
+        self.prev = {"V": V.copy(), "w": w.copy(), "dw_r": dw_r.copy(), "dV_r": dV_r}
+        par = _par_energy(self.theta_ref, res.theta, p.rho)
+        e_w = w_r - w
+        nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[:5 * N_THETA].reshape(5, N_THETA).sum(1)
+        nu_A = 0.5 * self.th_A_ref[:, 0] * e_w**2 + par[5 * N_THETA:].reshape(4, 3).sum(1)
+        self._nu_prev = np.concatenate([nu_b, nu_A, [0.0], np.zeros(4)])
 
 
 def inp_planar(xi: np.ndarray) -> np.ndarray:
@@ -359,19 +425,33 @@ def inp_planar(xi: np.ndarray) -> np.ndarray:
     return V
 
 
+def _norm(x: np.ndarray) -> np.ndarray | float:
+    """Euclidean norm over the last axis (numpy's norm without its call overhead)."""
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (numpy's cross without its call overhead), batched."""
+    a, b = np.broadcast_arrays(a, b)
+    out = np.empty(a.shape)
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def _motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Motion cross product [v; w] x [v2; w2] = [w x v2 + v x w2; w x w2], batched."""
     v, w, v2, w2 = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
-    return np.concatenate([np.cross(w, v2) + np.cross(v, w2), np.cross(w, w2)], -1)
+    return np.concatenate([_cross(w, v2) + _cross(v, w2), _cross(w, w2)], -1)
 
 
 def _fill(t: Terms, names, nu, diss, p_in, p_out, drv, ex, nu_prev, dt) -> None:
-    r = (nu - nu_prev) / dt + diss - (p_in - p_out) - drv
-    for k, name in enumerate(names):
-        t.nu[name], t.diss[name] = float(nu[k]), float(diss[k])
-        t.p_in[name], t.p_out[name], t.p_drive[name] = float(p_in[k]), float(p_out[k]), float(drv[k])
-        t.excess[name] = float(ex[k])
-        t.residual[name] = float(r[k]) if t.valid else 0.0
+    r = (nu - nu_prev) / dt + diss - (p_in - p_out) - drv if t.valid else np.zeros(len(names))
+    t.arrays = (nu, diss, p_in, p_out, drv, ex, r)
+    t.nu, t.diss = dict(zip(names, nu.tolist(), strict=True)), dict(zip(names, diss.tolist(), strict=True))
+    t.p_in, t.p_out, t.p_drive = (dict(zip(names, a.tolist(), strict=True)) for a in (p_in, p_out, drv))
+    t.excess, t.residual = dict(zip(names, ex.tolist(), strict=True)), dict(zip(names, r.tolist(), strict=True))
 
 
 class StabilityChecker:
@@ -380,7 +460,9 @@ class StabilityChecker:
     Over the last `window` ticks, sum(r dt) must not exceed sum(excess dt) plus a round-off
     allowance of `rel_tol` times the sum of the magnitudes of the terms (docs/decisions.md).
     The margin is allowance + sum(excess dt) - sum(r dt) [J]; a negative margin is a
-    violation. A subsystem is *flagged* when it violates on more than `persist` ticks.
+    violation. Only full windows are judged (`stats`); `margin` is also kept for the first,
+    partial ones (telemetry). A subsystem is *flagged* when it violates on more than
+    `persist` ticks.
 
     Args:
         window: ticks in the sliding window.
@@ -393,8 +475,8 @@ class StabilityChecker:
 
     def __init__(self, window: int = 50, rel_tol: float = 1e-9, persist: int = 5, warmup: int = 20) -> None:
         self.window, self.rel_tol, self.persist, self.warmup = window, rel_tol, persist, warmup
-        self.buf: dict[str, deque] = {}
-        self.sums: dict[str, np.ndarray] = {}
+        self.buf: dict[tuple, deque] = {}
+        self.sums: dict[tuple, np.ndarray] = {}
         self.margin: dict[str, float] = {}
         self.stats: dict[str, dict] = {}
         self.cut_stats: dict[str, dict] = {}
@@ -404,29 +486,47 @@ class StabilityChecker:
         """Add one tick's terms (a Terms from either side; call once per side per tick)."""
         if not t.valid or (tick is not None and tick < self.warmup):
             return
-        for name, r in t.residual.items():
-            row = np.array([r * dt, t.excess[name] * dt,
-                            (abs(t.nu[name]) + (abs(t.diss[name]) + abs(t.p_in[name]) + abs(t.p_out[name])
-                                                + abs(t.p_drive[name])) * dt)])
-            q = self.buf.setdefault(name, deque())
-            s = self.sums.setdefault(name, np.zeros(3))
-            q.append(row)
-            s += row
-            if len(q) > self.window:
-                s -= q.popleft()
-            margin = self.rel_tol * s[2] + 1e-15 + s[1] - s[0]
-            self.margin[name] = float(margin)
-            st = self.stats.setdefault(name, {"violations": 0, "min_margin": np.inf, "max_margin": -np.inf,
-                                              "first_violation_tick": None})
-            st["min_margin"] = min(st["min_margin"], margin)
-            st["max_margin"] = max(st["max_margin"], margin)
-            if margin < 0:
+        names = tuple(t.residual)
+        g = self.buf.get(names)
+        if g is None:  # one ring per side (its subsystems, in order): [r dt, excess dt, |terms|]
+            g = self.buf[names] = deque()
+            self.sums[names] = np.zeros((3, len(names)))
+        if t.arrays is not None:
+            nu, diss, p_in, p_out, drv, ex, r = t.arrays
+        else:
+            nu, diss, p_in, p_out, drv, ex, r = (np.array([d[k] for k in names]) for d in (
+                t.nu, t.diss, t.p_in, t.p_out, t.p_drive, t.excess, t.residual))
+        row = np.stack([r * dt, ex * dt, np.abs(nu) + (np.abs(diss) + np.abs(p_in) + np.abs(p_out)
+                                                        + np.abs(drv)) * dt])
+        sums = self.sums[names]
+        g.append(row)
+        sums += row
+        if len(g) > self.window:
+            sums -= g.popleft()
+        margin = self.rel_tol * sums[2] + 1e-15 + sums[1] - sums[0]
+        full = len(g) >= self.window  # a window is `window` ticks: the first partial ones are not judged
+        for k, name in enumerate(names):
+            mk = float(margin[k])
+            self.margin[name] = mk
+            st = self.stats.get(name)
+            if st is None:
+                st = self.stats[name] = {"violations": 0, "min_margin": np.inf, "max_margin": -np.inf,
+                                         "first_violation_tick": None}
+            if not full:
+                continue
+            if mk < st["min_margin"]:
+                st["min_margin"] = mk
+            if mk > st["max_margin"]:
+                st["max_margin"] = mk
+            if mk < 0:
                 st["violations"] += 1
                 if st["first_violation_tick"] is None:
                     st["first_violation_tick"] = tick
         for cut, (a, b, scale) in t.cancel.items():
             err = abs(a - b) / (scale + 1e-300) if scale > 0 else abs(a - b)
-            c = self.cut_stats.setdefault(cut, {"cancel_err": 0.0, "max_abs_vpf": 0.0})
+            c = self.cut_stats.get(cut)
+            if c is None:
+                c = self.cut_stats[cut] = {"cancel_err": 0.0, "max_abs_vpf": 0.0}
             c["cancel_err"] = max(c["cancel_err"], err)
             c["max_abs_vpf"] = max(c["max_abs_vpf"], abs(a))
         self.ticks += 1
@@ -439,9 +539,9 @@ class StabilityChecker:
 def theta_groups(side: str, n_theta: int, slices: dict | None = None) -> dict[str, slice]:
     """Estimate groups for `theta_hat/<group>` telemetry: one per subsystem's estimates.
 
-    Arm (slices = ArmParams.slices): link<i>, EE (10 each), joint<i> (q friction, motor
-    side, k_f of joint i, concatenated in telemetry), env (f_e). Platform: Pc_body,
-    wheel_<w> (10 each), wheel_joint_<w> (3 each).
+    Arm (slices = ArmParams.slices): link<i>, EE (10 each), joint<i>_q (link-side
+    friction, 2), joint<i>_phi (motor side, 3), joint<i>_kf (stiffness, 1), env (f_e, 3).
+    Platform: Pc_body, wheel_<w> (10 each), wheel_joint_<w> (3 each).
     """
     out: dict[str, slice] = {}
     if side == "arm":
@@ -462,3 +562,101 @@ def theta_groups(side: str, n_theta: int, slices: dict | None = None) -> dict[st
             o = 5 * N_THETA + 3 * i
             out[f"wheel_joint_{w}"] = slice(o, o + 3)
     return out
+
+
+# --- telemetry (docs/services.md "Stability telemetry") -------------------------------------
+
+@dataclass
+class StabilityTelemetry:
+    """The stability state a controller owns for its telemetry (one per node).
+
+    The terms of a tick need the previous tick (backward differences, nu_{k-1}), so the
+    controller hands over, on telemetry ticks only, the raw inputs of the previous tick and
+    of this one (references it kept, no copies); the terms are evaluated for that pair, so
+    the stability work is two numpy evaluations per telemetry tick (50 Hz) and none in
+    between. The checker's window is over these sampled pairs (`window` samples).
+
+    Attributes:
+        side: "arm" or "platform".
+        model: the ArmStability / PlatformStability (rebuilt when the params change).
+        checker: the sliding-window checker over the sampled pairs.
+        samples: telemetry ticks seen.
+    """
+
+    side: str
+    window: int = 50
+    model: object | None = None
+    checker: StabilityChecker = field(init=False)
+    samples: int = 0
+    errors: int = 0
+    names: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.checker = StabilityChecker(window=self.window, warmup=0)
+
+
+def stability_telemetry(st: StabilityTelemetry, params, prev: tuple | None, cur: tuple,
+                        tick: int) -> dict[str, np.ndarray]:
+    """The named stability arrays of one telemetry tick (the contract of docs/services.md).
+
+    Args:
+        st: the controller's StabilityTelemetry.
+        params: the ArmParams / PlatformParams the law used this tick.
+        prev, cur: the raw inputs of the previous tick and of this one: arm
+            (res, meas, vel, theta_in, tau_t), platform (res, inp, theta_in); prev None on
+            the first tick.
+        tick: the controller's tick count (the first `StabilityChecker` warm-up ticks, the
+            law's filters starting at rest, are not checked).
+
+    Returns:
+        ``vpf/<cut>``, ``nu/<subsystem>``, ``diss/<subsystem>``, ``vs_margin/<subsystem>``
+        (shape (1,); the margin is 0 until the first checked pair), ``theta_hat/<group>``,
+        ``theta_lo/<group>``, ``theta_hi/<group>``, ``pinned/<group>`` (1.0 where the estimate
+        sits at a bound), all float64 and finite.
+    """
+    if st.model is None or st.model.p is not params:  # type: ignore[attr-defined]
+        st.model = ArmStability(params) if st.side == "arm" else PlatformStability(params)
+    m = st.model
+    m.prev, m._nu_prev = None, None  # type: ignore[attr-defined]
+    try:
+        if prev is not None:
+            m.prime(*prev)  # type: ignore[attr-defined]
+        t = m.update(*cur)  # type: ignore[attr-defined]
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # telemetry never stops control
+        st.errors += 1
+        return {}
+    if tick >= StabilityChecker().warmup:
+        st.checker.add(t, params.dt, tick)
+    st.samples += 1
+    names = st.names.get(id(params))
+    if names is None:  # the names of this side, in a fixed order (once per parameter set)
+        groups = theta_groups(st.side, len(cur[0].theta), getattr(params, "slices", None))
+        names = (list(t.vpf), list(t.nu), groups)
+        st.names = {id(params): names}
+    cuts, subs, groups = names
+    vpf = np.array([t.vpf[k] for k in cuts])
+    nu, diss = t.arrays[0], t.arrays[1]  # type: ignore[index]
+    margin = np.array([st.checker.margin.get(k, 0.0) for k in subs])
+    out: dict[str, np.ndarray] = {f"vpf/{k}": vpf[i:i + 1] for i, k in enumerate(cuts)}
+    for i, k in enumerate(subs):
+        out[f"nu/{k}"], out[f"diss/{k}"], out[f"vs_margin/{k}"] = nu[i:i + 1], diss[i:i + 1], margin[i:i + 1]
+    theta = np.array(cur[0].theta, float)
+    lo, hi = np.asarray(params.lower, float), np.asarray(params.upper, float)
+    pin = ((theta <= lo) | (theta >= hi)).astype(float)
+    for g, sl in groups.items():
+        out[f"theta_hat/{g}"], out[f"theta_lo/{g}"], out[f"theta_hi/{g}"], out[f"pinned/{g}"] = (
+            theta[sl], lo[sl], hi[sl], pin[sl])
+    return out
+
+
+def telemetry_names(side: str, n: int = 7) -> list[str]:
+    """Every name `stability_telemetry` publishes for a side (the documented contract)."""
+    if side == "arm":
+        subs, cuts = arm_subsystems(n), arm_cuts(n) + ["Pp"]
+        groups = ([f"link{i + 1}" for i in range(n)] + ["EE"]
+                  + [f"joint{i + 1}_{p}" for i in range(n) for p in ("q", "phi", "kf")] + ["env"])
+    else:
+        subs, cuts = platform_subsystems(), platform_cuts() + ["Pp"]
+        groups = ["Pc_body"] + [f"wheel_{w}" for w in WHEELS] + [f"wheel_joint_{w}" for w in WHEELS]
+    return ([f"vpf/{c}" for c in cuts] + [f"{k}/{s}" for k in ("nu", "diss", "vs_margin") for s in subs]
+            + [f"{k}/{g}" for k in ("theta_hat", "theta_lo", "theta_hi", "pinned") for g in groups])

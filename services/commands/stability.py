@@ -35,6 +35,21 @@ class Mutation:
 
     link_K_sign: int | None = None
     dV_r_bias: float = 0.0
+    contact_free: float = 0.0
+
+
+def _contact_free_params(params, a: float):
+    """Platform params whose contact map also pushes each wheel along its roller's free
+    direction, a [N] per [N] of the wrench's fx (a broken eq. 45: force where chi moves)."""
+    from dataclasses import replace
+
+    cf, cw = params.contact_force.copy(), params.contact_wrench.copy()
+    n_free = np.stack([-vs.ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)
+    for i in range(4):
+        cf[3 * i:3 * i + 3, 0] += a * n_free[i]
+        cw[6 * i:6 * i + 3, 0] += a * n_free[i]
+        cw[6 * i + 3:6 * i + 6, 0] += a * np.cross(params.contacts[i], n_free[i])
+    return replace(params, contact_force=cf, contact_wrench=cw)
 
 
 @dataclass
@@ -55,12 +70,15 @@ class StabilityRun:
     pinned: dict[str, int] = field(default_factory=dict)
     tau_t: np.ndarray | None = None
     lag: list[float] = field(default_factory=list)
+    trace: bool = False
+    required: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.checker = vs.StabilityChecker(window=self.window)
         self._tick_a = 0
         self._tick_p = 0
         self._p_Pp_plat = 0.0
+        self._mut_params: tuple | None = None
 
     def _arm_step(self, inner: Callable) -> Callable:
         def step(params, state, meas, vel, data, adapt=True):
@@ -79,6 +97,9 @@ class StabilityRun:
             if self.arm is None:
                 self.arm = vs.ArmStability(params, K_body=K_design)
             t = self.arm.update(res, meas, vel, theta_in, tau_t=self.tau_t)
+            if self.trace:  # the required motion the terms used (finite-difference tests)
+                self._keep(V_r=res.V_r, dV_r=res.dV_r, phi_r=res.phi_r, dphi_r=res.dphi_r, ddphi_r=res.ddphi_r,
+                           dq_r=vel.dq_r, ddq_r=vel.ddq_r, V_r_Pp=vel.V_r, dV_r_Pp=vel.dV_r)
             self.checker.add(t, params.dt, self._tick_a)
             self._pinned("arm", res.theta, params.lower, params.upper, params.slices)
             if self.record:
@@ -90,12 +111,19 @@ class StabilityRun:
 
     def _platform_step(self, inner: Callable) -> Callable:
         def step(params, state, inp, adapt=True):
+            if self.mutation.contact_free:
+                if self._mut_params is None or self._mut_params[0] is not params:
+                    self._mut_params = (params, _contact_free_params(params, self.mutation.contact_free))
+                params = self._mut_params[1]
             theta_in = state.theta
             new_state, res = inner(params, state, inp, adapt)
             if self.plat is None:
                 self.plat = vs.PlatformStability(params)
             F_act = self.arm.F_Pp_act if self.arm is not None else None
             t = self.plat.update(res, inp, theta_in, F_Pp_act=F_act)
+            if self.trace:
+                self._keep(xi_r=inp.xi_r, dxi_r=inp.dxi_r, omega_r=inp.omega_r, domega_r=inp.domega_r,
+                           V_r_plat=res.V_r, dV_r_plat=self.plat.prev["dV_r"])
             self.checker.add(t, params.dt, self._tick_p)
             self.lag.append(t.vpf["Pp"])
             self._pinned("platform", res.theta, params.lower, params.upper, None)
@@ -105,6 +133,10 @@ class StabilityRun:
             self._tick_p += 1
             return new_state, res
         return step
+
+    def _keep(self, **arrays) -> None:
+        for k, v in arrays.items():
+            self.required.setdefault(k, []).append(np.array(v, dtype=float))
 
     def _pinned(self, side: str, theta, lo, hi, slices) -> None:
         at = (theta <= lo) | (theta >= hi)
@@ -151,14 +183,17 @@ def _flat(t: vs.Terms) -> dict[str, float]:
 
 
 def run(scenario: str | None = None, duration: float = 10.0, mutation: Mutation | None = None,
-        record: bool = False, window: int = 50) -> tuple[dict, StabilityRun]:
-    """Run the closed loop for `duration` s and return (report, the run with its history)."""
+        record: bool = False, window: int = 50, trace: bool = False,
+        noise: bool | None = None) -> tuple[dict, StabilityRun]:
+    """Run the closed loop for `duration` s and return (report, the run with its history;
+    with `trace`, `run.required` holds per tick the required velocities and accelerations
+    the stability terms used; `noise`: plant sensor noise, None: the scenario's)."""
     from services.inprocess import run_lockstep
     from services.nodes import NodeConfig
 
-    sr = StabilityRun(window=window, mutation=mutation or Mutation(), record=record)
+    sr = StabilityRun(window=window, mutation=mutation or Mutation(), record=record, trace=trace)
     with sr.hooked():
-        run_lockstep(NodeConfig(scenario=scenario, duration=duration), ticks=int(round(duration * 1000)))
+        run_lockstep(NodeConfig(scenario=scenario, duration=duration, noise=noise), ticks=int(round(duration * 1000)))
     return sr.report(), sr
 
 

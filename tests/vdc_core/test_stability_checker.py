@@ -4,47 +4,121 @@ excess, VPF cancellation at every cut, mutations that must make the checker fire
 the subsystem, and required accelerations that are derivatives of the required velocities.
 """
 
+import numpy as np
 import pytest
 
 from services.commands.stability import Mutation, run
 from vdc_core.stability import arm_cuts, arm_subsystems, platform_cuts, platform_subsystems
 
 SHORT = 0.4  # [s] fast tests
+DT = 1e-3
+# (required velocity, the required acceleration the stability terms use), per tick as
+# StabilityRun(trace=True) records them: arm bodies (local frames), motor side, task-level
+# joint rates, P_p, the platform's body twist, wheel rates and body/wheel twists.
+ACCELERATIONS = [("V_r", "dV_r"), ("dphi_r", "ddphi_r"), ("dq_r", "ddq_r"), ("V_r_Pp", "dV_r_Pp"),
+                 ("xi_r", "dxi_r"), ("omega_r", "domega_r"), ("V_r_plat", "dV_r_plat")]
+FD_TOL = 2e-3  # relative to max |acceleration|: the analytic feedforward parts differ by ~dt/2 |da/dt|
 
 
 def _violators(rep):
     return {k for k, st in rep["subsystems"].items() if st["violations"]}
 
 
+def fd_errors(required: dict, skip: int = 20) -> dict[str, float]:
+    """max_k |(v_k - v_{k-1}) / dt - a_k| / max |a| per pair (the law differentiates its
+    feedback parts exactly in discrete time, so the backward difference is the reference)."""
+    out = {}
+    for v, a in ACCELERATIONS:
+        x, y = np.array(required[v])[skip:], np.array(required[a])[skip:]
+        fd = (x[1:] - x[:-1]) / DT
+        out[a] = float(np.abs(fd - y[1:]).max() / (np.abs(y).max() + 1e-12))
+    return out
+
+
 def test_short_nominal_run_covers_every_subsystem_and_cancels():
-    rep, _ = run(None, SHORT)
+    rep, _ = run("nominal", SHORT)
     assert set(rep["subsystems"]) == set(arm_subsystems()) | set(platform_subsystems())
-    assert len(rep["subsystems"]) == 26
+    assert len(rep["subsystems"]) == 30  # 15 arm + env, 10 platform + 4 wheel-ground contacts
     assert set(rep["cuts"]) == set(arm_cuts()) | set(platform_cuts())
     assert not _violators(rep), rep["subsystems"]
     worst = max(c["cancel_err"] for c in rep["cuts"].values())
     assert worst < 1e-9
-    assert all(c["max_abs_vpf"] > 0 for k, c in rep["cuts"].items() if k != "Pc")  # the cuts carry power
+    # the cuts carry power (Pc: e^T K_vm e is tiny; C: no contact, f_e_hat starts at 0)
+    assert all(c["max_abs_vpf"] > 0 for k, c in rep["cuts"].items() if k not in ("Pc", "C"))
 
 
-@pytest.mark.parametrize("link", [1, 3])
+# Mutations. With the scenario's Gen3-like sensor noise, the backward difference of nu
+# carries -1/2 De^T M De / dt (exact, always <= 0): 0.4-0.8 W of slack on the distal links
+# against 2 e^T K e ~ 0.02 W for a flipped gain, so only the proximal links are caught
+# there. Noise-free, every link is (docs/decisions.md 31).
+@pytest.mark.parametrize("link", [0, 3, 6])
 def test_flipped_link_gain_fires_and_names_the_link(link):
-    rep, _ = run(None, SHORT, Mutation(link_K_sign=link))
+    rep, _ = run("nominal", SHORT, Mutation(link_K_sign=link), noise=False)
     assert f"link{link + 1}" in _violators(rep)
     assert f"link{link + 1}" in rep["flagged"]
+    assert not {f"link{i + 1}" for i in range(7) if i != link} & set(rep["flagged"])
+
+
+def test_flipped_link_gain_fires_with_sensor_noise():
+    rep, _ = run("nominal", SHORT, Mutation(link_K_sign=1))
+    assert "link2" in rep["flagged"]
 
 
 def test_wrong_required_acceleration_fires():
-    """A biased required acceleration at P_p (not the derivative of V_r) is caught."""
-    rep, _ = run(None, SHORT, Mutation(dV_r_bias=0.5))
-    assert _violators(rep), rep["subsystems"]
-    assert _violators(rep) <= set(rep["subsystems"])
+    """A biased required acceleration at P_p (not the derivative of V_r) is caught, on the
+    links it reaches."""
+    rep, _ = run("nominal", SHORT, Mutation(dV_r_bias=0.5), noise=False)
+    assert {f"link{i + 1}" for i in range(7)} <= set(rep["flagged"]), rep["flagged"]
+
+
+def test_contact_force_along_the_free_direction_fires_the_ground_check():
+    """A contact map that pushes the wheels along their rollers' free direction breaks eq.
+    (45); the wheel-ground subsystems (eqs. 71-72) are the ones named."""
+    rep, _ = run("nominal", SHORT, Mutation(contact_free=0.5))
+    assert {f"ground_{w}" for w in ("fl", "fr", "bl", "br")} <= set(rep["flagged"])
+
+
+def test_required_accelerations_are_derivatives_of_required_velocities():
+    """Short closed loop; and the same check catches a biased dV_r (it can fail)."""
+    _, run_ok = run("nominal", SHORT, trace=True)
+    err = fd_errors(run_ok.required)
+    assert max(err.values()) < FD_TOL, err
+    _, run_bad = run("nominal", 0.1, Mutation(dV_r_bias=0.5), trace=True)
+    bad = fd_errors(run_bad.required)
+    assert bad["dV_r_Pp"] > 0.1 and bad["dV_r"] > 0.1, bad
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [None, "payload"])
+@pytest.mark.xfail(strict=True, reason="phi_r = q_r + tau_td / k_f uses tau_td unfiltered, dphi_r its filtered "
+                   "derivative (docs/decisions.md 5): the required motor velocity is not d/dt of the required "
+                   "motor angle, even noise-free (the 3 Hz filter's lag). Owned by the 'honest tracking' work.")
+def test_required_motor_velocity_is_derivative_of_required_motor_angle():
+    _, r = run("nominal", SHORT, trace=True, noise=False)
+    x, y = np.array(r.required["phi_r"])[20:], np.array(r.required["dphi_r"])[20:]
+    fd = (x[1:] - x[:-1]) / DT
+    assert np.abs(fd - y[1:]).max() / np.abs(y).max() < FD_TOL
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the flexible joints' nu holds 1/2 k_f (u - d)^2 with u = phi_r - q_r, whose "
+                   "difference is not (dphi_r - dq_r) dt (the xfail above); noise-free nothing masks it and "
+                   "joints 1-6 exceed the excess by up to ~1e-5 J per 50 ms window")
+def test_noise_free_nominal_run_holds_the_joint_inequality():
+    rep, _ = run("nominal", SHORT, noise=False)
+    assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["nominal", "payload"])
 def test_ten_second_runs_hold_the_inequality(scenario):
-    rep, _ = run(scenario, 10.0)
-    assert len(rep["subsystems"]) == 26
+    """10 s on the nominal robot and on `payload` (realistic mismatch, an unknown 1.5 kg
+    payload the EE estimates must learn, adaptation on): every subsystem within the
+    excess, every cut cancelling to 1e-9, accelerations = derivatives of velocities."""
+    rep, r = run(scenario, 10.0, trace=True)
+    assert len(rep["subsystems"]) == 30
+    assert rep["ticks"] > 0.99 * 2 * 10_000  # both sides, every tick after the warm-up
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
     assert max(c["cancel_err"] for c in rep["cuts"].values()) < 1e-9
+    assert set(rep["cuts"]) == set(arm_cuts()) | set(platform_cuts())
+    err = fd_errors(r.required)
+    assert max(err.values()) < FD_TOL, err
