@@ -592,7 +592,7 @@ class StabilityTelemetry:
     names: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.checker = StabilityChecker(window=self.window, warmup=0)
+        self.checker = StabilityChecker(window=self.window)
 
 
 def stability_telemetry(st: StabilityTelemetry, params, prev: tuple | None, cur: tuple,
@@ -625,8 +625,7 @@ def stability_telemetry(st: StabilityTelemetry, params, prev: tuple | None, cur:
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # telemetry never stops control
         st.errors += 1
         return {}
-    if tick >= StabilityChecker().warmup:
-        st.checker.add(t, params.dt, tick)
+    st.checker.add(t, params.dt, tick)  # not before the checker's warm-up tick
     st.samples += 1
     names = st.names.get(id(params))
     if names is None:  # the names of this side, in a fixed order (once per parameter set)
