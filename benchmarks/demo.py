@@ -1,8 +1,11 @@
-"""Single-process closed-loop demo: VDC arm + platform + admittance on the pinocchio plant.
+"""Single-process closed-loop demo: VDC arm + platform + admittance.
 
-`wmm demo [--trajectory joint|ee|dual1|dual2|hold] [--duration S]` runs the paper's
-reference on `vdc_core.testing.reference_plant` (no zenoh, no MuJoCo) and prints the tracking
-errors (RMS and max, as the paper's Tables III and IV).
+`wmm demo [--scenario realistic] [--trajectory joint|ee|dual1|dual2|hold] [--duration S]`
+runs the four service nodes in lockstep on the MuJoCo plant of a scenario (default: the
+realistic robot) and prints the tracking errors (RMS and max, as the paper's Tables III
+and IV) of the plant's exact state (sim/truth), with the errors of the measured state
+beside them (joint references). `--plant reference` runs the pinocchio reference plant
+instead (`vdc_core.testing.reference_plant`, exact measurements: its errors are true).
 """
 
 from __future__ import annotations
@@ -19,8 +22,31 @@ from vdc_core.task import TRAJECTORIES
 from vdc_core.testing.reference_plant import ReferencePlant
 
 
+def run_mujoco(scenario: str | None = None, trajectory: str | None = None, duration: float | None = None) -> dict:
+    """The service nodes in lockstep on MuJoCo; RMS / max of the true (and measured) errors."""
+    from plant_sim.scoring import tracking_errors
+    from services.inprocess import run_lockstep
+    from services.nodes import NodeConfig
+
+    t0 = time.perf_counter()
+    r = run_lockstep(NodeConfig(scenario=scenario, trajectory=trajectory, duration=duration))
+    wall = time.perf_counter() - t0
+    ref = r["nodes"][1].controller.reference
+    E = tracking_errors(ref, r["truth_states"])
+    joint = ref.desired(0.0).mode == "joint"
+    labels = ([f"q{i + 1}" for i in range(7)] if joint else ["ee_x", "ee_y", "ee_z"]) + ["x", "y", "yaw"]
+    out = {"scenario": scenario or "realistic", "trajectory": ref.name, "duration_s": len(E) * 1e-3,
+           "rms": {k: float(v) for k, v in zip(labels, np.sqrt((E ** 2).mean(0)), strict=True)},
+           "max": {k: float(v) for k, v in zip(labels, np.abs(E).max(0), strict=True)},
+           "wall_s": wall, "rt_factor": len(E) * 1e-3 / wall}
+    if joint:  # what the sensors say, for comparison (named as such)
+        Em = tracking_errors(ref, r["states"], measured=True)
+        out["measured_rms"] = {k: float(v) for k, v in zip(labels, np.sqrt((Em ** 2).mean(0)), strict=True)}
+    return out
+
+
 def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True) -> dict:
-    """Run the closed loop; returns RMS / max tracking errors and the loop cost."""
+    """The pinocchio reference plant (exact measurements): RMS / max errors and the loop cost."""
     plant = ReferencePlant()
     plant.reset()
     platform, arm, adm = PlatformController(trajectory), ArmController(), WheelAdmittance()
@@ -50,20 +76,29 @@ def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="wmm demo", description=__doc__)
-    ap.add_argument("--trajectory", default="joint", choices=TRAJECTORIES)
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
+    ap.add_argument("--plant", default="mujoco", choices=("mujoco", "reference"))
+    ap.add_argument("--scenario", default=None, help="scenario file or shipped name (default: realistic)")
+    ap.add_argument("--trajectory", default=None, choices=TRAJECTORIES, help="default: the scenario's")
+    ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     a = ap.parse_args(argv)
-    res = run(a.trajectory, a.duration)
+    if a.plant == "reference":
+        res = run(a.trajectory or "joint", a.duration or 20.0)
+        where = "the pinocchio reference plant"
+    else:
+        res = run_mujoco(a.scenario, a.trajectory, a.duration)
+        where = f"MuJoCo, scenario {res['scenario']!r}, errors of the plant's exact state"
     if a.json:
         print(json.dumps(res))
         return 0
-    print(f"VDC closed loop on the pinocchio plant, trajectory {a.trajectory!r}, {a.duration:.1f} s "
+    print(f"VDC closed loop on {where}, trajectory {res['trajectory']!r}, {res['duration_s']:.1f} s "
           f"({res['rt_factor']:.2f}x real time)")
-    print(f"{'signal':>8} {'RMS':>10} {'max':>10}")
+    meas = res.get("measured_rms")
+    print(f"{'signal':>8} {'RMS':>10} {'max':>10}" + (f" {'RMS measured':>13}" if meas else ""))
     for k in res["rms"]:
         unit = "m" if k in ("x", "y") or k.startswith("ee") else "rad"
-        print(f"{k:>8} {res['rms'][k]:10.2e} {res['max'][k]:10.2e} {unit}")
+        extra = f" {meas[k]:13.2e}" if meas else ""
+        print(f"{k:>8} {res['rms'][k]:10.2e} {res['max'][k]:10.2e}{extra} {unit}")
     return 0
 
 

@@ -170,8 +170,9 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
                             1.5 * chain.k_f, 50.0 * np.ones(N_E)])
     rho_body = np.full((n + 1, N_THETA), g.rho_link)
     rho_body[-1] = g.rho_ee
-    rho = np.concatenate([rho_body.ravel(), np.full(2 * n, g.rho_q), np.full(3 * n, g.rho_phi),
-                          np.full(n, g.rho_kf), np.full(N_E, g.rho_e)])
+    rho_phi = np.tile([g.rho_rotor, g.rho_phi, g.rho_phi], n)  # B, f_vphi, f_cphi per joint
+    rho = np.concatenate([rho_body.ravel(), np.full(2 * n, g.rho_q), rho_phi, np.full(n, g.rho_kf),
+                          np.full(N_E, g.rho_e)])
     # Per parameter, the group's gain times the square of its bound half-width (a prior
     # variance): every estimate crosses its own admissible range on the group's time
     # scale, whatever its units (docs/decisions.md, "Adaptation gains").
@@ -427,6 +428,12 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         tau[i] = min(max(t, -tau_lim[i]), tau_lim[i])  # Gen3 limits
         s[o_p + 3 * i], s[o_p + 3 * i + 1], s[o_p + 3 * i + 2] = ddphi_r[i] * e_p, dphi_r[i] * e_p, sg * e_p
         s[o_k + i] = u[i] * (e_p - e_q)  # eq. (39), s_kf
+        if abs(t) > tau_lim[i]:  # saturated: the applied torque is not the law's, so the joint's
+            for c in range(2):  # own estimates do not learn from this tick (no windup)
+                s[o_q + 2 * i + c] = 0.0
+            for c in range(3):
+                s[o_p + 3 * i + c] = 0.0
+            s[o_k + i] = 0.0
     for r in range(3):  # eq. (29): EE linear velocity error in C (= P_p) axes, R_ee e_v
         s[o_e + r] = U[n, r, 0] * e[n, 0] + U[n, r, 1] * e[n, 1] + U[n, r, 2] * e[n, 2]
 

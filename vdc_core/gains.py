@@ -15,7 +15,8 @@ import numpy as np
 GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "K_EE": (0.0, 200.0), "K_B": (0.0, 500.0), "k_vq": (0.0, 500.0), "k_vphi": (0.0, 2000.0),
     "lambda_q": (0.0, 100.0), "lambda_x": (0.0, 100.0), "rho_link": (0.0, 10.0), "rho_ee": (0.0, 10.0),
-    "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_kf": (0.0, 1e9), "rho_e": (0.0, 1e4),
+    "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_rotor": (0.0, 100.0), "rho_kf": (0.0, 1e9),
+    "rho_e": (0.0, 1e4),
     "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
     "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
     "lambda_posture": (0.0, 50.0), "lp_cutoff_hz": (0.1, 100.0),
@@ -35,7 +36,9 @@ class ArmGains:
         K_B: link velocity feedback, shape (n,) (times I6).
         k_vq, k_vphi: link- and motor-side joint gains (eq. 38), shape (n,).
         rho_link, rho_ee: update gains of link / EE rigid-body parameters (eq. 33).
-        rho_q, rho_phi: friction / rotor-inertia update gains (eq. 40).
+        rho_q, rho_phi: link- / motor-side friction update gains (eq. 40).
+        rho_rotor: rotor-inertia update gain (eq. 40); its signal ddphi_r e_p multiplies two
+            differenced, noise-correlated signals, so it learns slowly.
         rho_kf: stiffness update gain (eq. 40).
         rho_e: contact-force update gain (eq. 30).
         Each rho_* is per squared bound half-width: parameter i steps by
@@ -46,16 +49,18 @@ class ArmGains:
     K_EE: np.ndarray = field(default_factory=lambda: 3.0 * np.ones(6))
     K_B: np.ndarray = field(default_factory=lambda: _arr(3, 20, 3, 3, 3, 3, 3))
     k_vq: np.ndarray = field(default_factory=lambda: _arr(4.5, 18, 4.5, 4.5, 4.5, 4.5, 4.5))
-    # Table II has 40, 200, 40, ...; 100 on the 40s keeps the simulated Gen3 stable where
-    # joints 1 and 3 align (q2 -> 0, the end of the eq. 87 trajectory). README "Gains".
+    # Table II has 40, 200, 40, ...; 100 on the 40s. On MuJoCo 40 is stable (decision 29),
+    # but where dual scenario 1 drives joint 4 into its limit it lets the EE err by 12 mm
+    # (2.7 mm with 100). README "Gains".
     k_vphi: np.ndarray = field(default_factory=lambda: _arr(100, 200, 100, 100, 100, 100, 100))
     # Update gains per group, each times the squared bound half-width of every parameter
     # (arm.make_arm_params; docs/decisions.md "Adaptation gains"). rho_e = 0: no contact in
     # free motion, so f_e_hat would only integrate model error (the rigid bodies learn it).
     rho_link: float = 10.0
-    rho_ee: float = 1.5
+    rho_ee: float = 6.0
     rho_q: float = 20.0
     rho_phi: float = 20.0
+    rho_rotor: float = 1.0
     rho_kf: float = 0.02
     rho_e: float = 0.0
     lp_cutoff_hz: float = 3.0

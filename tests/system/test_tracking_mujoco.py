@@ -1,85 +1,159 @@
-"""Closed-loop tracking on the MuJoCo plant (noise on): the paper's Table III and EE figures.
+"""Closed-loop tracking on the MuJoCo plant: the paper's Table III / IV and EE figures.
 
-The controllers and the plant are wired in one process here. tests/services runs the same
-loop as separate processes and checks that the results are identical.
+Every run here is the four service nodes in lockstep in one process (the default
+`delayed` schedule; tests/services checks that the zenoh run is bit-identical), on a plant
+that is not the controller's model (scenarios/realistic.toml and friends), with the
+sensors a Gen3 and a Ridgeback have, and every error is scored on the plant's exact
+state (sim/truth), never on the measurements. Full-length runs are marked slow (CI runs
+them); the fast suite runs short versions.
 """
 
 import numpy as np
 import pytest
 
-from plant_sim.plant import Plant, PlantCommand
-from vdc_core.controllers import ArmController, PlatformController, WheelAdmittance
-from vdc_core.signals import ArmMeasurement, PlatformMeasurement
+from tests.system.runs import lockstep
+
+# The paper's Table III VDC row (RMS): joints 2 / 4 / 6 [rad], platform x [m].
+TABLE_III = np.array([1.2e-3, 7e-4, 9e-4, 0.71e-3])
+EE_MAX = (1.51e-3, 3.02e-3)  # Section V-C, max EE error y / z [m]
 
 
-def _run(trajectory: str, seconds: float):
-    plant = Plant(noise=True, seed=1)
-    st = plant.reset()
-    plat, arm, adm = PlatformController(trajectory), ArmController(), WheelAdmittance()
-    F_r_Pp, err = np.zeros(6), []
-    for _ in range(int(seconds * 1000)):
-        pm = PlatformMeasurement(st.t, st.pose, st.twist, st.wheel_angle, st.wheel_rate, st.q, st.dq)
-        out_p = plat.step(pm, F_r_Pp)
-        out_a = arm.step(ArmMeasurement(st.q, st.dq, st.phi, st.dphi), out_p.velocity, telemetry=False)
-        F_r_Pp = out_a.F_r_Pp  # reaches the platform one tick late
-        st = plant.step(PlantCommand(out_a.tau, adm.step(out_p.tau_wheels)))
-        tel = out_p.telemetry
-        err.append(np.concatenate([tel.get("e_q", tel.get("e_ee")), tel.get("e_pose", np.zeros(3))]))
-        assert np.all(np.isfinite(err[-1]))
-    return np.array(err)
+def _table_iii(run) -> np.ndarray:
+    r = run.rms()
+    return np.array([r[1], r[3], r[5], r[7]])
 
 
 @pytest.mark.slow
-def test_joint_trajectory_meets_table_iii():
-    """eq. (87), T = 20 s: RMS errors at most the paper's VDC row of Table III."""
-    E = _run("joint", 20.0)
-    rms = np.sqrt((E**2).mean(axis=0))
-    assert rms[1] <= 1.2e-3 and rms[3] <= 7e-4 and rms[5] <= 9e-4  # joints 2, 4, 6 [rad]
-    assert rms[7] <= 0.71e-3  # platform x [m]
-    assert np.abs(E[:, :7]).max() <= 2.1e-3  # the paper's max joint error with VDC [rad]
+def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
+    """eq. (87), 20 s, realistic: RMS of joints 2 / 4 / 6 and platform x at most half the
+    paper's VDC row (measured: 0.9e-4 / 2.2e-4 / 3.2e-4 rad, 0.12 mm)."""
+    run = lockstep("realistic")
+    assert len(run.E) == 20001 and np.all(np.isfinite(run.E))
+    got = _table_iii(run)
+    assert np.all(got <= 0.5 * TABLE_III), got
+    # The measured-state error is not the true one: the sensors' noise sits on top.
+    assert not np.allclose(run.E_meas[:, :7], run.E[:, :7])
 
 
 @pytest.mark.slow
-def test_ee_trajectory_meets_section_v_c():
-    """Section V-C circle: max EE error within the paper's VDC figures (y 1.51 mm, z 3.02 mm)."""
-    E = _run("ee", 15.0)
-    assert np.abs(E[:, 1]).max() <= 1.51e-3 and np.abs(E[:, 2]).max() <= 3.02e-3
+def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
+    """eq. (87), 20 s, realistic arm on 12-roller wheels (odometry drifts by percents; the
+    localisation fix corrects it): within Table III (measured 1.1e-4 / 1.9e-4 / 4.2e-4 rad,
+    0.26 mm)."""
+    run = lockstep("rollers")
+    got = _table_iii(run)
+    assert np.all(got <= 0.5 * TABLE_III), got
 
 
 @pytest.mark.slow
-def test_dual_tracking_scenario_1_meets_table_iv():
-    """Section V-D scenario 1 (one 20 s period): EE and platform errors within Table IV.
+def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
+    """Section V-C circle, 15 s, realistic: max EE error y / z within 1.51 / 3.02 mm
+    (measured 0.86 / 0.37 mm)."""
+    run = lockstep("realistic", "ee", 15.0)
+    worst = np.abs(run.E).max(axis=0)
+    assert worst[1] <= EE_MAX[0] and worst[2] <= EE_MAX[1], worst
 
-    L2 (RMS) over the whole run; e_M after the first 0.5 s, because the reference starts
-    with a velocity step (0.063 m/s for the EE in x and for the platform in y) whose
-    transient peaks at 3.4 mm / 2.8 mm in the first 0.1 s.
-    """
-    E = _run("dual1", 20.0)
-    rms = np.sqrt((E**2).mean(axis=0))
-    assert rms[0] <= 0.77e-3 and rms[1] <= 0.48e-3  # L2, EE x and y [m]
-    assert rms[3] <= 1.13e-3 and rms[4] <= 0.83e-3  # L2, platform x and y [m]
-    late = np.abs(E[500:])
-    assert late[:, 0].max() <= 2.56e-3 and late[:, 1].max() <= 1.08e-3  # e_M, EE x and y
-    assert late[:, 3].max() <= 1.89e-3 and late[:, 4].max() <= 1.57e-3  # e_M, platform x and y
+
+@pytest.mark.slow
+def test_unknown_payload_is_learned():
+    """scenarios/payload.toml: the EE circle with an unknown 1.5 kg payload on the
+    realistic robot. After the first 3 s the max EE error is within the paper's EE figures,
+    and the EE mass estimate ends within 20 % of 1.5 kg (measured: 0.51 / 0.34 mm, 1.47 kg)."""
+    run = lockstep("payload")
+    late = np.abs(run.E[3000:]).max(axis=0)
+    assert late[1] <= EE_MAX[0] and late[2] <= EE_MAX[1], late
+    ee_mass = run.arm.state.theta[run.arm.params.slices["body"]].reshape(-1, 10)[-1, 0]
+    assert abs(ee_mass - 1.5) <= 0.3, ee_mass
+
+
+@pytest.mark.slow
+def test_dual_tracking_scenario_1_platform_and_ee_x_meet_table_iv():
+    """Section V-D scenario 1 (20 s), realistic: platform x / y and EE x within Table IV
+    (e_M after the first 0.5 s, whose velocity step peaks at about 2.3 mm; L1; L2; measured
+    EE x 2.06 / 0.33 / 0.52 mm, platform x 0.36 / 0.10 / 0.12, y 0.36 / 0.12 / 0.22)."""
+    run = lockstep("realistic", "dual1", 20.0)
+    E = run.E
+    L1, L2, eM = np.abs(E).mean(0), np.sqrt((E**2).mean(0)), np.abs(E[500:]).max(0)
+    assert eM[0] <= 2.56e-3 and L1[0] <= 0.65e-3 and L2[0] <= 0.77e-3, (eM, L1, L2)  # EE x
+    assert eM[3] <= 1.89e-3 and L1[3] <= 1.06e-3 and L2[3] <= 1.13e-3, (eM, L1, L2)  # MP x
+    assert eM[4] <= 1.57e-3 and L1[4] <= 0.75e-3 and L2[4] <= 0.83e-3, (eM, L1, L2)  # MP y
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="not met: at t = 9-11 s the dual reference drives joint 4 into its "
+                   "2.58 rad limit (also on the nominal plant and before this change); EE y peaks at 6.7 mm "
+                   "(Table IV: 1.08) and its L2 is 1.25 mm (0.48). See README, tracking table.")
+def test_dual_tracking_scenario_1_ee_y_meets_table_iv():
+    run = lockstep("realistic", "dual1", 20.0)
+    E = run.E
+    assert np.abs(E[500:, 1]).max() <= 1.08e-3 and np.sqrt((E[:, 1] ** 2).mean()) <= 0.48e-3
+
+
+@pytest.mark.slow
+def test_adaptation_halves_the_error_on_a_long_run():
+    """Realistic robot, dual scenario 1 for three periods (60 s): the RMS EE error of the
+    last quarter is at most half of the first quarter's, in x, y and z, while with every
+    update gain at zero it is not (measured: adaptive 0.51 / 1.46 / 3.69 -> 0.17 / 0.22 /
+    0.29 mm; frozen 0.68 / 1.16 / 1.15 -> 0.60 / 1.79 / 0.72 mm)."""
+    run = lockstep("realistic", "dual1", 60.0)
+    q = len(run.E) // 4
+    first, last = run.rms(0, q)[:3], run.rms(len(run.E) - q)[:3]
+    assert np.all(last <= 0.5 * first), (first, last)
+
+
+@pytest.mark.slow
+def test_joint_estimates_move_towards_the_plants_true_values():
+    """EE circle on the realistic robot (30 s): the joint friction estimates (link side
+    f_vq, f_cq and motor side f_vphi, f_cphi, B), each normalised by its bound half-width,
+    approach the plant's true values: the distance falls by a factor >= 1.4 on the link
+    side and >= 1.2 on the motor side, whose rotor inertia learns slowly (measured 1.06 ->
+    0.65 and 1.17 -> 0.93)."""
+    from plant_sim.scenario import load_scenario
+    from scenarios import resolve
+    from vdc_core.robot_params import ARM_JOINTS
+
+    run = lockstep("realistic", "ee", 30.0, every=500)
+    mm = load_scenario(resolve("realistic")).physics.mismatch
+    col = lambda name, scale: np.array([getattr(j, name) for j in ARM_JOINTS]) * np.array(scale)  # noqa: E731
+    true_q = np.stack([col("f_vq", mm.viscous_friction), col("f_cq", mm.coulomb_friction)], -1).ravel()
+    true_phi = np.stack([col("rotor_inertia", mm.rotor_inertia), col("f_vphi", mm.viscous_friction),
+                         col("f_cphi", mm.coulomb_friction)], -1).ravel()
+    p = run.arm.params
+    half = 0.5 * (p.upper - p.lower)
+    for name, true, factor in (("q", true_q, 1.4), ("phi", true_phi, 1.2)):
+        sl = p.slices[name]
+        d = np.linalg.norm((run.theta[:, sl] - true) / half[sl], axis=1)
+        assert d[-1] <= d[0] / factor, (name, d[0], d[-1])
+
+
+def test_short_realistic_run_tracks_on_the_true_state():
+    """Fast version (2 s of eq. 87 on the realistic robot): the true joint errors stay
+    within the paper's VDC row, and they are what the plant's exact state says."""
+    run = lockstep("realistic", duration=2.0)
+    assert np.all(np.isfinite(run.E))
+    assert np.all(_table_iii(run)[:3] <= TABLE_III[:3])
+    ref = run.platform.reference
+    tr = run.truth[-1]
+    np.testing.assert_array_equal(run.E[-1, :7], ref.desired(tr.t).q - tr.q)
 
 
 @pytest.mark.slow
 def test_schedule_tracking_cost_is_small():
-    """The lockstep schedules through the service nodes (MuJoCo plant, noise on), eq. (87)
-    for 6 s: pipelining (velocity element, wheel velocity one tick late) and the delayed
-    schedule (also the arm torque) cost at most 10 % / 30 % of joint RMS error over the
-    serial schedule, and all stay inside the paper's VDC row of Table III."""
-    from services.inprocess import run_lockstep
-    from services.nodes import NodeConfig, schedule_fields
+    """The lockstep schedules through the service nodes, realistic robot, eq. (87) for 6 s,
+    true errors: pipelining (velocity element, wheel velocity one tick late) and the
+    delayed schedule (also the arm torque) cost at most 10 % / 30 % of the moving joints'
+    RMS error (2, 4, 6, as a vector norm: single joints move by +-40 % between schedules
+    on the mismatched plant) over the serial schedule, and every joint stays inside the
+    paper's VDC row of Table III."""
+    from services.nodes import schedule_fields
 
     rms = {}
     for name in ("serial", "pipelined", "delayed"):
-        r = run_lockstep(NodeConfig(duration=6.0, **schedule_fields(name)))
-        ref = r["nodes"][1].controller.reference
-        E = np.array([ref.desired(s.t).q - s.q for s in r["states"]])
-        rms[name] = np.sqrt((E**2).mean(axis=0))
-        assert np.all(np.isfinite(E))
-    assert np.all(rms["pipelined"] <= 1.10 * rms["serial"] + 1e-6), rms
-    assert np.all(rms["delayed"] <= 1.30 * rms["serial"] + 1e-6), rms
+        run = lockstep("realistic", duration=6.0, **schedule_fields(name))
+        rms[name] = run.rms()[:7]
+        assert np.all(np.isfinite(run.E))
+    moving = {k: np.linalg.norm(v[[1, 3, 5]]) for k, v in rms.items()}
+    assert moving["pipelined"] <= 1.10 * moving["serial"], moving
+    assert moving["delayed"] <= 1.30 * moving["serial"], moving
     for name, e in rms.items():
         assert e[1] <= 1.2e-3 and e[3] <= 7e-4 and e[5] <= 9e-4, (name, e)

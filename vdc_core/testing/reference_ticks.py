@@ -1,7 +1,7 @@
 """Whole ticks of the arm and the platform in plain numpy, written like the paper.
 
 The 1 kHz steps run compiled kernels (`vdc_core.arm._arm_tick`,
-`vdc_core.platform._platform_tick`; docs/decisions.md 11). These functions compute the
+`vdc_core.platform._platform_tick`; docs/decisions.md 12). These functions compute the
 same outputs from the readable numpy definitions (`vdc_core.spatial`, `rigid_body`,
 `adaptation`, `filters`), array by array, and `tests/vdc_core/test_reference_ticks.py`
 compares the two on random inputs. They are slow (hundreds of numpy calls); use them to
@@ -104,13 +104,14 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
     ddphi_r = ddq_r + (du - du_prev) / params.dt
     e_p = dphi_r - meas.dphi
     sg_p = np.sign(dphi_r)
-    tau = np.clip(tau_t_d + th_phi[:, 0] * ddphi_r + th_phi[:, 1] * dphi_r + th_phi[:, 2] * sg_p + k_vphi * e_p,
-                  -tau_lim, tau_lim)
+    tau_law = tau_t_d + th_phi[:, 0] * ddphi_r + th_phi[:, 1] * dphi_r + th_phi[:, 2] * sg_p + k_vphi * e_p
+    tau = np.clip(tau_law, -tau_lim, tau_lim)
+    free = (np.abs(tau_law) <= tau_lim).astype(float)  # a saturated joint's own estimates do not learn
 
     # eqs. (32), (39), (29): adaptation signals; Definition 2: the projection.
-    s = np.concatenate([s_body.ravel(), np.stack([dq_r * e_q, np.sign(dq_r) * e_q], -1).ravel(),
-                        np.stack([ddphi_r * e_p, dphi_r * e_p, sg_p * e_p], -1).ravel(), u * (e_p - e_q),
-                        R_ee @ e[n, :3]])
+    s = np.concatenate([s_body.ravel(), (np.stack([dq_r * e_q, np.sign(dq_r) * e_q], -1) * free[:, None]).ravel(),
+                        (np.stack([ddphi_r * e_p, dphi_r * e_p, sg_p * e_p], -1) * free[:, None]).ravel(),
+                        u * (e_p - e_q) * free, R_ee @ e[n, :3]])
     theta_new = projection_step(theta, s, params.rho, params.lower, params.upper, params.dt) if adapt else theta.copy()
 
     # eq. (52): VPFs, (V_r - V)^T (F_r - F) at every cut. B_i sees body i; T_i (i >= 2)
