@@ -31,6 +31,7 @@ GAIN_NODES = ("platform", "arm", "admittance")
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 GainValue = float | list[float]
 PLOTS_MAX_AGE_S = 0.25  # /api/plots is rebuilt at most 4 times a second
+STATUS_MAX_AGE_S = 0.5  # the nodes are asked for their status at most twice a second
 
 
 class RunRequest(BaseModel):
@@ -87,11 +88,21 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
         return {"robot": hub.robot, "viser_port": viser_port, "token_required": token is not None,
                 "trajectories": list(TRAJECTORIES), "gain_nodes": list(GAIN_NODES)}
 
+    status_cache: dict[str, object] = {"at": -1.0, "nodes": None}
+    status_lock = threading.Lock()
+
     @app.get("/api/status")
     def status() -> dict:
-        """Every node's liveness, rate [Hz] and counters, and per-stream message statistics."""
+        """Every node's liveness, rate [Hz] and counters, and per-stream message statistics.
+
+        The nodes are queried at most every STATUS_MAX_AGE_S, whatever the number of viewers:
+        each query reaches every node's status queryable."""
         hub.state()  # refresh the state stream's statistics
-        return {"robot": hub.robot, "nodes": hub.status(),
+        with status_lock:
+            if time.monotonic() - status_cache["at"] > STATUS_MAX_AGE_S:
+                status_cache["nodes"], status_cache["at"] = hub.status(), time.monotonic()
+            nodes = status_cache["nodes"]
+        return {"robot": hub.robot, "nodes": nodes,
                 "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())}}
 
     @app.get("/api/state")

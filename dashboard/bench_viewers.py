@@ -54,7 +54,8 @@ def _get(base: str, path: str) -> dict:
 
 
 def _tick(base: str) -> int:
-    return int(_get(base, "/api/status")["nodes"]["plant"]["counters"]["tick"])
+    """The newest plant tick (from the latest state, never from a cache)."""
+    return int(_get(base, "/api/state")["tick"])
 
 
 def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int], i: int) -> None:
