@@ -139,6 +139,7 @@ def test_containerfile_installs_the_lock_then_the_project():
             src = ln.split()[1]
             assert (ROOT / src).exists(), src
     assert "--python-version 3.11" in LOCK.read_text()  # the lock is made for the image's python
+    assert ".venv/" in (ROOT / ".dockerignore").read_text().split()  # COPY . . never takes a local venv
 
 
 @pytest.mark.parametrize("unit", UNITS, ids=lambda p: p.name)

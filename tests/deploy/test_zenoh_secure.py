@@ -92,6 +92,7 @@ def test_every_secure_config_loads():
     assert ids == set(IDS)
 
 
+@pytest.mark.slow
 def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
     op = _client(pki, router, "operator")
     arm = _client(pki, router, "arm")
@@ -110,11 +111,13 @@ def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
             s.close()
 
 
+@pytest.mark.slow
 def test_wrong_password_is_refused(pki, router):
     with pytest.raises(zenoh.ZError):
         _client(pki, router, "arm", password="not-the-password").close()
 
 
+@pytest.mark.slow
 def test_certificate_of_another_ca_is_refused(pki, router):
     with pytest.raises(zenoh.ZError):
         _client(pki, router, "arm", cert="rogue").close()
