@@ -14,9 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -28,24 +26,7 @@ import uuid
 import viser
 from websockets.sync.client import connect
 
-
-def free_port_base(n: int) -> int:
-    """A base port with n consecutive free loopback TCP ports."""
-    rng = random.Random(os.getpid() ^ time.time_ns())
-    for _ in range(200):
-        base, socks = rng.randrange(20000, 60000 - n), []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range on loopback")
+from services.ports import free_port_base
 
 
 def _get(base: str, path: str) -> dict:

@@ -319,8 +319,8 @@ class RealtimeMaster:
             now = time.monotonic()
             if now - last_send >= RESEND_S and plant.last_state is not None:
                 last_send = now
-                with host.lock:
-                    host.publish([(keys.STATE, plant.last_state)])
+                with host.lock:  # to remote and local consumers alike
+                    host.emit([(keys.STATE, plant.last_state)])
             if now - last_log >= 2.0:
                 last_log = now
                 log.info("real time: waiting for the first commands", extra={"fields": {

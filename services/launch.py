@@ -11,14 +11,13 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from services.ports import free_port_base  # noqa: F401  (re-exported: tests and benches use it)
 
 DEFAULT_PORT = 7447
 DASHBOARD_PORT = 8800  # HTTP (FastAPI); the viser scene listens on DASHBOARD_PORT + 1
@@ -137,26 +136,6 @@ def stop_set(children: list[dict], timeout: float = 4.0) -> None:
         except subprocess.TimeoutExpired:
             c["proc"].kill()
             c["proc"].wait(timeout=1.0)
-
-
-def free_port_base(n: int, lo: int = 20000, hi: int = 60000) -> int:
-    """A base port with n consecutive free loopback TCP ports."""
-    rng = np.random.default_rng(os.getpid() ^ time.time_ns())
-    for _ in range(200):
-        base = int(rng.integers(lo, hi - n))
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                s.bind(("127.0.0.1", base + i))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range found")
 
 
 def run_set(groups: list[list[str]], mode: str, duration: float, extra: list[str] | None = None,

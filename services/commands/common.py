@@ -8,9 +8,11 @@ never disagree about a flag.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import threading
+from pathlib import Path
 
 from services.nodes.base import SCHEDULES, NodeConfig
 from services.session import SessionConfig
@@ -46,6 +48,37 @@ def session_config(args: argparse.Namespace, default_listen: list[str] | None = 
                          config_file=args.zenoh_config, multicast=args.multicast,
                          lowlatency=False if args.no_lowlatency else None, connect_timeout_ms=connect_timeout_ms,
                          gossip=gossip)
+
+
+def observer_session(args: argparse.Namespace, what: str):
+    """Open a short-lived observer's session on a running set (`wmm status`, `wmm estop`, ...).
+
+    Endpoints: `--connect`, or every process of the set `wmm up` recorded in its pid file
+    (then the observer joins without gossip, docs/decisions.md 21), or the default plant
+    endpoint. Connecting is bounded (1 s), so a node still starting cannot hang the caller.
+
+    Returns:
+        (session, endpoints), or (None, endpoints) after printing a one-line error.
+    """
+    from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+    from services.session import open_session
+
+    connect, full_mesh = args.connect, False
+    if not connect and not args.zenoh_config:
+        pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
+        try:
+            info = json.loads(pid_file.read_text())
+            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
+            full_mesh = True  # every node's endpoint: join without gossip
+        except (OSError, ValueError, KeyError):
+            connect = [endpoint(DEFAULT_PORT)]
+    args.connect = connect
+    sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000, gossip=False if full_mesh else None)
+    try:
+        return open_session(sc), connect
+    except Exception as e:  # zenoh raises its own error types
+        print(f"{what}: cannot join the mesh at {', '.join(connect)}: {e}", file=sys.stderr)
+        return None, connect
 
 
 def hard_deadline(seconds: float, what: str) -> threading.Timer:

@@ -8,16 +8,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
-from pathlib import Path
 
 from services import keys
-from services.commands.common import add_session_args, hard_deadline, positive, session_config
-from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+from services.commands.common import add_session_args, hard_deadline, observer_session, positive
 from services.messages import RunControl, encode
-from services.session import live_nodes, open_session
+from services.session import live_nodes
 
 
 def main(argv: list[str], command: str) -> int:
@@ -27,21 +24,8 @@ def main(argv: list[str], command: str) -> int:
     p.add_argument("--timeout", type=positive, default=3.0, help="wait this long for the plant [s]")
     args = p.parse_args(argv)
     hard_deadline(args.timeout + 10.0, f"wmm {command}")
-    connect, full_mesh = args.connect, False
-    if not connect and not args.zenoh_config:
-        pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
-        try:
-            info = json.loads(pid_file.read_text())
-            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
-            full_mesh = True
-        except (OSError, ValueError, KeyError):
-            connect = [endpoint(DEFAULT_PORT)]
-    args.connect = connect
-    sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000, gossip=False if full_mesh else None)
-    try:
-        session = open_session(sc)
-    except Exception as e:  # zenoh raises its own error types
-        print(f"wmm {command}: cannot join the mesh at {', '.join(connect)}: {e}", file=sys.stderr)
+    session, connect = observer_session(args, f"wmm {command}")
+    if session is None:
         return 1
     try:
         deadline = time.monotonic() + args.timeout

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
 from services import keys
-from services.commands.common import add_session_args, hard_deadline, positive, session_config
-from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+from services.commands.common import add_session_args, hard_deadline, observer_session, positive
 from services.messages import MessageError, NodeStatus, decode
-from services.session import live_nodes, open_session
+from services.session import live_nodes
 
 
 def main(argv: list[str]) -> int:
@@ -24,22 +21,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--timeout", type=positive, default=1.0, help="wait for answers this long [s]")
     args = p.parse_args(argv)
     hard_deadline(3 * args.timeout + 10.0, "wmm status")  # whatever zenoh does, never hang
-    connect, full_mesh = args.connect, False
-    if not connect and not args.zenoh_config:
-        pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
-        try:
-            info = json.loads(pid_file.read_text())
-            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
-            full_mesh = True  # every node's endpoint: join without gossip
-        except (OSError, ValueError, KeyError):
-            connect = [endpoint(DEFAULT_PORT)]
-    args.connect = connect
-    # bounded: a node that is still starting (not yet listening) must not hang `wmm status`
-    sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000, gossip=False if full_mesh else None)
-    try:
-        session = open_session(sc)
-    except Exception as e:  # zenoh raises its own error types
-        print(f"wmm status: cannot join the mesh at {', '.join(connect)}: {e}", file=sys.stderr)
+    session, connect = observer_session(args, "wmm status")
+    if session is None:
         return 1
     try:
         names: list[str] = []
