@@ -38,8 +38,8 @@ def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
 @pytest.mark.slow
 def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
     """eq. (87), 20 s, realistic arm on 12-roller wheels (odometry drifts by percents; the
-    localisation fix corrects it): within Table III (measured 1.1e-4 / 1.9e-4 / 4.2e-4 rad,
-    0.26 mm)."""
+    localisation fix corrects it): within half of Table III (measured 0.9e-4 / 2.2e-4 /
+    3.1e-4 rad, 0.18 mm)."""
     run = lockstep("rollers")
     got = _table_iii(run)
     assert np.all(got <= 0.5 * TABLE_III), got
@@ -90,15 +90,25 @@ def test_dual_tracking_scenario_1_ee_y_meets_table_iv():
 
 
 @pytest.mark.slow
-def test_adaptation_halves_the_error_on_a_long_run():
+def test_adaptation_halves_the_error_on_a_long_run(tmp_path):
     """Realistic robot, dual scenario 1 for three periods (60 s): the RMS EE error of the
     last quarter is at most half of the first quarter's, in x, y and z, while with every
-    update gain at zero it is not (measured: adaptive 0.51 / 1.46 / 3.69 -> 0.17 / 0.22 /
-    0.29 mm; frozen 0.68 / 1.16 / 1.15 -> 0.60 / 1.79 / 0.72 mm)."""
+    update gain at zero it is not (measured: adaptive 0.59 / 1.35 / 4.22 -> 0.19 / 0.35 /
+    0.31 mm; frozen 0.68 / 1.16 / 1.15 -> 0.60 / 1.79 / 0.72 mm)."""
+    from scenarios import resolve
+
     run = lockstep("realistic", "dual1", 60.0)
     q = len(run.E) // 4
     first, last = run.rms(0, q)[:3], run.rms(len(run.E) - q)[:3]
     assert np.all(last <= 0.5 * first), (first, last)
+    # The same robot and reference with the estimates frozen at the nominal table.
+    text = resolve("realistic").read_text().split("[gains]")[0]
+    frozen = tmp_path / "frozen.toml"
+    frozen.write_text(text + "[gains]\narm = { rho_link = 0.0, rho_ee = 0.0, rho_q = 0.0, rho_phi = 0.0, "
+                      "rho_rotor = 0.0, rho_kf = 0.0 }\nplatform = { rho_pc = 0.0, rho_w = 0.0, rho_A = 0.0 }\n")
+    ref = lockstep(str(frozen), "dual1", 60.0)
+    assert not np.all(ref.rms(len(ref.E) - q)[:3] <= 0.5 * ref.rms(0, q)[:3])
+    assert np.all(last < ref.rms(len(ref.E) - q)[:3])  # and learning beats the nominal model
 
 
 @pytest.mark.slow
