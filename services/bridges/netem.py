@@ -15,6 +15,11 @@ jitter in [-``--jitter-ms``, +``--jitter-ms``] (never below 0). Per key the orde
 ``--reorder``. The other samples (run control, telemetry, gains) pass at once. Queries
 (``status/*``, gains) are not relayed: ``wmm status`` sees each side's own nodes. The
 relay prints its counters (relayed, dropped, delays) when it stops.
+
+Loss is for real-time runs (``--mode realtime``: the bridge holds the newest command). In
+lockstep a delay only slows the run, but a lost command can stall it for good: the plant's
+1 s re-send of its state is answered with the controllers' newest outputs only, not with
+an older lost one.
 """
 
 from __future__ import annotations
