@@ -66,8 +66,8 @@ class Odometry:
         self.twist = np.zeros(3)
         self._angle_prev: np.ndarray | None = None
         self._stamp = -1.0
-        self._pending = np.zeros(3)  # correction still to apply [m, m, rad]
-        self._per_tick = np.zeros(3)
+        self._pending_n = 0  # ticks over which the pending correction is still applied
+        self._per_tick = np.zeros(3)  # its share per tick [m, m, rad]
         self._applied = np.zeros(3)  # every correction scheduled so far (cumulative)
         self._hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=int(HISTORY_S / dt) + 1)
         self._t = 0.0
@@ -76,32 +76,37 @@ class Odometry:
              fix_stamp: float = -1.0) -> tuple[np.ndarray, np.ndarray]:
         """Advance to time t with the encoder angles (4,) and the latest fix; returns (pose, twist)."""
         angle = np.asarray(wheel_angle, dtype=float)
-        d_angle = np.zeros(4) if self._angle_prev is None else angle - self._angle_prev
+        prev = self._angle_prev
         self._angle_prev = angle.copy()
-        self.twist = self.F @ (d_angle / self.dt)
-        dx = self.twist * self.dt
-        yaw_mid = self.pose[2] + 0.5 * dx[2]
+        if prev is None:
+            self.twist = np.zeros(3)
+        else:
+            self.twist = self.F @ ((angle - prev) / self.dt)  # eq. (2)
+        dx, dy, dth = self.twist[0] * self.dt, self.twist[1] * self.dt, self.twist[2] * self.dt
+        x, y, yaw = self.pose
+        yaw_mid = yaw + 0.5 * dth
         c, s = math.cos(yaw_mid), math.sin(yaw_mid)
-        self.pose = self.pose + np.array([c * dx[0] - s * dx[1], s * dx[0] + c * dx[1], dx[2]])
+        self.pose = np.array((x + c * dx - s * dy, y + s * dx + c * dy, yaw + dth))
         if fix is not None and fix_stamp > self._stamp and self._hist:
             self._correct(np.asarray(fix, dtype=float), fix_stamp, t)
-        if np.any(self._pending):
-            step = self._per_tick if np.all(np.abs(self._per_tick) <= np.abs(self._pending)) else self._pending
-            self.pose = self.pose + step
-            self._pending = self._pending - step
+        if self._pending_n > 0:
+            self.pose += self._per_tick
+            self._pending_n -= 1
         self._t = t
-        self._hist.append((t, self.pose.copy(), self._applied.copy()))
-        return self.pose.copy(), self.twist.copy()
+        self._hist.append((t, self.pose, self._applied))
+        return self.pose.copy(), self.twist
 
     def _correct(self, fix: np.ndarray, stamp: float, t: float) -> None:
         # The estimate at the fix's time, plus every correction scheduled since then.
-        then = min(self._hist, key=lambda h: abs(h[0] - stamp))
+        back = min(len(self._hist) - 1, max(0, round((self._hist[-1][0] - stamp) / self.dt)))
+        then = self._hist[-1 - back]  # one entry per tick
         est = then[1] + (self._applied - then[2])
         innov = fix - est
         innov[2] = (innov[2] + math.pi) % (2 * math.pi) - math.pi
         corr = self.gain * innov
         gap = max(1, round((stamp - self._stamp) / self.dt)) if self._stamp >= 0 else 1
         self._stamp = stamp
-        self._pending = self._pending + corr
-        self._per_tick = self._pending / gap
+        pending = self._per_tick * self._pending_n + corr  # what is still to apply, plus the new share
+        self._pending_n = gap
+        self._per_tick = pending / gap
         self._applied = self._applied + corr
