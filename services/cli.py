@@ -7,6 +7,7 @@ exit code, so every entry point is importable and testable (`main()` -> `run(cfg
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 
 # name -> (module:function, one-line help). `bench` and `service` take a target name.
@@ -17,17 +18,20 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.commands.up:up_main", "start every node (and the dashboard) as separate processes"),
     "down": ("services.commands.up:down_main", "stop a running set started by `wmm up`"),
     "status": ("services.commands.status:main", "list live nodes (zenoh liveliness) with their rates"),
+    "stability": ("services.commands.stability:main", "closed loop with the virtual-stability checker (margins, VPFs)"),
     "bridge": ("services.commands.bridge:main", "robot bridge tools: `wmm bridge check` (conformance suite)"),
     "record": ("services.commands.record:record_main", "record every wmm key expression to MCAP (msgpack, zstd)"),
     "replay": ("services.commands.record:replay_main", "re-publish a recorded MCAP run (recorded speed or faster)"),
-    "stability": ("services.commands.stability:main", "closed loop with the virtual-stability checker (margins, VPFs)"),
     "estop": ("services.commands.run:estop_main", "latch the plant's safe stop (wheels stopped, arm held)"),
     "reset": ("services.commands.run:reset_main", "release a latched safe stop (commands blend in over 50 ms)"),
     "pause": ("services.commands.run:pause_main", "freeze the clock master between ticks"),
     "resume": ("services.commands.run:resume_main", "continue after a pause"),
-    "replay-bridge": ("services.bridges.replay:main", "clock master replaying a recorded run's plant/state in lockstep"),
+    "faults": ("services.commands.faults:main", "fault-injection suite (kills, drops, delays, fuzz, gains, churn)"),
+    "experiment": ("services.commands.experiment:main", "Section V experiments: vdc | pid | asmc | nnsmc | ctc"),
+    "report": ("services.commands.experiment:report_main", "every experiment with every controller -> one report"),
+    "router": ("services.commands.router:main", "zenoh router from a JSON5 config (nodes connect as clients)"),
+    "replay-bridge": ("services.bridges.replay:main", "lockstep clock master replaying a recorded run"),
     "netem": ("services.bridges.netem:main", "relay adding delay, jitter and loss between two key prefixes"),
-    "router": ("services.commands.router:main", "run a zenoh router from a JSON5 config (nodes connect as clients)"),
 }
 DASHBOARD = "dashboard.app:main"  # `wmm service dashboard`
 BENCHES: dict[str, tuple[str, str]] = {
@@ -35,8 +39,6 @@ BENCHES: dict[str, tuple[str, str]] = {
     "scaling": ("benchmarks.control:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
     "plant": ("benchmarks.plant:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
     "loop": ("benchmarks.loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
-    "experiment": ("services.commands.experiment:main", "the paper's Section V experiments: vdc | pid | asmc | nnsmc | ctc"),
-    "report": ("services.commands.experiment:report_main", "every experiment with every controller -> one report"),
 }
 
 
@@ -49,8 +51,17 @@ def _usage() -> str:
 
 
 def _call(target: str, argv: list[str]) -> int:
+    # A background job of a non-interactive shell starts with SIGINT ignored; restore it, so
+    # Ctrl-C (or `kill -INT`) ends the command even while it is still importing. Commands
+    # install their own handlers once they run.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     module, func = target.split(":")
-    return int(getattr(importlib.import_module(module), func)(argv) or 0)
+    name = module.rsplit(".", 1)[-1]
+    try:
+        return int(getattr(importlib.import_module(module), func)(argv) or 0)
+    except KeyboardInterrupt:
+        print(f"wmm: {name}: interrupted", file=sys.stderr)
+        return 130
 
 
 def main(argv: list[str] | None = None) -> int:

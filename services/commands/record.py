@@ -16,21 +16,29 @@ import json
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from services.commands.common import add_session_args, non_negative, session_config
 from services.launch import DEFAULT_PORT, default_pid_file, endpoint
 from services.session import open_session
 
+PID_FILE_WAIT_S = 30.0  # a `wmm up` that is still starting writes its pid file within this
 
-def _default_connect(args: argparse.Namespace) -> list[str]:
+
+def _default_connect(args: argparse.Namespace, stop: threading.Event) -> tuple[list[str], bool]:
+    """Every process of the running set (`wmm up`'s pid file, waited for while the set
+    starts), or the plant's default endpoint. Returns (endpoints, full mesh)."""
     if args.connect or args.zenoh_config:
-        return args.connect
-    try:
-        info = json.loads(default_pid_file(args.robot).read_text())
-        return [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
-    except (OSError, ValueError, KeyError):
-        return [endpoint(DEFAULT_PORT)]
+        return args.connect, False
+    deadline = time.monotonic() + PID_FILE_WAIT_S
+    while True:
+        try:
+            info = json.loads(default_pid_file(args.robot).read_text())
+            return [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]], True
+        except (OSError, ValueError, KeyError):
+            if time.monotonic() > deadline or stop.wait(0.2):
+                return [endpoint(DEFAULT_PORT)], False  # one endpoint: gossip completes the mesh
 
 
 def _stop_event() -> threading.Event:
@@ -49,8 +57,8 @@ def record_main(argv: list[str]) -> int:
     from services.record import McapRecorder
 
     stop = _stop_event()
-    args.connect = _default_connect(args)
-    session = open_session(session_config(args, [endpoint(0)], args.connect, gossip=False))
+    args.connect, full_mesh = _default_connect(args, stop)
+    session = open_session(session_config(args, [endpoint(0)], args.connect, gossip=False if full_mesh else None))
     rec = McapRecorder(session, args.robot, args.out)
     print(f"wmm record: wmm/{args.robot}/** -> {args.out} (connect {args.connect}); Ctrl-C stops", flush=True)
     try:

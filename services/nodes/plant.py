@@ -20,6 +20,7 @@ from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
 from vdc_core.hold import HoldController
 
 log = logging.getLogger("wmm.plant")
+TRUTH_EVERY = 20  # sim/truth on the wire at 50 Hz unless the run is recorded (then every tick)
 RESUME_TICKS = 50  # after an e-stop reset, commands blend in from the hold over 50 ms (no jump)
 
 
@@ -93,7 +94,9 @@ class PlantNode(Node):
         m = state_msg(s)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
-        if truth is not None:
+        # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
+        # and the plant is on the loop's critical path
+        if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0):
             tm = truth_msg(truth)
             out.append((keys.TRUTH, tm))
             if self.record:
