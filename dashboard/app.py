@@ -135,7 +135,7 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     n, last_tick = 0, None
     while not stop.is_set():
         t0 = time.monotonic()
-        st = hub.state()
+        st = hub.scene_state()
         if st is not None and st.tick != last_tick:
             last_tick = st.tick
             try:
@@ -154,19 +154,17 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     return rc
 
 
-def yield_cpu() -> str:
-    """Run this process at SCHED_IDLE (nice 19 where that is refused): on a machine shared
-    with the control nodes the dashboard only takes CPU they leave idle, so viewers can
-    never slow the loop (README "Dashboard", the viewer-load bench)."""
+def yield_cpu(niceness: int | None = None) -> str:
+    """Lower this process's CPU priority by `niceness` (default: WMM_DASHBOARD_NICE, 0), so
+    that on a machine shared with the control nodes the dashboard gives way to the loop.
+    Off by default: measured with a local headless browser, a niced (10) or SCHED_IDLE
+    dashboard left the browser's 3-D scene unrendered for over 30 s."""
+    n = int(os.environ.get("WMM_DASHBOARD_NICE", 0)) if niceness is None else niceness
     try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        return "idle"
-    except (AttributeError, OSError):
-        try:
-            os.nice(19)
-            return "nice 19"
-        except OSError:
-            return "normal"
+        os.nice(n)
+        return f"nice {n}"
+    except OSError:
+        return "normal"
 
 
 def main(argv: list[str]) -> int:

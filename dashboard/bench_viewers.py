@@ -78,11 +78,11 @@ def main(argv: list[str] | None = None) -> int:
                              "--pid-file", f"/tmp/wmm-{robot}.json"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     results: dict[int, list[float]] = {0: [], a.viewers: []}
-    # The clients stand in for browsers on other machines: on this one they must not take
-    # the loop's CPU either, so they run at the dashboard's priority (after `wmm up` started).
+    # The clients stand in for browsers on other machines: on this one they run niced (after
+    # `wmm up` started, which keeps its own priority), so the bench measures the dashboard.
     from dashboard.app import yield_cpu
 
-    yield_cpu()
+    yield_cpu(10)
     try:
         deadline = time.monotonic() + 90
         while True:

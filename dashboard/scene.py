@@ -128,7 +128,7 @@ class RobotScene:
             if st is None:
                 mujoco.mj_kinematics(m, d)
             else:
-                self._set_qpos(d, st.pose, st.q, st.phi)
+                self._set_qpos(d, st.pose, st.q, getattr(st, "phi", None))  # the truth has the rotors
                 self.tick = st.tick
                 self.paths["ee"].append(st.ee_pose[:3].copy())
                 self.paths["mp"].append(np.array([st.pose[0], st.pose[1], 0.01]))

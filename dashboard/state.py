@@ -13,6 +13,7 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass, field
+from typing import Any
 
 import zenoh
 
@@ -24,6 +25,7 @@ from services.messages import (
     MessageError,
     NodeStatus,
     PlantState,
+    PlantTruth,
     RunControl,
     Telemetry,
     decode,
@@ -71,7 +73,8 @@ class _Latest:
     payload: bytes = b""
     seq: int = 0
     decoded_seq: int = -1
-    msg: PlantState | None = None
+    msg: Any = None
+    arrived: float = 0.0  # monotonic time of the newest sample
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -87,6 +90,7 @@ class Hub:
         self.robot = robot
         self.session = open_session(session_config)
         self._state = _Latest()
+        self._truth = _Latest()  # the simulator's exact state (sim/truth), when there is one
         self.history: dict[str, History] = {}
         self.stats: dict[str, StreamStats] = {keys.STATE: StreamStats()}
         self.gain_log: list[GainChange] = []
@@ -96,6 +100,7 @@ class Hub:
         s, r = self.session, robot
         self._subs = [
             s.declare_subscriber(keys.key(r, keys.STATE), self._on_state),
+            s.declare_subscriber(keys.key(r, keys.TRUTH), self._on_truth),
             s.declare_subscriber(keys.telemetry(r, "*"), self._on_telemetry),
             s.declare_subscriber(keys.gains_ack(r, "*"), self._on_ack),
         ]
@@ -119,6 +124,12 @@ class Hub:
         st = self._state
         st.payload = sample.payload.to_bytes()
         st.seq += 1
+
+    def _on_truth(self, sample: zenoh.Sample) -> None:
+        tr = self._truth
+        tr.payload = sample.payload.to_bytes()
+        tr.arrived = time.monotonic()
+        tr.seq += 1
 
     def _on_telemetry(self, sample: zenoh.Sample) -> None:
         stream = str(sample.key_expr).removeprefix(keys.key(self.robot, ""))
@@ -147,6 +158,23 @@ class Hub:
             waiter[0].set()
 
     # --- reads ------------------------------------------------------------------------
+    def scene_state(self, max_age_s: float = 1.0):
+        """What the 3-D scene shows: the simulator's exact state (sim/truth) while it arrives,
+        else the robot's measured state (a bridge publishes no truth; its pose is then the
+        localisation fix)."""
+        tr = self._truth
+        with tr.lock:
+            if tr.payload and time.monotonic() - tr.arrived < max_age_s:
+                if tr.seq != tr.decoded_seq:
+                    tr.decoded_seq = tr.seq
+                    try:
+                        tr.msg = decode(tr.payload, PlantTruth)
+                    except MessageError as e:
+                        self._bad(keys.TRUTH, e)
+                if tr.msg is not None:
+                    return tr.msg
+        return self.state()
+
     def state(self) -> PlantState | None:
         """The newest plant state (decoded at most once per new sample), or None."""
         st = self._state

@@ -41,6 +41,7 @@ log = logging.getLogger("wmm.host")
 
 WARMUP_TICKS = 100  # throughput is reported over the ticks after these (first steps build caches)
 MODES = ("lockstep", "realtime")
+ROUTE_WAIT_S = 5.0  # a controller waits this long for its consumers before declaring itself live
 CHANNEL_DEPTH = 4096  # messages a FIFO-channel input holds (lockstep: a few ticks at most)
 CHANNEL_POLL_S = 2e-5  # poll period while a node waits for a channel input [s]
 
@@ -153,11 +154,13 @@ class ServiceHost:
         s, r = self.session, self.robot
         rel = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self.pubs: dict[str, Any] = {}  # stream -> put(payload)
+        self._publishers: dict[str, zenoh.Publisher] = {}
         for n in self.nodes:
             for out in n.outputs:
                 pub = s.declare_publisher(keys.key(r, out), express=True, priority=zenoh.Priority.REAL_TIME,
                                           congestion_control=rel, allowed_destination=zenoh.Locality.REMOTE)
                 self.pubs[out] = FaultyPut(self.faults, out, pub.put) if self.faults else pub.put
+                self._publishers[out] = pub
         self.tel_pubs = {n.name: s.declare_publisher(keys.telemetry(r, n.name),
                                                      allowed_destination=zenoh.Locality.REMOTE)
                          for n in self.nodes}
@@ -171,9 +174,30 @@ class ServiceHost:
                          for stream in self.remote_in if stream not in wake}
         self.control.declare(s)
         self.live_sub = s.liveliness().declare_subscriber(keys.alive(r, "*"), self._on_liveliness)
+        self._await_routes()
         self.tokens = [s.liveliness().declare_token(keys.alive(r, n.name)) for n in self.nodes]
         log.info("node up", extra={"fields": {"nodes": [n.name for n in self.nodes], "mode": self.cfg.mode,
                                               "subscribes": self.remote_in, "publishes": sorted(self.pubs)}})
+
+    def _await_routes(self) -> None:
+        """A controller declares its presence only once its remote consumers' subscriptions
+        have reached it (every output publisher matches), bounded by ROUTE_WAIT_S.
+
+        The clock master starts the run when every expected node is live; without this a
+        consumer's subscription could still be on its way to its producer when state 0 goes
+        out, the producer's first answer would be lost, and lockstep would wait for it
+        forever (measured: a stall at tick 1 on a loaded host)."""
+        if self.plant is not None:
+            return
+        local = self.router.streams_consumed()
+        need = {s: p for s, p in self._publishers.items() if s not in local}
+        deadline = time.monotonic() + ROUTE_WAIT_S
+        while need and time.monotonic() < deadline and not self.stop.is_set():
+            need = {s: p for s, p in need.items() if not p.matching_status}
+            if need:
+                time.sleep(0.01)
+        if need:
+            log.info("no consumer yet", extra={"fields": {"streams": sorted(need), "waited_s": ROUTE_WAIT_S}})
 
     def _wake_streams(self) -> set[str]:
         """Remote inputs that wake this process: in lockstep one per node (its `wake_on`, or

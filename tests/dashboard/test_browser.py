@@ -35,7 +35,7 @@ def page(stack):
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=exe, args=LAUNCH_ARGS, timeout=60_000)
         pg = browser.new_page(viewport={"width": 1400, "height": 900})
-        pg.set_default_timeout(30_000)
+        pg.set_default_timeout(90_000)  # software WebGL on a 2-core machine shared with the loop
         pg.goto(stack.base + "/", wait_until="domcontentloaded")
         pg.frame_locator("#viser").locator("canvas").first.wait_for(state="visible")
         yield pg
@@ -57,7 +57,7 @@ def test_page_has_canvases_and_the_scene_renders_and_follows_the_plant(stack, pa
     assert t_b > t_a, "the plant did not advance"
     if t_a < 19.0:  # eq. (87) still moves platform and arm
         assert np.mean(np.any(a != b, axis=2)) > 1e-4, "the scene did not move while the plant did"
-    plots = _pixels(page.screenshot(clip=page.locator("#panels canvas").first.bounding_box()))
+    plots = _pixels(page.locator("#panels canvas").first.screenshot())  # scrolled into view (the panels are long)
     assert len(np.unique(plots.reshape(-1, 3), axis=0)) > 3, "plot canvas is blank"
 
 
@@ -101,7 +101,6 @@ def test_estop_button_is_accepted(stack, page):
     page.wait_for_function("document.getElementById('msg').textContent === 'sent reset'", timeout=5000)
 
 
-@pytest.mark.xfail(reason="needs plant-side estop (services)", strict=False)
 def test_estop_button_stops_the_robot(stack, page, artifacts):
     page.locator("#estop").click()
     try:
