@@ -78,7 +78,8 @@ def test_wmm_up_status_and_sigint_to_group(tmp_path):
     pid_file = tmp_path / "up.json"
     wmm = [sys.executable, "-m", "services.cli"]
     up = subprocess.Popen(wmm + ["up", "--robot", robot, "--port-base", str(base), "--pid-file", str(pid_file),
-                                 "--quiet"], cwd=ROOT, start_new_session=True, stdout=subprocess.PIPE,
+                                 "--dashboard-port", str(free_port_base(2)), "--quiet"],
+                          cwd=ROOT, start_new_session=True, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT)
     pgid = up.pid
     try:
