@@ -45,7 +45,6 @@ class Router:
                 self.routes.setdefault(p.stream, []).append(c)
         self.transport = transport
         self.queue: deque[tuple[str, Message]] = deque()
-        self.delivered = 0
 
     def streams_consumed(self) -> set[str]:
         return set(self.routes)
@@ -66,7 +65,6 @@ class Router:
             s, m = q.popleft()
             for c in self.routes.get(s, ()):
                 out = c.offer(s, m, now_ns)
-                self.delivered += 1
                 if out:
                     self.put(out)
             now_ns = None  # only the message that arrived carries an arrival time
