@@ -9,6 +9,8 @@ browser's same-origin policy applies.
 from __future__ import annotations
 
 import hmac
+import json
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +20,7 @@ from typing import Literal
 
 import numpy as np
 from fastapi import Body, Depends, FastAPI, Header, HTTPException
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import FileResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 
@@ -44,6 +46,19 @@ class RunRequest(BaseModel):
 
 def _plain(v):
     return np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
+
+
+def _json_bytes(obj) -> bytes:
+    """Compact JSON with NaN and infinities as null (as FastAPI's own encoding gives them)."""
+    def finite(v):
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [finite(x) for x in v]
+        return v
+    return json.dumps(finite(obj), allow_nan=False, separators=(",", ":")).encode()
 
 
 def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Callable[[], dict]) -> FastAPI:
@@ -121,16 +136,18 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
     plots_cache: dict[str, object] = {"at": -1.0, "body": None}
     plots_lock = threading.Lock()
 
-    @app.get("/api/plots")
-    def plots() -> dict:
+    @app.get("/api/plots", response_class=Response, responses={200: {"content": {"application/json": {}}}})
+    def plots() -> Response:
         """Decimated plot panels per node, estimates against bounds, newest VPF per cut.
 
-        Built at most every PLOTS_MAX_AGE_S and shared by every viewer, so the cost does not
-        grow with the number of viewers."""
+        Built and encoded at most every PLOTS_MAX_AGE_S and the same bytes served to every
+        viewer, so the cost does not grow with the number of viewers (FastAPI's generic
+        encoder would walk every sample again for each request)."""
         with plots_lock:
             if time.monotonic() - plots_cache["at"] > PLOTS_MAX_AGE_S:
-                plots_cache["body"], plots_cache["at"] = build_plots(), time.monotonic()
-            return plots_cache["body"]
+                body = _json_bytes(build_plots())
+                plots_cache["body"], plots_cache["at"] = body, time.monotonic()
+            return Response(plots_cache["body"], media_type="application/json")
 
     def build_plots() -> dict:
         hist = dict(hub.history)

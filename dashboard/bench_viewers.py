@@ -1,12 +1,13 @@
 """Viewer-load bench: lockstep rt_factor with and without 10 dashboard viewers, interleaved.
 
-Starts `wmm up` unpaced (--pace 0, as fast as the loop goes) with a unique robot and free
-loopback ports, then alternates windows without and with `--viewers` clients. A client is
+Starts `wmm up` unpaced (--pace 0, as fast as the loop goes; or --pace 1, as `make up`
+runs) with a unique robot and free loopback ports, then alternates windows without and with `--viewers` clients. A client is
 a viser websocket (it receives every scene update) plus a landing-page poller of
 /api/plots and /api/status (2 Hz and 1 Hz, as dashboard.js does). rt_factor of a window =
-plant ticks advanced x 1 ms / wall time. Prints one JSON line per window and a summary.
+plant ticks advanced x 1 ms / wall time; dashboard_cpu = the dashboard process's CPU time
+/ wall time over the window. Prints one JSON line per window and a summary.
 
-    python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10]
+    python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10] [--pace 0]
 """
 
 from __future__ import annotations
@@ -59,10 +60,30 @@ def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int]
                 next_poll = now + 0.5
 
 
-def window(base: str, seconds: float) -> float:
-    t0, k0 = time.monotonic(), _tick(base)
+def _cpu_s(pid: int | None) -> float:
+    """User + system CPU time of process `pid` [s] (0 when unknown)."""
+    if pid is None:
+        return 0.0
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def _dashboard_pid(pid_file: str) -> int | None:
+    try:
+        return next(c["pid"] for c in json.load(open(pid_file))["children"] if "url" in c)
+    except (OSError, ValueError, KeyError, StopIteration):
+        return None
+
+
+def window(base: str, seconds: float, dash_pid: int | None = None) -> tuple[float, float]:
+    """(rt_factor, dashboard CPU fraction) over `seconds`."""
+    t0, k0, c0 = time.monotonic(), _tick(base), _cpu_s(dash_pid)
     time.sleep(seconds)
-    return (_tick(base) - k0) * 1e-3 / (time.monotonic() - t0)
+    wall = time.monotonic() - t0
+    return (_tick(base) - k0) * 1e-3 / wall, (_cpu_s(dash_pid) - c0) / wall
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,14 +91,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", type=int, default=4)
     p.add_argument("--window", type=float, default=4.0, help="seconds per window")
     p.add_argument("--viewers", type=int, default=10)
+    p.add_argument("--pace", default="0", help="wmm up --pace: 0 = unpaced (default), 1 = real time")
     a = p.parse_args(argv)
     robot, zbase, http = "bench" + uuid.uuid4().hex[:8], free_port_base(4), free_port_base(2)
     base = f"http://127.0.0.1:{http}"
     proc = subprocess.Popen([sys.executable, "-m", "services.cli", "up", "--robot", robot, "--port-base", str(zbase),
-                             "--dashboard-port", str(http), "--pace", "0", "--quiet",
+                             "--dashboard-port", str(http), "--pace", a.pace, "--quiet",
                              "--pid-file", f"/tmp/wmm-{robot}.json"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     results: dict[int, list[float]] = {0: [], a.viewers: []}
+    cpu: dict[int, list[float]] = {0: [], a.viewers: []}
     # The clients stand in for browsers on other machines: on this one they run niced (after
     # `wmm up` started, which keeps its own priority), so the bench measures the dashboard.
     from dashboard.app import yield_cpu
@@ -95,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
                 print("the stack did not come up", file=sys.stderr)
                 return 1
             time.sleep(0.5)
+        dash_pid = _dashboard_pid(f"/tmp/wmm-{robot}.json")
         for pair in range(a.pairs):
             order = (0, a.viewers) if pair % 2 == 0 else (a.viewers, 0)
             for n in order:
@@ -104,14 +128,17 @@ def main(argv: list[str] | None = None) -> int:
                 for t in threads:
                     t.start()
                 time.sleep(1.0 if n else 0.0)  # clients connected and receiving
-                rt = window(base, a.window)
+                rt, dash_cpu = window(base, a.window, dash_pid)
                 stop.set()
                 for t in threads:
                     t.join(timeout=3)
                 results[n].append(rt)
+                cpu[n].append(dash_cpu)
                 print(json.dumps({"pair": pair, "viewers": n, "rt_factor": round(rt, 3),
-                                  "ws_messages": sum(counts)}), flush=True)
+                                  "dashboard_cpu": round(dash_cpu, 3), "ws_messages": sum(counts)}), flush=True)
         summary = {f"rt_median_{n}_viewers": round(statistics.median(v), 3) for n, v in results.items()}
+        summary.update({f"dashboard_cpu_median_{n}_viewers": round(statistics.median(v), 3) for n, v in cpu.items()})
+        summary["pace"] = a.pace
         summary["ratio"] = round(statistics.median(results[a.viewers]) / statistics.median(results[0]), 3)
         print(json.dumps(summary), flush=True)
         return 0

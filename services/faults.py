@@ -125,9 +125,13 @@ class Rig:
         self.tel.setdefault(m.node, deque(maxlen=5000)).append((m.t, m.arrays))
 
     def _on_cmd(self, sample) -> None:
-        raw = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
-        arr = raw.get("tau") or raw.get("omega")
-        a = np.frombuffer(arr[1], dtype="<f8") if isinstance(arr, list) else np.array([np.nan])
+        # The fuzz cases put garbage here too; the plant refuses (and counts) what fails to decode.
+        try:
+            raw = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            arr = raw.get("tau") or raw.get("omega")
+            a = np.frombuffer(arr[1], dtype="<f8") if isinstance(arr, list) else np.array([np.nan])
+        except (ValueError, TypeError, AttributeError, IndexError, msgpack.UnpackException):
+            return
         lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
         if not np.isfinite(a).all() or (raw.get("type") == "arm_torque" and np.any(np.abs(a) > 10 * lim)):
             self.bad_cmds += 1  # the plant saturates anything finite; a 10x excess means a broken law

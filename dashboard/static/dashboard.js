@@ -87,7 +87,7 @@ async function refreshPlots() {
   for (const k of Object.keys(canvases)) if (!seen.has(k)) { canvases[k].remove(); delete canvases[k]; }
   drawEstimates($("estimates"), d.estimates);
   const rows = Object.entries(d.streams).map(([k, s]) =>
-    `<tr><td style="text-align:left">${k}</td><td>${s.received}</td><td>${isFinite(s.age_ms) ? s.age_ms.toFixed(1) : "-"} ms</td><td>${s.late} late</td><td>${s.bad} bad</td></tr>`);
+    `<tr><td style="text-align:left">${k}</td><td>${s.received}</td><td>${Number.isFinite(s.age_ms) ? s.age_ms.toFixed(1) : "-"} ms</td><td>${s.late} late</td><td>${s.bad} bad</td></tr>`);
   $("streams").innerHTML = "<tr><th>stream</th><th>received</th><th>age</th><th>late</th><th>bad</th></tr>" + rows.join("");
 }
 

@@ -28,15 +28,24 @@ PID_FILE_WAIT_S = 30.0  # a `wmm up` that is still starting writes its pid file 
 
 def _default_connect(args: argparse.Namespace, stop: threading.Event) -> tuple[list[str], bool]:
     """Every process of the running set (`wmm up`'s pid file, waited for while the set
-    starts), or the plant's default endpoint. Returns (endpoints, full mesh)."""
-    if args.connect or args.zenoh_config:
+    starts), or the plant's default endpoint. Returns (endpoints, full mesh).
+
+    With --listen and no --connect the recorder is the one others connect to (a replay
+    into it, a bridge): nothing to wait for."""
+    if args.connect or args.zenoh_config or args.listen:
         return args.connect, False
     deadline = time.monotonic() + PID_FILE_WAIT_S
+    told = False
     while True:
         try:
             info = json.loads(default_pid_file(args.robot).read_text())
             return [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]], True
         except (OSError, ValueError, KeyError):
+            if not told:
+                told = True
+                print(f"wmm record: waiting up to {PID_FILE_WAIT_S:.0f} s for the pid file of `wmm up --robot "
+                      f"{args.robot}` ({default_pid_file(args.robot)}); else tcp/127.0.0.1:{DEFAULT_PORT}",
+                      file=sys.stderr, flush=True)
             if time.monotonic() > deadline or stop.wait(0.2):
                 return [endpoint(DEFAULT_PORT)], False  # one endpoint: gossip completes the mesh
 

@@ -1,6 +1,6 @@
 """A live stack for the dashboard's process tests: `wmm up` with a unique robot and ports.
 
-One stack per test session (started on first use): plant, platform, arm, admittance and
+One stack for this package's tests (started on first use, stopped after them): plant, platform, arm, admittance and
 the dashboard, lockstep paced at 1x, loopback only. Teardown signals only the `wmm up`
 process this fixture started (it stops its own children), then SIGKILLs that process
 group if anything is left.
@@ -35,6 +35,14 @@ class Stack:
     viser_port: int
     proc: subprocess.Popen
     zenoh: str  # the plant process's zenoh endpoint
+    log: Path | None = None  # the set's stdout and stderr
+
+    def log_tail(self, lines: int = 60) -> str:
+        """The end of the set's log, for assertion messages."""
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:]) if self.log else ""
+        except OSError:
+            return ""
 
     def request(self, method: str, path: str, body=None, timeout: float = 10.0, headers=None):
         """(status code, decoded JSON or text)."""
@@ -67,9 +75,11 @@ def start_stack(pace: str = "1", timeout: float = 90.0) -> Stack:
     cmd = [sys.executable, "-m", "services.cli", "up", "--robot", robot, "--port-base", str(zbase),
            "--dashboard-port", str(http), "--pace", pace, "--quiet", "--pid-file", f"/tmp/wmm-{robot}.json"]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    st = Stack(robot, f"http://127.0.0.1:{http}", http + 1, proc, f"tcp/127.0.0.1:{zbase}")
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    log = ARTIFACTS / f"wmm-up-{robot}.log"
+    with log.open("w") as out:  # the child keeps its own descriptor
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    st = Stack(robot, f"http://127.0.0.1:{http}", http + 1, proc, f"tcp/127.0.0.1:{zbase}", log)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, f"wmm up exited with {proc.returncode}"
@@ -82,7 +92,7 @@ def start_stack(pace: str = "1", timeout: float = 90.0) -> Stack:
             pass
         time.sleep(0.5)
     stop_stack(st)
-    raise AssertionError(f"the stack did not come up within {timeout} s")
+    raise AssertionError(f"the stack did not come up within {timeout} s; its log ends:\n{st.log_tail()}")
 
 
 def stop_stack(st: Stack) -> None:
@@ -100,8 +110,10 @@ def stop_stack(st: Stack) -> None:
     Path(f"/tmp/wmm-{st.robot}.json").unlink(missing_ok=True)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def stack():
+    """Stopped when this package's tests are done: a set left running would load the
+    shared host through every later process test."""
     st = start_stack()
     yield st
     stop_stack(st)

@@ -34,7 +34,7 @@ def page(stack):
         pytest.fail("Debian chromium is not installed (make test installs it)")
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=exe, args=LAUNCH_ARGS, timeout=60_000)
-        pg = browser.new_page(viewport={"width": 1400, "height": 900})
+        pg = browser.new_page(viewport={"width": 960, "height": 600})
         pg.set_default_timeout(90_000)  # software WebGL on a 2-core machine shared with the loop
         pg.goto(stack.base + "/", wait_until="domcontentloaded")
         pg.frame_locator("#viser").locator("canvas").first.wait_for(state="visible")

@@ -142,6 +142,6 @@ def test_restart_with_a_reference_goes_back_to_the_initial_state(stack):
         except (KeyError, OSError):
             return -1
 
-    assert _wait(lambda: 0 <= tick() < t_before - 1000, 90.0)
-    assert _wait(lambda: tick() > 500, 60.0)  # and runs on
+    assert _wait(lambda: 0 <= tick() < t_before - 1000, 90.0), stack.log_tail()
+    assert _wait(lambda: tick() > 500, 60.0), f"stuck at tick {tick()}; the set's log ends:\n{stack.log_tail()}"
     assert stack.request("POST", "/api/run", {"command": "restart", "arg": "circle"})[0] == 422

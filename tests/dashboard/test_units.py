@@ -182,3 +182,13 @@ def test_gain_file_load_applies_each_table():
     assert c.post("/api/gains/file", content="[gains.wheelie]\nk = 1\n",
                   headers={"Content-Type": "text/plain"}).status_code == 404
     assert "[gains.arm]" in c.get("/api/gains/file").text
+
+
+def test_plot_payload_is_strict_json_with_non_finite_values_as_null():
+    import json
+
+    from dashboard.api import _json_bytes
+
+    raw = _json_bytes({"a": [1.0, float("nan"), float("inf")], "b": {"age_ms": float("-inf")}, "c": (2, "x")})
+    assert json.loads(raw, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}")) == {
+        "a": [1.0, None, None], "b": {"age_ms": None}, "c": [2, "x"]}

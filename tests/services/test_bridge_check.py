@@ -13,10 +13,6 @@ from tests.services.conftest import ROOT, unique_robot
 
 pytestmark = pytest.mark.slow
 
-REALTIME_FLAKY = ("timing-sensitive real-time process test: failed in the session's last clone run on a load"
-    "ed 2-core host (the toy bridge applied no command); open work, closing note")
-
-
 
 def _check(procs, bridge_cmd: list[str] | None, robot: str, port: int, *extra: str) -> tuple[int, str]:
     if bridge_cmd is not None:
@@ -35,8 +31,7 @@ def _failed(out: str) -> list[str]:
     return [line for line in out.splitlines() if line.startswith("[FAIL]")]
 
 
-@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.xfail(
-    strict=False, reason=REALTIME_FLAKY))])
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_conforming_toy_bridge_passes(procs, mode):
     robot, port = unique_robot(), free_port_base(1)
     rc, out = _check(procs, _toy(robot, port, "--mode", mode), robot, port)

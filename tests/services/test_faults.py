@@ -10,10 +10,6 @@ from services import keys
 from services.faultinject import Faults, FaultyPut
 from services.faults import run_suite
 
-FLAKY = ("timing-sensitive process test: fails on a loaded 2-core host (seen in the session's last "
-    "clone run); open work, closing note")
-
-
 
 def test_fault_spec_parses_and_refuses_with_the_reason():
     f = Faults.parse(f"drop:{keys.ARM_TORQUE}:0.05,delay:{keys.WHEEL_VELOCITY}:0.005")
@@ -33,7 +29,6 @@ def test_drop_probability_is_what_was_asked():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=FLAKY)
 def test_fuzz_gain_edits_and_observer_churn():
     """Every node survives fuzzed payloads and counts exactly what was sent to it; bad gain
     edits are refused with the reason and change nothing; observers never hang the mesh."""

@@ -17,12 +17,7 @@ from tests.services.conftest import ROOT, unique_robot
 
 pytestmark = pytest.mark.slow
 
-FLAKY = ("timing-sensitive process test: failed in the session's last clone run on a loaded 2-core "
-    "host (the toy bridge applied no command); open work, closing note")
 
-
-
-@pytest.mark.xfail(strict=False, reason=FLAKY)
 def test_record_a_bridge_check_run_then_replay_it(procs, tmp_path):
     robot, port, port_r = unique_robot(), free_port_base(1), free_port_base(1)
     procs.start([sys.executable, "-m", "tests.services.toy_bridge", "--robot", robot, "--listen", endpoint(port)])
