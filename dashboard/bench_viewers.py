@@ -5,7 +5,7 @@ runs) with a unique robot and free loopback ports, then alternates windows witho
 a viser websocket (it receives every scene update) plus a landing-page poller of
 /api/plots and /api/status (2 Hz and 1 Hz, as dashboard.js does). rt_factor of a window =
 plant ticks advanced x 1 ms / wall time; dashboard_cpu = the dashboard process's CPU time
-/ wall time over the window. Prints one JSON line per window and a summary.
+/ wall time over the window (client_cpu: the same for this process, the clients). Prints one JSON line per window and a summary.
 
     python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10] [--pace 0]
 """
@@ -24,7 +24,9 @@ import time
 import urllib.request
 import uuid
 
+import msgspec
 import viser
+from viser._messages import ViewerCameraMessage
 from websockets.sync.client import connect
 
 from services.ports import free_port_base
@@ -40,9 +42,15 @@ def _tick(base: str) -> int:
     return int(_get(base, "/api/state")["tick"])
 
 
+_CAMERA = msgspec.msgpack.encode(ViewerCameraMessage(
+    wxyz=(1.0, 0.0, 0.0, 0.0), position=(1.6, -2.4, 1.6), fov=1.0, near=0.01, far=100.0, image_height=600,
+    image_width=960, look_at=(0.5, 0.0, 0.6), up_direction=(0.0, 0.0, 1.0)).as_serializable_dict())
+
+
 def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int], i: int) -> None:
     proto = f"viser-v{viser.__version__}"
     with connect(f"ws://127.0.0.1:{viser_port}", subprotocols=[proto], max_size=None, open_timeout=10) as ws:
+        ws.send(_CAMERA)  # as a browser does: viser counts a client from its first camera message
         next_poll = 0.0
         n = 0
         while not stop.is_set():
@@ -78,12 +86,12 @@ def _dashboard_pid(pid_file: str) -> int | None:
         return None
 
 
-def window(base: str, seconds: float, dash_pid: int | None = None) -> tuple[float, float]:
-    """(rt_factor, dashboard CPU fraction) over `seconds`."""
-    t0, k0, c0 = time.monotonic(), _tick(base), _cpu_s(dash_pid)
+def window(base: str, seconds: float, dash_pid: int | None = None) -> tuple[float, float, float]:
+    """(rt_factor, dashboard CPU fraction, this process's (the clients') CPU fraction) over `seconds`."""
+    t0, k0, c0, b0 = time.monotonic(), _tick(base), _cpu_s(dash_pid), _cpu_s(os.getpid())
     time.sleep(seconds)
     wall = time.monotonic() - t0
-    return (_tick(base) - k0) * 1e-3 / wall, (_cpu_s(dash_pid) - c0) / wall
+    return (_tick(base) - k0) * 1e-3 / wall, (_cpu_s(dash_pid) - c0) / wall, (_cpu_s(os.getpid()) - b0) / wall
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,14 +136,15 @@ def main(argv: list[str] | None = None) -> int:
                 for t in threads:
                     t.start()
                 time.sleep(1.0 if n else 0.0)  # clients connected and receiving
-                rt, dash_cpu = window(base, a.window, dash_pid)
+                rt, dash_cpu, client_cpu = window(base, a.window, dash_pid)
                 stop.set()
                 for t in threads:
                     t.join(timeout=3)
                 results[n].append(rt)
                 cpu[n].append(dash_cpu)
                 print(json.dumps({"pair": pair, "viewers": n, "rt_factor": round(rt, 3),
-                                  "dashboard_cpu": round(dash_cpu, 3), "ws_messages": sum(counts)}), flush=True)
+                                  "dashboard_cpu": round(dash_cpu, 3), "client_cpu": round(client_cpu, 3),
+                                  "ws_messages": sum(counts)}), flush=True)
         summary = {f"rt_median_{n}_viewers": round(statistics.median(v), 3) for n, v in results.items()}
         summary.update({f"dashboard_cpu_median_{n}_viewers": round(statistics.median(v), 3) for n, v in cpu.items()})
         summary["pace"] = a.pace

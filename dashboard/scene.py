@@ -72,6 +72,7 @@ class RobotScene:
         self.frames = {name: server.scene.add_frame(f"/cuts/{name}", axes_length=0.12, axes_radius=0.006,
                                                     origin_radius=0.025, origin_color=VPF_COLOURS[0])
                        for name in self._cuts}
+        self._cut_colour = {name: VPF_COLOURS[0] for name in self._cuts}
         self.path_handles: dict[str, object] = {}
         self._path_colours = {"ee": (30, 110, 230), "ee_desired": (240, 150, 20), "mp": (120, 60, 200)}
         self.update(None)
@@ -135,6 +136,8 @@ class RobotScene:
                 des = self._desired_ee(st, platform_tel or {})
                 if des is not None:
                     self.paths["ee_desired"].append(des)
+            if not self.server.get_clients():  # nobody watches: pose only what the API reports
+                return
             with self.server.atomic():
                 for g, h in self.geoms:
                     h.position = d.geom_xpos[g]
@@ -146,10 +149,14 @@ class RobotScene:
                     else:
                         f.position, f.wxyz = d.xpos[i], d.xquat[i]
                     v = (vpf or {}).get(name)
-                    f.origin_color = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
+                    colour = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
+                    if self._cut_colour.get(name) != colour:  # each property set is a message
+                        f.origin_color = self._cut_colour[name] = colour
 
     def draw_paths(self) -> None:
         """Redraw the three paths as line segments (call at a few Hz)."""
+        if not self.server.get_clients():
+            return
         with self._lock:
             pts = {k: np.array(p) for k, p in self.paths.items() if len(p) >= 2}
         for k, p in pts.items():
