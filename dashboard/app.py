@@ -28,12 +28,15 @@ from dashboard.gui import DashboardGui
 from dashboard.scene import RobotScene
 from dashboard.series import cut_vpf
 from dashboard.state import Hub
+from services.commands.common import add_session_args, session_config
 from services.session import SessionConfig
 
 log = logging.getLogger("dashboard")
 
 SCENE_HZ = 40.0  # scene pose updates [Hz] (at most one per new plant tick)
 PATH_EVERY = 8  # redraw the paths every this many scene updates (5 Hz)
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # the plant's default endpoint
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 HARD_EXIT_S = 1.8  # a stalled shutdown ends the process after this [s]
 
 
@@ -42,8 +45,7 @@ class DashboardCfg:
     """Command-line configuration (see `parser`)."""
 
     robot: str
-    connect: tuple[str, ...]
-    listen: str
+    session: SessionConfig  # how the dashboard joins the mesh (peer of the nodes, or a router's client)
     host: str
     http_port: int
     viser_port: int
@@ -52,11 +54,10 @@ class DashboardCfg:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="wmm service dashboard", description=__doc__.split("\n\n")[0])
-    p.add_argument("--robot", default="default", help="robot name (keys wmm/<robot>/...); default %(default)s")
-    p.add_argument("--connect", action="append", default=None,
-                   help="zenoh endpoint of a node (repeatable); default tcp/127.0.0.1:7447")
-    p.add_argument("--listen", default="tcp/127.0.0.1:0", help="zenoh listen endpoint; default %(default)s")
+    p = argparse.ArgumentParser(prog="wmm service dashboard", description=__doc__.split("\n\n")[0],
+                                epilog="zenoh defaults: --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:0 "
+                                       "(none with --zenoh-config: the file decides, flags add to it)")
+    add_session_args(p)  # --robot, --zenoh-mode, --listen, --connect, --zenoh-config (secured router) ...
     p.add_argument("--host", default="127.0.0.1", help="HTTP and viser bind address; default %(default)s")
     p.add_argument("--http-port", type=int, default=8800, help="FastAPI port; default %(default)s")
     p.add_argument("--viser-port", type=int, default=8801, help="viser (3-D scene) port; default %(default)s")
@@ -81,8 +82,12 @@ def parse(argv: list[str]) -> DashboardCfg:
     token = a.token or os.environ.get("WMM_DASHBOARD_TOKEN") or None
     if token is None and not is_loopback(a.host):
         token = secrets.token_urlsafe(18)
-    return DashboardCfg(robot=a.robot, connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), listen=a.listen,
-                        host=a.host, http_port=a.http_port, viser_port=a.viser_port, token=token,
+    if a.zenoh_config and not os.path.isfile(a.zenoh_config):
+        parser().error(f"--zenoh-config {a.zenoh_config}: no such file")
+    connect = a.connect or ([] if a.zenoh_config else [DEFAULT_CONNECT])
+    sc = session_config(a, [DEFAULT_LISTEN], [DEFAULT_CONNECT], connect_timeout_ms=3000,
+                        gossip=False if len(connect) > 1 else None)  # several endpoints: wmm up's full mesh
+    return DashboardCfg(robot=a.robot, session=sc, host=a.host, http_port=a.http_port, viser_port=a.viser_port, token=token,
                         log_level=a.log_level)
 
 
@@ -108,8 +113,11 @@ def _build_gui_until(gui: DashboardGui, stop: threading.Event) -> None:
 
 def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     """Serve until `stop` is set. Returns the exit code."""
-    hub = Hub(cfg.robot, SessionConfig(listen=(cfg.listen,), connect=cfg.connect, connect_timeout_ms=3000,
-                                          gossip=False if len(cfg.connect) > 1 else None))
+    try:
+        hub = Hub(cfg.robot, cfg.session)
+    except Exception as e:  # zenoh's error for a bad config file or endpoint: one line, exit 2
+        print(f"dashboard: cannot open the zenoh session: {e}", file=sys.stderr)
+        return 2
     viser_server = viser.ViserServer(host=cfg.host, port=cfg.viser_port, label=f"wmm {cfg.robot}", verbose=False)
     scene = RobotScene(viser_server)
     gui = DashboardGui(viser_server, hub, scene, read_only=cfg.token is not None)

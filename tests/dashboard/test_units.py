@@ -76,7 +76,10 @@ def test_gain_file_round_trips_and_reads_scenario_tables():
 def test_token_is_generated_off_loopback_only(monkeypatch):
     monkeypatch.delenv("WMM_DASHBOARD_TOKEN", raising=False)
     assert parse([]).token is None and parse([]).host == "127.0.0.1"
-    assert parse([]).connect == ("tcp/127.0.0.1:7447",)
+    assert parse([]).session.connect == ("tcp/127.0.0.1:7447",)
+    assert parse([]).session.listen == ("tcp/127.0.0.1:0",)
+    secured = parse(["--zenoh-config", "deploy/secure/client-dashboard.json5", "--zenoh-mode", "client"]).session
+    assert secured.config_file and secured.mode == "client" and secured.connect == () and secured.listen == ()
     assert len(parse(["--host", "0.0.0.0"]).token) > 16
     monkeypatch.setenv("WMM_DASHBOARD_TOKEN", "s3cret")
     assert parse(["--host", "0.0.0.0"]).token == "s3cret"

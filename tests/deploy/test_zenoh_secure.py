@@ -121,3 +121,61 @@ def test_wrong_password_is_refused(pki, router):
 def test_certificate_of_another_ca_is_refused(pki, router):
     with pytest.raises(zenoh.ZError):
         _client(pki, router, "arm", cert="rogue").close()
+
+
+@pytest.mark.slow
+def test_dashboard_joins_the_secured_router_with_its_config_and_sends_run_control(pki, router, tmp_path):
+    """`wmm service dashboard --zenoh-config` with the shipped client-dashboard.json5 (only
+    its paths, address and password filled in, as an install does) reaches the router, and
+    its REST run control arrives at another identity's subscriber."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    from services.ports import free_port_base
+
+    text = (DEPLOY / "secure" / "client-dashboard.json5").read_text()
+    certs = pki["certs"]
+    for old, new in (("/etc/wmm/tls/ca.pem", certs["ca"][0]), ("/etc/wmm/tls/dashboard.pem", certs["dashboard"][0]),
+                     ("/etc/wmm/tls/dashboard.key", certs["dashboard"][1]), ("CHANGE-ME", "pw-dashboard"),
+                     ("tls/router:7447", f"tls/localhost:{router}")):
+        assert old in text, old
+        text = text.replace(old, str(new))
+    conf = tmp_path / "client-dashboard.json5"
+    conf.write_text(text)
+    http = free_port_base(2)
+    op = _client(pki, router, "operator")
+    got: list[bytes] = []
+    sub = op.declare_subscriber("wmm/sec/ctl/run", lambda smp: got.append(smp.payload.to_bytes()))
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "service", "dashboard", "--robot", "sec",
+                             "--zenoh-config", str(conf), "--http-port", str(http), "--viser-port", str(http + 1)],
+                            cwd=DEPLOY.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            assert proc.poll() is None, proc.stderr.read()
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{http}/api/config", timeout=2).read()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the dashboard did not serve"
+                time.sleep(0.5)
+        req = urllib.request.Request(f"http://127.0.0.1:{http}/api/run", data=b'{"command": "pause"}',
+                                     method="POST", headers={"Content-Type": "application/json"})
+        assert urllib.request.urlopen(req, timeout=5).status == 200
+        deadline = time.monotonic() + 5
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert got and b"pause" in got[0]
+    finally:
+        sub.undeclare()
+        op.close()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=2)
