@@ -82,6 +82,7 @@ PAPER: dict[str, dict[str, dict[str, dict[str, float]]]] = {
 SATURATION_LIMIT = 0.01  # stable needs torque saturation in at most 1 % of ticks
 DIVERGED = {"joint": 0.25, "ee": 0.25, "mp": 1.0}  # |e| beyond this [rad, m] is divergence
 TOPOLOGIES = ("inprocess", "separate")
+RECORD_ROBOT = "default"  # the robot name of a recorded experiment's keys (`wmm replay --robot` retargets)
 
 
 def experiment(name: str) -> Experiment:
@@ -169,8 +170,10 @@ class Progress:
 
 
 def _run_inprocess(cfg: NodeConfig, controller: str, ref: Reference, exp: Experiment,
-                   progress: Progress | None) -> dict[str, Any]:
+                   progress: Progress | None, record: str | None = None) -> dict[str, Any]:
     from services.inprocess import InProcessBus
+    from services.messages import encode
+    from services.record import McapFile
 
     nodes = [make_controller_node(controller, n, cfg, **({"record": True} if n == "plant" else {}))
              for n in ("plant", "platform", "arm", "admittance")]
@@ -184,8 +187,12 @@ def _run_inprocess(cfg: NodeConfig, controller: str, ref: Reference, exp: Experi
                 tel[_n.name].append((k * 1e-3, {a: np.array(v, dtype=float) for a, v in node.telemetry.items()}))
         n.after_step = grab
     taus: list[np.ndarray] = []
+    mcap = McapFile(record) if record else None
+    t0_ns = time.time_ns()
 
     def sink(stream, m):
+        if mcap is not None:  # log time: the simulated clock from the start (replays at sim speed)
+            mcap.write(keys.key(RECORD_ROBOT, stream), encode(m), t0_ns + int(round(m.t * 1e9)))
         if stream == keys.ARM_TORQUE:
             taus.append(np.asarray(m.tau, dtype=float))
         elif stream == keys.TRUTH and progress is not None:
@@ -199,8 +206,12 @@ def _run_inprocess(cfg: NodeConfig, controller: str, ref: Reference, exp: Experi
 
     bus = InProcessBus(nodes, sink=sink)
     t0 = time.perf_counter()
-    bus.publish(plant.start())
-    bus.run()
+    try:
+        bus.publish(plant.start())
+        bus.run()
+    finally:
+        if mcap is not None:  # what ran so far is kept, also after Ctrl-C
+            mcap.close()
     wall = time.perf_counter() - t0
     truth = plant.truth_states
     src = truth if truth else plant.states
@@ -238,8 +249,11 @@ def _run_separate(cfg: NodeConfig, controller: str, topology: str, schedule: str
 
 def run_experiment(name: str, controller: str = "vdc", scenario: str | None = None, duration: float | None = None,
                    topology: str = "inprocess", schedule: str = "delayed", progress: bool = False,
-                   stream=None) -> dict[str, Any]:
+                   stream=None, record: str | None = None) -> dict[str, Any]:
     """Run one experiment with one controller; the result the JSON and the plots come from.
+
+    `record`: an MCAP file that gets every message that crossed a cut (services.record's
+    layout, keys under wmm/default/, log time = the simulated clock); in-process runs only.
 
     Returns:
         {"experiment", "controller", "scenario", "duration_s", "stable", "errors" ("true" |
@@ -253,10 +267,13 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
     if topology not in TOPOLOGIES and "+" not in topology and "," not in topology:
         raise ValueError(f"unknown topology {topology!r}; valid: {', '.join(TOPOLOGIES)} or groups 'plant+arm,...'")
+    if record and topology != "inprocess":
+        raise ValueError("--record needs --topology inprocess; for a distributed run, `wmm record` beside "
+                         "`wmm up` records the mesh")
     cfg, ref = node_config(exp, scenario, duration, schedule_fields(schedule))
     bar = Progress(f"{name}/{controller}", float(cfg.duration), stream) if progress else None
     if topology == "inprocess":
-        run = _run_inprocess(cfg, controller, ref, exp, bar)
+        run = _run_inprocess(cfg, controller, ref, exp, bar, record)
     else:
         run = _run_separate(replace(cfg), controller, topology, schedule)
     if bar is not None:

@@ -34,6 +34,35 @@ def _stamp(payload: bytes) -> int | None:
         return None
 
 
+class McapFile:
+    """An MCAP file of wmm samples: one channel per key, msgpack, zstd (the layout above)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.f = open(self.path, "wb")
+        self.w = Writer(self.f, compression=CompressionType.ZSTD)
+        self.w.start(profile=PROFILE, library="wmm-vdc")
+        self.channels: dict[str, int] = {}
+        self.seq: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+
+    def write(self, key: str, data: bytes, ns: int) -> None:
+        """One sample: its full key, the payload as it crossed zenoh, its log time [ns]."""
+        ch = self.channels.get(key)
+        if ch is None:
+            ch = self.channels[key] = self.w.register_channel(topic=key, message_encoding="msgpack", schema_id=0)
+            self.seq[key] = 0
+        self.seq[key] += 1
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.w.add_message(ch, log_time=ns, data=data, publish_time=_stamp(data) or ns, sequence=self.seq[key])
+
+    def close(self) -> dict[str, int]:
+        """Write the summary and close; the message count per key."""
+        self.w.finish()
+        self.f.close()
+        return dict(self.counts)
+
+
 class McapRecorder:
     """Subscribes to ``wmm/<robot>/**`` and writes every sample to an MCAP file.
 
@@ -42,13 +71,8 @@ class McapRecorder:
     """
 
     def __init__(self, session: zenoh.Session, robot: str, path: str | Path) -> None:
-        self.path = Path(path)
-        self.f = open(self.path, "wb")
-        self.w = Writer(self.f, compression=CompressionType.ZSTD)
-        self.w.start(profile=PROFILE, library="wmm-vdc")
-        self.channels: dict[str, int] = {}
-        self.seq: dict[str, int] = {}
-        self.counts: dict[str, int] = {}
+        self.file = McapFile(path)
+        self.path = self.file.path
         self.q: deque[tuple[str, bytes, int]] = deque()
         self.stop = threading.Event()
         self.sub = session.declare_subscriber(f"wmm/{robot}/**", self._cb)
@@ -58,19 +82,10 @@ class McapRecorder:
     def _cb(self, sample: zenoh.Sample) -> None:
         self.q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
-    def _write(self, key: str, data: bytes, ns: int) -> None:
-        ch = self.channels.get(key)
-        if ch is None:
-            ch = self.channels[key] = self.w.register_channel(topic=key, message_encoding="msgpack", schema_id=0)
-            self.seq[key] = 0
-        self.seq[key] += 1
-        self.counts[key] = self.counts.get(key, 0) + 1
-        self.w.add_message(ch, log_time=ns, data=data, publish_time=_stamp(data) or ns, sequence=self.seq[key])
-
     def _loop(self) -> None:
         while True:
             while self.q:
-                self._write(*self.q.popleft())
+                self.file.write(*self.q.popleft())
             if self.stop.is_set():
                 return
             time.sleep(0.01)
@@ -84,10 +99,8 @@ class McapRecorder:
         self.stop.set()
         self.thread.join(timeout=10.0)
         while self.q:
-            self._write(*self.q.popleft())
-        self.w.finish()
-        self.f.close()
-        return dict(self.counts)
+            self.file.write(*self.q.popleft())
+        return self.file.close()
 
 
 @dataclass(frozen=True)

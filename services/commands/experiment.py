@@ -25,6 +25,8 @@ def parser() -> argparse.ArgumentParser:
                    help=f"{' | '.join(TOPOLOGIES)} | process groups 'plant+arm,platform,admittance'")
     p.add_argument("--schedule", choices=tuple(SCHEDULES), default="delayed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--record", default=None, metavar="FILE.mcap",
+                   help="record every message that crossed a cut to MCAP (wmm replay plays it; in-process runs)")
     return p
 
 
@@ -32,10 +34,12 @@ def main(argv: list[str]) -> int:
     a = parser().parse_args(argv)
     try:
         res = run_experiment(a.name, a.controller, a.scenario, a.duration, a.topology, a.schedule,
-                             progress=not a.no_progress)
+                             progress=not a.no_progress, record=a.record)
     except (ValueError, FileNotFoundError) as e:
         print(f"wmm experiment: {e}", file=sys.stderr)
         return 2
+    if a.record:
+        print(f"recorded {a.record}", file=sys.stderr)
     if a.out:
         for f in write_outputs(res, Path(a.out)):
             print(f"wrote {f}", file=sys.stderr)

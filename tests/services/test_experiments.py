@@ -96,3 +96,22 @@ def test_summary_has_no_time_series():
     r = run_experiment("joint", "vdc", duration=0.1)
     json.dumps(summary(r))  # serialisable
     assert "series" not in summary(r)
+
+
+def test_record_writes_every_cut_stream_and_the_states_of_the_run(tmp_path, capsys):
+    from services.messages import PlantTruth, decode
+    from services.record import read_mcap
+
+    out = tmp_path / "run.mcap"
+    r = run_experiment("joint", "vdc", duration=0.1, record=str(out))
+    msgs = list(read_mcap(out))
+    topics = {m.topic for m in msgs}
+    assert {"wmm/default/plant/state", "wmm/default/sim/truth", "wmm/default/cmd/arm/torque",
+            "wmm/default/cmd/wheels/velocity", "wmm/default/vcp/Pp/force"} <= topics
+    truth = [decode(m.data, PlantTruth) for m in msgs if m.topic.endswith("sim/truth")]
+    assert [s.tick for s in truth] == list(range(len(truth)))  # every tick, in order
+    assert np.array_equal(np.array([s.q for s in truth]), r["series"]["q"])  # the states it was scored on
+    times = [m.log_time for m in msgs if m.topic.endswith("plant/state")]
+    assert np.allclose(np.diff(times), 1e6)  # the simulated 1 ms clock: replays at sim speed
+    with pytest.raises(ValueError, match="--record needs --topology inprocess"):
+        run_experiment("joint", "vdc", duration=0.1, topology="separate", record=str(out))
