@@ -29,16 +29,19 @@ def run_mujoco(scenario: str | None = None, trajectory: str | None = None, durat
     from services.nodes import NodeConfig
 
     t0 = time.perf_counter()
-    r = run_lockstep(NodeConfig(scenario=scenario, trajectory=trajectory, duration=duration))
+    r = run_lockstep(NodeConfig(scenario=scenario, trajectory=trajectory, duration=duration),
+                     partial_on_interrupt=True)
     wall = time.perf_counter() - t0
     ref = r["nodes"][1].controller.reference
+    if not r["truth_states"]:
+        raise KeyboardInterrupt  # interrupted before the first state: nothing to report
     E = tracking_errors(ref, r["truth_states"])
     joint = ref.desired(0.0).mode == "joint"
     labels = ([f"q{i + 1}" for i in range(7)] if joint else ["ee_x", "ee_y", "ee_z"]) + ["x", "y", "yaw"]
     out = {"scenario": scenario or "realistic", "trajectory": ref.name, "duration_s": len(E) * 1e-3,
            "rms": {k: float(v) for k, v in zip(labels, np.sqrt((E ** 2).mean(0)), strict=True)},
            "max": {k: float(v) for k, v in zip(labels, np.abs(E).max(0), strict=True)},
-           "wall_s": wall, "rt_factor": len(E) * 1e-3 / wall}
+           "wall_s": wall, "rt_factor": len(E) * 1e-3 / wall, "interrupted": r["interrupted"]}
     if joint:  # what the sensors say, for comparison (named as such)
         Em = tracking_errors(ref, r["states"], measured=True)
         out["measured_rms"] = {k: float(v) for k, v in zip(labels, np.sqrt((Em ** 2).mean(0)), strict=True)}
@@ -52,26 +55,34 @@ def run(trajectory: str = "joint", duration: float = 20.0, progress: bool = True
     platform, arm, adm = PlatformController(trajectory), ArmController(), WheelAdmittance()
     F_r_Pp = np.zeros(6)  # the force element reaches the platform one tick late
     errors, t0, n = [], time.perf_counter(), int(round(duration / plant.dt))
-    for k in range(n):
-        pm = plant.platform_measurement()
-        out_p = platform.step(pm, F_r_Pp)
-        out_a = arm.step(plant.arm_measurement(), out_p.velocity)
-        F_r_Pp = out_a.F_r_Pp
-        wheel_cmd = adm.step(out_p.tau_wheels)
-        plant.step(out_a.tau, wheel_cmd)
-        tel = out_p.telemetry
-        errors.append(np.concatenate([tel.get("e_q", tel.get("e_ee", np.zeros(3))), tel.get("e_pose", np.zeros(3))]))
-        if progress and k % 2000 == 0:
-            print(f"  t = {k * plant.dt:5.1f} s  |e| = {np.abs(errors[-1]).max():.2e}", file=sys.stderr)
-        if not np.all(np.isfinite(errors[-1])):
-            raise RuntimeError(f"closed loop diverged at t = {k * plant.dt:.3f} s")
+    interrupted, tel = False, {}
+    try:
+        for k in range(n):
+            pm = plant.platform_measurement()
+            out_p = platform.step(pm, F_r_Pp)
+            out_a = arm.step(plant.arm_measurement(), out_p.velocity)
+            F_r_Pp = out_a.F_r_Pp
+            wheel_cmd = adm.step(out_p.tau_wheels)
+            plant.step(out_a.tau, wheel_cmd)
+            tel = out_p.telemetry
+            errors.append(np.concatenate([tel.get("e_q", tel.get("e_ee", np.zeros(3))),
+                                          tel.get("e_pose", np.zeros(3))]))
+            if progress and k % 2000 == 0:
+                print(f"  t = {k * plant.dt:5.1f} s  |e| = {np.abs(errors[-1]).max():.2e}", file=sys.stderr)
+            if not np.all(np.isfinite(errors[-1])):
+                raise RuntimeError(f"closed loop diverged at t = {k * plant.dt:.3f} s")
+    except KeyboardInterrupt:  # Ctrl-C: report what ran
+        if not errors:
+            raise
+        interrupted = True
     E = np.array(errors)
     wall = time.perf_counter() - t0
     labels = ([f"q{i + 1}" for i in range(7)] if "e_q" in tel else ["ee_x", "ee_y", "ee_z"]) + ["x", "y", "yaw"]
-    return {"trajectory": trajectory, "duration_s": duration,
+    ran = len(E) * plant.dt
+    return {"trajectory": trajectory, "duration_s": ran,
             "rms": {k: float(v) for k, v in zip(labels, np.sqrt((E ** 2).mean(0)), strict=True)},
             "max": {k: float(v) for k, v in zip(labels, np.abs(E).max(0), strict=True)},
-            "wall_s": wall, "rt_factor": duration / wall}
+            "wall_s": wall, "rt_factor": ran / wall, "interrupted": interrupted}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,9 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     else:
         res = run_mujoco(a.scenario, a.trajectory, a.duration)
         where = f"MuJoCo, scenario {res['scenario']!r}, errors of the plant's exact state"
+    rc = 130 if res["interrupted"] else 0  # Ctrl-C: the partial result, then the usual 130
+    if res["interrupted"]:
+        print(f"wmm demo: interrupted: the result of the first {res['duration_s']:.3f} s", file=sys.stderr)
     if a.json:
         print(json.dumps(res))
-        return 0
+        return rc
     print(f"VDC closed loop on {where}, trajectory {res['trajectory']!r}, {res['duration_s']:.1f} s "
           f"({res['rt_factor']:.2f}x real time)")
     meas = res.get("measured_rms")
@@ -99,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         unit = "m" if k in ("x", "y") or k.startswith("ee") else "rad"
         extra = f" {meas[k]:13.2e}" if meas else ""
         print(f"{k:>8} {res['rms'][k]:10.2e} {res['max'][k]:10.2e}{extra} {unit}")
-    return 0
+    return rc
 
 
 if __name__ == "__main__":

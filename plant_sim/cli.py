@@ -53,17 +53,23 @@ def sim_main(argv: list[str] | None = None) -> int:
     print(f"wmm sim: {sc.run.name!r} ({sc.source}), wheels={sc.wheels}, mode={args.mode}, {n} ticks")
     t0 = time.perf_counter()
     last = t0
-    for k in range(n):
-        state = plant.step(open_cmd if args.mode == "open" else ctl(plant.truth))  # collocated: the rotors
-        now = time.perf_counter()
-        if now - last >= 1.0 or k == n - 1:
-            last = now
-            print(f"  t = {state.t:7.3f} s  ee = {np.array2string(state.ee_pose[:3], precision=4)}  "
-                  f"rt = {state.t / (now - t0):5.2f}x", flush=True)
+    rc = 0
+    try:
+        for k in range(n):
+            state = plant.step(open_cmd if args.mode == "open" else ctl(plant.truth))  # collocated: the rotors
+            now = time.perf_counter()
+            if now - last >= 1.0 or k == n - 1:
+                last = now
+                print(f"  t = {state.t:7.3f} s  ee = {np.array2string(state.ee_pose[:3], precision=4)}  "
+                      f"rt = {state.t / (now - t0):5.2f}x", flush=True)
+    except KeyboardInterrupt:  # Ctrl-C: the figures of what ran
+        rc = 130
+        print(f"wmm sim: interrupted at t = {state.t:.3f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
-    print(f"wmm sim: {duration:.3f} s simulated in {wall:.3f} s wall: real-time factor {duration / wall:.2f} "
-          "(sim time / wall time)")
-    return 0
+    ran = state.t
+    print(f"wmm sim: {ran:.3f} s simulated in {wall:.3f} s wall: real-time factor {ran / wall:.2f} "
+          "(sim time / wall time)", flush=True)
+    return rc
 
 
 if __name__ == "__main__":

@@ -69,7 +69,7 @@ class InProcessBus:
 
 
 def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wire: bool = False,
-                 nodes: list[Node] | None = None) -> dict:
+                 nodes: list[Node] | None = None, partial_on_interrupt: bool = False) -> dict:
     """Run the four nodes in lockstep in this process.
 
     Args:
@@ -77,11 +77,13 @@ def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wir
         ticks: number of plant steps (overrides cfg.duration).
         wire: encode/decode every message.
         nodes: pre-built nodes (tests); default the four real nodes.
+        partial_on_interrupt: Ctrl-C (KeyboardInterrupt) ends the run and returns what ran so
+            far, with "interrupted": True (interactive commands print the partial result).
 
     Returns:
         {"states": [PlantState messages, tick 0..N], "truth_states": [PlantTruth messages, tick
         0..N] (the exact state, for scoring; empty for a plant without one), "wall_s": float,
-        "ticks": N, "nodes": [...]}
+        "ticks": N, "nodes": [...], "interrupted": bool}
     """
     if nodes is None:
         if ticks is not None:
@@ -93,8 +95,14 @@ def run_lockstep(cfg: NodeConfig = DEFAULT_CONFIG, ticks: int | None = None, wir
         plant.n_ticks = ticks  # type: ignore[attr-defined]
     bus = InProcessBus(nodes, wire=wire)
     t0 = time.perf_counter()
-    bus.publish(plant.start())
-    bus.run()
+    interrupted = False
+    try:
+        bus.publish(plant.start())
+        bus.run()
+    except KeyboardInterrupt:
+        if not partial_on_interrupt:
+            raise
+        interrupted = True
     wall = time.perf_counter() - t0
     return {"states": plant.states, "truth_states": getattr(plant, "truth_states", []), "wall_s": wall,
-            "ticks": plant.tick, "nodes": nodes}  # type: ignore[attr-defined]
+            "ticks": plant.tick, "nodes": nodes, "interrupted": interrupted}  # type: ignore[attr-defined]
