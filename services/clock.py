@@ -217,6 +217,13 @@ class RealtimePlantClock:
         return out
 
 
+def states_to_resend(sched: LockstepScheduler, plant: Node) -> list[Message]:
+    """What a stalled lockstep master re-sends: the states of the plant's last kept steps
+    (services.scheduler.RESEND_DEPTH), or the initial state before any step."""
+    last = getattr(plant, "last_state", None)
+    return sched.recent(keys.STATE) or ([last] if last is not None else [])
+
+
 class LockstepMaster:
     """Drives a lockstep run from the plant's process: start, stall recovery, end of run."""
 
@@ -247,10 +254,13 @@ class LockstepMaster:
                 last_tick, last_change = plant.tick, now
             elif now - last_change > host.cfg.stale_s:
                 with host.lock:
-                    log.warning("lockstep stalled, re-sending state",
-                                extra={"fields": {"tick": plant.tick, "waiting_for": self.sched.waiting_for()}})
-                    if plant.last_state is not None:
-                        host.publish([(keys.STATE, plant.last_state)])
+                    # the recent states, not only the newest: with a pipelined schedule the
+                    # plant is a tick ahead, and the lost message may answer the state before
+                    again = states_to_resend(self.sched, plant)
+                    log.warning("lockstep stalled, re-sending states",
+                                extra={"fields": {"tick": plant.tick, "waiting_for": self.sched.waiting_for(),
+                                                  "resent": [m.tick for m in again]}})
+                    host.publish([(keys.STATE, m) for m in again])
                 last_change = now
         return 0
 

@@ -12,6 +12,7 @@ from services.nodes.base import Node
 # Lockstep: a producer is at most a few ticks ahead of its consumer (every node waits on
 # the state), so a message further ahead than this is refused, not buffered.
 LOCKSTEP_WINDOW = 16
+RESEND_DEPTH = 4  # lockstep: the outputs of this many last steps are kept to answer a re-sent trigger
 REALTIME_WINDOW = 64  # real time: ticks a command or input may run ahead of the trigger
 
 
@@ -34,7 +35,9 @@ class LockstepScheduler:
     any transport and any grouping of nodes into processes gives the same step sequence.
 
     A message for a tick already consumed on the trigger (first) port is answered by
-    re-sending the outputs of the last step (lockstep recovery after a lost message).
+    re-sending the outputs of the step it triggered, if that is one of the last RESEND_DEPTH
+    (lockstep recovery after a lost message: the clock master re-sends its recent states
+    when the loop stalls, services.clock.LockstepMaster).
     """
 
     def __init__(self, node: Node) -> None:
@@ -43,8 +46,8 @@ class LockstepScheduler:
         self.ports = {p.stream: p for p in node.ports}
         self.trigger = node.ports[0].stream if node.ports else None
         self.buf: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports}
-        self.last_out: list[tuple[str, Message]] = []
-        self.duplicates = 0  # a trigger for the tick already answered (answered again: recovery)
+        self.sent: dict[int, list[tuple[str, Message]]] = {}  # step -> its outputs, the last RESEND_DEPTH
+        self.duplicates = 0  # a trigger for a tick already answered (answered again: recovery)
         self.too_late = 0  # ticks already consumed: dropped
         self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
@@ -59,9 +62,10 @@ class LockstepScheduler:
             return []
         need = self.next_k - port.lag
         if msg.tick < need:
-            if stream == self.trigger and msg.tick == need - 1:
+            again = self.sent.get(msg.tick + port.lag) if stream == self.trigger else None
+            if again is not None:
                 self.duplicates += 1
-                return list(self.last_out)
+                return list(again)
             self.too_late += 1
             return []
         if msg.tick > need + LOCKSTEP_WINDOW:
@@ -88,10 +92,16 @@ class LockstepScheduler:
                 tick = k - p.lag
                 inputs[s] = None if tick < p.first else self.buf[s].pop(tick)
             o = self.node.run(k, inputs)
-            self.last_out = o
+            self.sent[k] = o
+            self.sent.pop(k - RESEND_DEPTH, None)
             out += o
             self.next_k += 1
         return out
+
+    def recent(self, stream: str) -> list[Message]:
+        """The messages of `stream` among the kept outputs, oldest first (what a stalled
+        clock master re-sends)."""
+        return [m for k in sorted(self.sent) for s, m in self.sent[k] if s == stream]
 
     def _ready(self) -> bool:
         k = self.next_k

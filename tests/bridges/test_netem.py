@@ -100,7 +100,10 @@ def test_liveliness_is_mirrored(mesh):
 
 
 @pytest.mark.slow
-def test_lockstep_through_netem_equals_inprocess_only_slower(tmp_path, procs):
+@pytest.mark.parametrize("loss", [0.0, 0.02])
+def test_lockstep_through_netem_equals_inprocess_only_slower(tmp_path, procs, loss):
+    """Delay changes nothing in lockstep; lost samples neither: the stalled plant re-sends
+    its recent states after --stale and the nodes answer them again (services.clock)."""
     from tests.deploy.routed import compare_states
     from tests.services.doubles import make_node
 
@@ -113,22 +116,26 @@ def test_lockstep_through_netem_equals_inprocess_only_slower(tmp_path, procs):
     log = open(tmp_path / "nodes.log", "wb")
     rec, rep, nrep = tmp_path / "states.npz", tmp_path / "plant.json", tmp_path / "netem.json"
     common = ["--mode", "lockstep", "--duration", str(dur), "--exit-at-end", "--node-factory", DOUBLES,
-              "--log-level", "WARNING"]
+              "--log-level", "WARNING", "--stale", "0.1"]
     plant = procs.start(wmm + ["service", "plant", "--robot", raw, "--listen", ep, "--record", str(rec),
                                "--report", str(rep), *common], stdout=log, stderr=log, cwd=ROOT)
     netem = procs.start(wmm + ["netem", "--bridge-robot", raw, "--robot", ctl, "--connect", ep, "--listen",
-                               "tcp/127.0.0.1:0", "--delay-ms", str(delay), "--report", str(nrep)],
-                        stdout=log, stderr=log, cwd=ROOT)
+                               "tcp/127.0.0.1:0", "--delay-ms", str(delay), "--loss", str(loss), "--seed", "3",
+                               "--report", str(nrep)], stdout=log, stderr=log, cwd=ROOT)
     ctls = procs.start(wmm + ["service", "platform+arm+admittance", "--robot", ctl, "--listen", "tcp/127.0.0.1:0",
                               "--connect", ep, *common], stdout=log, stderr=log, cwd=ROOT)
     codes = [plant.wait(timeout=120), ctls.wait(timeout=30)]
     assert codes == [0, 0], (codes, (tmp_path / "nodes.log").read_text()[-3000:])
     netem.terminate()
     assert netem.wait(timeout=10) == 0
-    compare_states(ref, rec)  # delay changes nothing in lockstep...
+    compare_states(ref, rec)  # bit for bit, with or without loss
+    summary = json.loads(nrep.read_text())
+    if loss:
+        assert sum(summary["dropped"].values()) >= 2, summary["dropped"]  # the loss did happen
+        return
     ticks_per_s = json.loads(rep.read_text())["plant"]["ticks_per_s_total"]
     # ...but slower: in the default (delayed) schedule state k is answered by the commands of
     # tick k + 1, so one round trip (2 x delay) paces every two ticks: at most 1000 / delay.
     assert ticks_per_s < 1000 / delay, ticks_per_s
-    d = json.loads(nrep.read_text())["delay_ms"]
+    d = summary["delay_ms"]
     assert d["n"] > 2 * 200 and 1.9 < d["p50"] < 2.5, d
