@@ -28,8 +28,7 @@ from dashboard.gui import DashboardGui
 from dashboard.scene import RobotScene
 from dashboard.series import cut_vpf
 from dashboard.state import Hub
-from services.commands.common import add_session_args, session_config
-from services.session import SessionConfig
+from services.session import SessionConfig, add_session_args, session_config
 
 log = logging.getLogger("dashboard")
 
@@ -87,8 +86,8 @@ def parse(argv: list[str]) -> DashboardCfg:
     connect = a.connect or ([] if a.zenoh_config else [DEFAULT_CONNECT])
     sc = session_config(a, [DEFAULT_LISTEN], [DEFAULT_CONNECT], connect_timeout_ms=3000,
                         gossip=False if len(connect) > 1 else None)  # several endpoints: wmm up's full mesh
-    return DashboardCfg(robot=a.robot, session=sc, host=a.host, http_port=a.http_port, viser_port=a.viser_port, token=token,
-                        log_level=a.log_level)
+    return DashboardCfg(robot=a.robot, session=sc, host=a.host, http_port=a.http_port, viser_port=a.viser_port,
+                        token=token, log_level=a.log_level)
 
 
 def _install_signals(stop: threading.Event) -> None:

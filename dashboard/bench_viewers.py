@@ -1,11 +1,13 @@
 """Viewer-load bench: lockstep rt_factor with and without 10 dashboard viewers, interleaved.
 
 Starts `wmm up` unpaced (--pace 0, as fast as the loop goes; or --pace 1, as `make up`
-runs) with a unique robot and free loopback ports, then alternates windows without and with `--viewers` clients. A client is
-a viser websocket (it receives every scene update) plus a landing-page poller of
-/api/plots and /api/status (2 Hz and 1 Hz, as dashboard.js does). rt_factor of a window =
-plant ticks advanced x 1 ms / wall time; dashboard_cpu = the dashboard process's CPU time
-/ wall time over the window (client_cpu: the same for this process, the clients). Prints one JSON line per window and a summary.
+runs) with a unique robot and free loopback ports, then alternates windows without and
+with `--viewers` clients. A client is a viser websocket (it sends a camera message as a
+browser does and receives every scene update) plus a landing-page poller of /api/plots and
+/api/status (2 Hz and 1 Hz, as dashboard.js does). rt_factor of a window = plant ticks
+advanced x 1 ms / wall time; dashboard_cpu = the dashboard process's CPU time / wall time
+over the window (client_cpu: the same for this process, the clients). Prints one JSON line
+per window and a summary.
 
     python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10] [--pace 0]
 """

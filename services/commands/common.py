@@ -15,39 +15,10 @@ import threading
 from pathlib import Path
 
 from services.nodes.base import SCHEDULES, NodeConfig
-from services.session import SessionConfig
+from services.session import SessionConfig, add_session_args, session_config  # noqa: F401 (re-exported)
 from vdc_core.task import TRAJECTORIES
 
 MODES = ("lockstep", "realtime")
-
-
-def add_session_args(p: argparse.ArgumentParser) -> None:
-    """The shared zenoh flags (zenoh examples' --mode/--listen/--connect/--config)."""
-    g = p.add_argument_group("zenoh")
-    g.add_argument("--robot", default="default", help="robot name: keys live under wmm/<robot>/ (default: default)")
-    g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default="peer")
-    g.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
-    g.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
-    g.add_argument("--zenoh-config", "--config", dest="zenoh_config", default=None,
-                   help="JSON5 zenoh config file (deploy/*.json5; flags override it)")
-    g.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
-    g.add_argument("--no-lowlatency", action="store_true",
-                   help="zenoh's standard unicast transport (default in peer mode: the low-latency one)")
-    g.add_argument("--no-gossip", action="store_true",
-                   help="gossip scouting off: every peer this process needs is in --connect (wmm up's full mesh)")
-
-
-def session_config(args: argparse.Namespace, default_listen: list[str] | None = None,
-                   default_connect: list[str] | None = None, connect_timeout_ms: int | None = None,
-                   gossip: bool | None = None) -> SessionConfig:
-    listen = args.listen or ([] if args.zenoh_config else (default_listen or []))
-    connect = args.connect or ([] if args.zenoh_config else (default_connect or []))
-    if args.no_gossip:
-        gossip = False
-    return SessionConfig(mode=args.zenoh_mode, listen=tuple(listen), connect=tuple(connect),
-                         config_file=args.zenoh_config, multicast=args.multicast,
-                         lowlatency=False if args.no_lowlatency else None, connect_timeout_ms=connect_timeout_ms,
-                         gossip=gossip)
 
 
 def observer_session(args: argparse.Namespace, what: str):
