@@ -22,7 +22,7 @@ import numpy as np
 from services import keys
 from services.messages import Message
 from services.nodes.base import DT, Node
-from services.scheduler import REALTIME_WINDOW, LockstepScheduler, newest_due
+from services.scheduler import REALTIME_WINDOW, RESEND_DEPTH, LockstepScheduler, newest_due
 
 if TYPE_CHECKING:
     from services.host import ServiceHost
@@ -217,11 +217,13 @@ class RealtimePlantClock:
         return out
 
 
-def states_to_resend(sched: LockstepScheduler, plant: Node) -> list[Message]:
+def states_to_resend(sched: LockstepScheduler, start: list[tuple[str, Message]]) -> list[Message]:
     """What a stalled lockstep master re-sends: the states of the plant's last kept steps
-    (services.scheduler.RESEND_DEPTH), or the initial state before any step."""
-    last = getattr(plant, "last_state", None)
-    return sched.recent(keys.STATE) or ([last] if last is not None else [])
+    (services.scheduler.RESEND_DEPTH) and, within the first RESEND_DEPTH steps, the initial
+    state (`start`: the plant's start() outputs). The initial state matters most: a consumer
+    whose subscription had not reached its producer yet loses the answer to state 0."""
+    first = [m for s, m in start if s == keys.STATE] if sched.next_k < RESEND_DEPTH else []
+    return first + sched.recent(keys.STATE)
 
 
 class LockstepMaster:
@@ -234,7 +236,8 @@ class LockstepMaster:
     def run(self) -> int:
         host, plant = self.host, self.host.plant
         with host.lock:
-            host.emit(plant.start())
+            start = plant.start()
+            host.emit(start)
         last_tick, last_change = -1, time.monotonic()
         next_rate = 0.0
         while not host.stop.is_set():
@@ -256,7 +259,7 @@ class LockstepMaster:
                 with host.lock:
                     # the recent states, not only the newest: with a pipelined schedule the
                     # plant is a tick ahead, and the lost message may answer the state before
-                    again = states_to_resend(self.sched, plant)
+                    again = states_to_resend(self.sched, start)
                     log.warning("lockstep stalled, re-sending states",
                                 extra={"fields": {"tick": plant.tick, "waiting_for": self.sched.waiting_for(),
                                                   "resent": [m.tick for m in again]}})

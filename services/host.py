@@ -430,8 +430,9 @@ class ServiceHost:
             return self.master.run()
         last_save = time.monotonic()
         while not self.stop.wait(0.2):
-            if self.lockstep:
-                self.watchdog.check()
+            if self.lockstep:  # a stale warning says what each node waits for (a stall's diagnosis)
+                self.watchdog.check({n: {"waiting_for": c.waiting_for(), **c.dropped()}
+                                     for n, c in self.consumers.items() if isinstance(c, LockstepScheduler)})
             if self.cfg.state_dir and time.monotonic() - last_save >= SAVE_PERIOD_S:
                 last_save = time.monotonic()
                 self.save_estimates()

@@ -36,14 +36,15 @@ def _run_losing(lost: set[tuple[str, int]], cfg: NodeConfig = CFG) -> tuple[list
 
     scheds = [LockstepScheduler(n) for n in nodes]
     router = Router(scheds, transport)
-    router.put(plant.start())
+    start = plant.start()
+    router.put(start)
     resends = 0
     while True:
         router.drain()
         if plant.done or resends >= 20:
             break
         resends += 1  # stalled: what LockstepMaster does after --stale
-        router.put([(keys.STATE, m) for m in states_to_resend(scheds[0], plant)])
+        router.put([(keys.STATE, m) for m in states_to_resend(scheds[0], start)])
     return plant.truth_states, resends
 
 
@@ -57,6 +58,16 @@ def test_one_lost_message_is_recovered_and_the_run_is_unchanged(stream, schedule
     assert 1 <= resends <= 2
     for a, b in zip(got, ref, strict=True):
         assert np.array_equal(a.q, b.q) and np.array_equal(a.pose, b.pose)
+
+
+@pytest.mark.parametrize("stream", [keys.VELOCITY, keys.FORCE, keys.WHEEL_TORQUE, keys.STATE])
+def test_an_answer_to_the_initial_state_lost_at_start_up_is_recovered(stream):
+    """A consumer whose subscription had not reached its producer yet misses tick 0 (seen on
+    a loaded host: the admittance never got wheel torque 0 and the set stalled at tick 1)."""
+    ref = run_lockstep(CFG)["truth_states"]
+    got, resends = _run_losing({(stream, 0)})
+    assert len(got) == len(ref), f"stalled at tick {len(got) - 1} after {resends} re-sends"
+    assert np.array_equal(np.array([s.q for s in got]), np.array([s.q for s in ref]))
 
 
 def test_messages_lost_on_two_streams_of_consecutive_ticks_are_recovered():
