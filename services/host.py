@@ -185,8 +185,8 @@ class ServiceHost:
 
         The clock master starts the run when every expected node is live; without this a
         consumer's subscription could still be on its way to its producer when state 0 goes
-        out, the producer's first answer would be lost, and lockstep would wait for it
-        forever (measured: a stall at tick 1 on a loaded host)."""
+        out and the producer's first answer would be lost. The master's re-send recovers it
+        (services.clock.states_to_resend), but only after a --stale wait."""
         if self.plant is not None:
             return
         local = self.router.streams_consumed()
@@ -431,8 +431,8 @@ class ServiceHost:
         last_save = time.monotonic()
         while not self.stop.wait(0.2):
             if self.lockstep:  # a stale warning says what each node waits for (a stall's diagnosis)
-                self.watchdog.check({n: {"waiting_for": c.waiting_for(), **c.dropped()}
-                                     for n, c in self.consumers.items() if isinstance(c, LockstepScheduler)})
+                self.watchdog.check(lambda: {n: {"waiting_for": c.waiting_for(), **c.dropped()}
+                                             for n, c in self.consumers.items() if isinstance(c, LockstepScheduler)})
             if self.cfg.state_dir and time.monotonic() - last_save >= SAVE_PERIOD_S:
                 last_save = time.monotonic()
                 self.save_estimates()

@@ -32,6 +32,16 @@ def default_pid_file(robot: str) -> Path:
     return Path(tempfile.gettempdir()) / f"wmm-{robot}.json"
 
 
+def set_endpoints(pid_file: Path) -> list[str] | None:
+    """Every process endpoint of the `wmm up` set recorded in `pid_file` (None: no readable
+    pid file). An observer that connects to all of them needs no gossip."""
+    try:
+        info = json.loads(pid_file.read_text())
+        return [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 def topology_groups(topology: str | None, groups: list[str]) -> list[list[str]]:
     from services.nodes import NODE_NAMES, parse_group, parse_topology
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 
 log = logging.getLogger("wmm.watchdog")
 
@@ -27,7 +28,8 @@ class Watchdog:
                 self.stale[stream] = False
                 log.info("stream fresh again", extra={"fields": {"stream": stream}})
 
-    def check(self, extra: dict | None = None) -> list[str]:
+    def check(self, extra: Callable[[], dict] | None = None) -> list[str]:
+        """The stale streams; `extra()` adds fields to a warning (called only when one is logged)."""
         now = time.monotonic()
         out = []
         for s, lim in self.limits.items():
@@ -40,6 +42,6 @@ class Watchdog:
                 if not self.stale[s]:
                     self.stale[s] = True
                     self.events[s] += 1
-                    fields = {"stream": s, "age_s": round(age, 3), **(extra or {})}
+                    fields = {"stream": s, "age_s": round(age, 3), **(extra() if extra else {})}
                     log.warning("stream stale", extra={"fields": fields})
         return out

@@ -16,10 +16,10 @@ jitter in [-``--jitter-ms``, +``--jitter-ms``] (never below 0). Per key the orde
 (``status/*``, gains) are not relayed: ``wmm status`` sees each side's own nodes. The
 relay prints its counters (relayed, dropped, delays) when it stops.
 
-Loss is for real-time runs (``--mode realtime``: the bridge holds the newest command). In
-lockstep a delay only slows the run, but a lost command can stall it for good: the plant's
-1 s re-send of its state is answered with the controllers' newest outputs only, not with
-an older lost one.
+In lockstep a delay only slows the run, and a lost sample costs one ``--stale`` wait: the
+stalled plant re-sends its recent states and every node answers them again
+(services.clock.states_to_resend); the results stay bit for bit. In real time the bridge
+holds the newest command.
 """
 
 from __future__ import annotations

@@ -8,7 +8,6 @@ never disagree about a flag.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import threading
@@ -31,18 +30,14 @@ def observer_session(args: argparse.Namespace, what: str):
     Returns:
         (session, endpoints), or (None, endpoints) after printing a one-line error.
     """
-    from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+    from services.launch import DEFAULT_PORT, default_pid_file, endpoint, set_endpoints
     from services.session import open_session
 
     connect, full_mesh = args.connect, False
     if not connect and not args.zenoh_config:
-        pid_file = Path(args.pid_file) if args.pid_file else default_pid_file(args.robot)
-        try:
-            info = json.loads(pid_file.read_text())
-            connect = [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]]
-            full_mesh = True  # every node's endpoint: join without gossip
-        except (OSError, ValueError, KeyError):
-            connect = [endpoint(DEFAULT_PORT)]
+        found = set_endpoints(Path(args.pid_file) if args.pid_file else default_pid_file(args.robot))
+        full_mesh = found is not None  # every node's endpoint: join without gossip
+        connect = found or [endpoint(DEFAULT_PORT)]
     args.connect = connect
     sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000, gossip=False if full_mesh else None)
     try:

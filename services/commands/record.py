@@ -12,7 +12,6 @@ to tcp/127.0.0.1:7447, or wherever --connect says.
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
@@ -20,7 +19,7 @@ import time
 from pathlib import Path
 
 from services.commands.common import add_session_args, non_negative, session_config
-from services.launch import DEFAULT_PORT, default_pid_file, endpoint
+from services.launch import DEFAULT_PORT, default_pid_file, endpoint, set_endpoints
 from services.session import open_session
 
 PID_FILE_WAIT_S = 30.0  # a `wmm up` that is still starting writes its pid file within this
@@ -37,17 +36,16 @@ def _default_connect(args: argparse.Namespace, stop: threading.Event) -> tuple[l
     deadline = time.monotonic() + PID_FILE_WAIT_S
     told = False
     while True:
-        try:
-            info = json.loads(default_pid_file(args.robot).read_text())
-            return [c["listen"] for c in info.get("children", []) if c.get("listen")] or [info["connect"]], True
-        except (OSError, ValueError, KeyError):
-            if not told:
-                told = True
-                print(f"wmm record: waiting up to {PID_FILE_WAIT_S:.0f} s for the pid file of `wmm up --robot "
-                      f"{args.robot}` ({default_pid_file(args.robot)}); else tcp/127.0.0.1:{DEFAULT_PORT}",
-                      file=sys.stderr, flush=True)
-            if time.monotonic() > deadline or stop.wait(0.2):
-                return [endpoint(DEFAULT_PORT)], False  # one endpoint: gossip completes the mesh
+        found = set_endpoints(default_pid_file(args.robot))
+        if found is not None:
+            return found, True
+        if not told:
+            told = True
+            print(f"wmm record: waiting up to {PID_FILE_WAIT_S:.0f} s for the pid file of `wmm up --robot "
+                  f"{args.robot}` ({default_pid_file(args.robot)}); else tcp/127.0.0.1:{DEFAULT_PORT}",
+                  file=sys.stderr, flush=True)
+        if time.monotonic() > deadline or stop.wait(0.2):
+            return [endpoint(DEFAULT_PORT)], False  # one endpoint: gossip completes the mesh
 
 
 def _stop_event() -> threading.Event:
