@@ -110,20 +110,20 @@ def test_lockstep_through_netem_equals_inprocess_only_slower(tmp_path, procs, lo
     dur, delay = 0.2, 2.0
     cfg = NodeConfig(duration=dur)
     ref = run_lockstep(cfg, nodes=[make_node(n, cfg) for n in ("plant", "platform", "arm", "admittance")])["states"]
-    port, raw, ctl = free_port_base(1), unique_robot(), unique_robot()
-    ep = f"tcp/127.0.0.1:{port}"
-    wmm = [sys.executable, "-m", "services.cli"]
+    port, raw, ctl = free_port_base(2), unique_robot(), unique_robot()
+    ep, ep_netem = f"tcp/127.0.0.1:{port}", f"tcp/127.0.0.1:{port + 1}"  # explicit mesh, no gossip:
+    wmm = [sys.executable, "-m", "services.cli"]  # a peer joining a gossiping mesh can hang zenoh 1.10.2
     log = open(tmp_path / "nodes.log", "wb")
     rec, rep, nrep = tmp_path / "states.npz", tmp_path / "plant.json", tmp_path / "netem.json"
     common = ["--mode", "lockstep", "--duration", str(dur), "--exit-at-end", "--node-factory", DOUBLES,
               "--log-level", "WARNING", "--stale", "0.1"]
-    plant = procs.start(wmm + ["service", "plant", "--robot", raw, "--listen", ep, "--record", str(rec),
-                               "--report", str(rep), *common], stdout=log, stderr=log, cwd=ROOT)
-    netem = procs.start(wmm + ["netem", "--bridge-robot", raw, "--robot", ctl, "--connect", ep, "--listen",
-                               "tcp/127.0.0.1:0", "--delay-ms", str(delay), "--loss", str(loss), "--seed", "3",
+    plant = procs.start(wmm + ["service", "plant", "--robot", raw, "--listen", ep, "--no-gossip", "--record",
+                               str(rec), "--report", str(rep), *common], stdout=log, stderr=log, cwd=ROOT)
+    netem = procs.start(wmm + ["netem", "--bridge-robot", raw, "--robot", ctl, "--connect", ep, "--listen", ep_netem,
+                               "--no-gossip", "--delay-ms", str(delay), "--loss", str(loss), "--seed", "3",
                                "--report", str(nrep)], stdout=log, stderr=log, cwd=ROOT)
     ctls = procs.start(wmm + ["service", "platform+arm+admittance", "--robot", ctl, "--listen", "tcp/127.0.0.1:0",
-                              "--connect", ep, *common], stdout=log, stderr=log, cwd=ROOT)
+                              "--connect", ep_netem, "--no-gossip", *common], stdout=log, stderr=log, cwd=ROOT)
     codes = [plant.wait(timeout=120), ctls.wait(timeout=30)]
     assert codes == [0, 0], (codes, (tmp_path / "nodes.log").read_text()[-3000:])
     netem.terminate()
