@@ -8,6 +8,7 @@ browser's same-origin policy applies.
 
 from __future__ import annotations
 
+import gzip
 import hmac
 import json
 import math
@@ -32,7 +33,7 @@ STATIC = Path(__file__).with_name("static")
 GAIN_NODES = ("platform", "arm", "admittance")
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 GainValue = float | list[float]
-PLOTS_MAX_AGE_S = 0.25  # /api/plots is rebuilt at most 4 times a second
+PLOTS_MAX_AGE_S = 0.5  # /api/plots is rebuilt at most twice a second (the page polls at 2 Hz)
 STATUS_MAX_AGE_S = 0.5  # the nodes are asked for their status at most twice a second
 
 
@@ -49,16 +50,46 @@ def _plain(v):
 
 
 def _json_bytes(obj) -> bytes:
-    """Compact JSON with NaN and infinities as null (as FastAPI's own encoding gives them)."""
-    def finite(v):
-        if isinstance(v, float):
-            return v if math.isfinite(v) else None
-        if isinstance(v, dict):
-            return {k: finite(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [finite(x) for x in v]
-        return v
-    return json.dumps(finite(obj), allow_nan=False, separators=(",", ":")).encode()
+    """Compact JSON with NaN and infinities as null (as FastAPI's own encoding gives them).
+
+    Float arrays are written with 5 significant digits, and arrays under a key "t" (sample
+    times [s]) with 0.1 ms resolution: a plot needs no more, and the payload every viewer
+    downloads and parses twice a second is ~3x smaller than with Python's 17 digits."""
+    out: list[str] = []
+
+    def put(v, key: str = "") -> None:
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.ndim == 1:
+            out.append(_float_array(v, "%.4f" if key == "t" else "%.5g"))
+        elif isinstance(v, np.ndarray):
+            put(v.tolist(), key)
+        elif isinstance(v, dict):
+            out.append("{")
+            for i, (k, x) in enumerate(v.items()):
+                out.append(("," if i else "") + json.dumps(str(k)) + ":")
+                put(x, str(k))
+            out.append("}")
+        elif isinstance(v, (list, tuple)):
+            out.append("[")
+            for i, x in enumerate(v):
+                if i:
+                    out.append(",")
+                put(x, key)
+            out.append("]")
+        elif isinstance(v, float) and not math.isfinite(v):
+            out.append("null")
+        else:
+            out.append(json.dumps(v.item() if isinstance(v, np.generic) else v, allow_nan=False))
+
+    put(obj)
+    return "".join(out).encode()
+
+
+def _float_array(a: np.ndarray, fmt: str) -> str:
+    items = [fmt % x for x in np.ravel(a).tolist()]
+    if not np.isfinite(a).all():
+        for i in np.flatnonzero(~np.isfinite(np.ravel(a))):
+            items[i] = "null"
+    return "[" + ",".join(items) + "]"
 
 
 def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Callable[[], dict]) -> FastAPI:
@@ -133,21 +164,25 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
         """What the 3-D scene shows: the tick it was posed from and world poses of bodies."""
         return scene_snapshot()
 
-    plots_cache: dict[str, object] = {"at": -1.0, "body": None}
+    plots_cache: dict[str, object] = {"at": -1.0, "body": b"", "gzip": b""}
     plots_lock = threading.Lock()
 
     @app.get("/api/plots", response_class=Response, responses={200: {"content": {"application/json": {}}}})
-    def plots() -> Response:
+    def plots(accept_encoding: str = Header("")) -> Response:
         """Decimated plot panels per node, estimates against bounds, newest VPF per cut.
 
-        Built and encoded at most every PLOTS_MAX_AGE_S and the same bytes served to every
-        viewer, so the cost does not grow with the number of viewers (FastAPI's generic
-        encoder would walk every sample again for each request)."""
+        Built, encoded and gzipped at most every PLOTS_MAX_AGE_S and the same bytes served to
+        every viewer, so the cost does not grow with the number of viewers (FastAPI's generic
+        encoder would walk every sample again for each request). Gzipped (~5x smaller) for
+        a client that accepts it, as browsers do."""
         with plots_lock:
             if time.monotonic() - plots_cache["at"] > PLOTS_MAX_AGE_S:
                 body = _json_bytes(build_plots())
-                plots_cache["body"], plots_cache["at"] = body, time.monotonic()
-            return Response(plots_cache["body"], media_type="application/json")
+                plots_cache.update(body=body, gzip=gzip.compress(body, compresslevel=1), at=time.monotonic())
+            if "gzip" in accept_encoding:
+                return Response(plots_cache["gzip"], media_type="application/json",
+                                headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
+            return Response(plots_cache["body"], media_type="application/json", headers={"Vary": "Accept-Encoding"})
 
     def build_plots() -> dict:
         hist = dict(hub.history)

@@ -32,8 +32,8 @@ from services.session import SessionConfig, add_session_args, session_config
 
 log = logging.getLogger("dashboard")
 
-SCENE_HZ = 40.0  # scene pose updates [Hz] (at most one per new plant tick)
-PATH_EVERY = 8  # redraw the paths every this many scene updates (5 Hz)
+SCENE_HZ = 32.0  # scene pose updates [Hz] (at most one per new plant tick; each is sent to every viewer)
+PATH_EVERY = 15  # redraw the paths every this many scene updates (2 Hz)
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # the plant's default endpoint
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 HARD_EXIT_S = 1.8  # a stalled shutdown ends the process after this [s]

@@ -15,6 +15,7 @@ per window and a summary.
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import os
 import signal
@@ -35,8 +36,11 @@ from services.ports import free_port_base
 
 
 def _get(base: str, path: str) -> dict:
-    with urllib.request.urlopen(base + path, timeout=5) as r:
-        return json.loads(r.read())
+    """GET and decode JSON, accepting gzip as a browser does."""
+    req = urllib.request.Request(base + path, headers={"Accept-Encoding": "gzip"})
+    with urllib.request.urlopen(req, timeout=5) as r:
+        raw = r.read()
+        return json.loads(gzip.decompress(raw) if r.headers.get("Content-Encoding") == "gzip" else raw)
 
 
 def _tick(base: str) -> int:
@@ -49,11 +53,13 @@ _CAMERA = msgspec.msgpack.encode(ViewerCameraMessage(
     image_width=960, look_at=(0.5, 0.0, 0.6), up_direction=(0.0, 0.0, 1.0)).as_serializable_dict())
 
 
-def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int], i: int) -> None:
+def _viewer(base: str, viser_port: int, stop: threading.Event, counts: list[int], i: int,
+            parts: str = "both") -> None:
     proto = f"viser-v{viser.__version__}"
     with connect(f"ws://127.0.0.1:{viser_port}", subprotocols=[proto], max_size=None, open_timeout=10) as ws:
-        ws.send(_CAMERA)  # as a browser does: viser counts a client from its first camera message
-        next_poll = 0.0
+        if parts != "page":
+            ws.send(_CAMERA)  # as a browser does: viser counts a client from its first camera message
+        next_poll = 0.0 if parts != "scene" else float("inf")
         n = 0
         while not stop.is_set():
             try:
@@ -102,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=float, default=4.0, help="seconds per window")
     p.add_argument("--viewers", type=int, default=10)
     p.add_argument("--pace", default="0", help="wmm up --pace: 0 = unpaced (default), 1 = real time")
+    p.add_argument("--parts", choices=("both", "scene", "page"), default="both",
+                   help="what a viewer loads: the 3-D scene and the page's REST polls (default), or one of them")
     a = p.parse_args(argv)
     robot, zbase, http = "bench" + uuid.uuid4().hex[:8], free_port_base(4), free_port_base(2)
     base = f"http://127.0.0.1:{http}"
@@ -133,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             order = (0, a.viewers) if pair % 2 == 0 else (a.viewers, 0)
             for n in order:
                 stop, counts = threading.Event(), [0] * n
-                threads = [threading.Thread(target=_viewer, args=(base, http + 1, stop, counts, i), daemon=True)
+                threads = [threading.Thread(target=_viewer, args=(base, http + 1, stop, counts, i, a.parts),
+                                            daemon=True)
                            for i in range(n)]
                 for t in threads:
                     t.start()

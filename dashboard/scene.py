@@ -3,8 +3,9 @@
 Every geom of `plant_sim.mjcf.build_model` becomes a viser primitive (box, cylinder,
 sphere, capsule mesh; the floor plane becomes a grid). `RobotScene.update` writes the
 state into its own MjData (free joint at Pc: x, y, z = wheel radius, yaw quaternion
-w-first; link joints q; motor joints phi), runs `mujoco.mj_kinematics` and moves each
-geom to its world pose, so the scene is the sim's geometry by construction.
+w-first; link joints q; motor joints phi), runs `mujoco.mj_kinematics` and sets each
+body's frame to its pose in its parent (the geoms are fixed children at the model's geom
+offsets), so the scene is the sim's geometry by construction.
 
 Paths (world frame, [m]): the actual EE (plant ee_pose), the desired EE (actual plus
 the platform's task error e_ee, or in joint mode the forward kinematics of q + e_q at
@@ -46,6 +47,12 @@ def _quat(mat9: np.ndarray) -> np.ndarray:
 class RobotScene:
     """Scene handles and the MjData they are posed from.
 
+    The scene mirrors the model's body tree: one viser frame per body, each geom and cut
+    frame a fixed child of its body. An update sends only the relative poses that changed
+    (a hinge child: its orientation; the platform: its pose), about 13 small messages
+    instead of one per geom and frame, because viser serializes every message once per
+    viewer.
+
     Args:
         server: the viser server.
     """
@@ -58,40 +65,101 @@ class RobotScene:
         self._lock = threading.Lock()
         self.tick = -1
         self.paths = {k: deque(maxlen=PATH_POINTS) for k in ("ee", "ee_desired", "mp")}
+        self._paths_drawn = -1  # tick of the last path redraw
         m = self.model
         server.scene.set_up_direction("+z")
         server.initial_camera.position = (1.6, -2.4, 1.6)
         server.initial_camera.look_at = (0.5, 0.0, 0.6)
         server.scene.add_grid("/floor", width=6.0, height=6.0, cell_size=0.25)
+        self._cuts = self._cut_frames()
+        mujoco.mj_kinematics(m, self.data)
+        self.body_path = self._body_tree()
+        self.bodies = {b: server.scene.add_frame(path, show_axes=False)
+                       for b, path in self.body_path.items()}
+        self.moving = [b for b in self.bodies if m.body_jntnum[b] > 0]
+        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for b in self.bodies:  # fixed bodies (hubs, Pp) once, at their constant offsets
+            self._send_pose(b, force=True)
         self.geoms: list[tuple[int, object]] = []
         for g in range(m.ngeom):
             h = self._add_geom(g)
             if h is not None:
                 self.geoms.append((g, h))
-        self._cuts = self._cut_frames()
-        self.frames = {name: server.scene.add_frame(f"/cuts/{name}", axes_length=0.12, axes_radius=0.006,
-                                                    origin_radius=0.025, origin_color=VPF_COLOURS[0])
-                       for name in self._cuts}
+        self.frames = {name: self._add_cut(name, kind, i) for name, (kind, i) in self._cuts.items()}
         self._cut_colour = {name: VPF_COLOURS[0] for name in self._cuts}
         self.path_handles: dict[str, object] = {}
         self._path_colours = {"ee": (30, 110, 230), "ee_desired": (240, 150, 20), "mp": (120, 60, 200)}
         self.update(None)
 
+    def _body_tree(self) -> dict[int, str]:
+        """Body id -> scene path, for every body that carries a geom or cut frame or has a
+        descendant that does (the rotors carry nothing and are left out)."""
+        m = self.model
+        keep = {int(m.geom_bodyid[g]) for g in range(m.ngeom) if m.geom_bodyid[g] != 0}
+        keep |= {i if kind == "body" else int(m.site_bodyid[i]) for kind, i in self._cuts.values()}
+        for b in sorted(keep, reverse=True):  # parents have smaller ids than their children
+            while m.body_parentid[b] != 0:
+                b = int(m.body_parentid[b])
+                keep.add(b)
+        paths: dict[int, str] = {}
+        for b in sorted(keep):
+            parent = int(m.body_parentid[b])
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}"
+            paths[b] = f"{paths.get(parent, '/robot')}/{name}"
+        return paths
+
+    def relative_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of body `b` in its parent's frame (position [m], quaternion w-first)."""
+        d, p = self.data, int(self.model.body_parentid[b])
+        inv = np.empty(4)
+        mujoco.mju_negQuat(inv, d.xquat[p])
+        pos, quat = np.empty(3), np.empty(4)
+        mujoco.mju_rotVecQuat(pos, d.xpos[b] - d.xpos[p], inv)
+        mujoco.mju_mulQuat(quat, inv, d.xquat[b])
+        return pos, quat
+
+    def _send_pose(self, b: int, force: bool = False, tol: float = 1e-6) -> int:
+        """Set body `b`'s frame to its relative pose; only what moved by more than `tol` is
+        sent. Returns the number of properties sent."""
+        pos, quat = self.relative_pose(b)
+        h = self.bodies[b]
+        last_pos, last_quat = self._sent.get(b, (None, None))
+        n = 0
+        if force or last_pos is None or np.abs(pos - last_pos).max() > tol:
+            h.position, last_pos, n = pos, pos, n + 1
+        if force or last_quat is None or np.abs(quat - last_quat).max() > tol:
+            h.wxyz, last_quat, n = quat, quat, n + 1
+        self._sent[b] = (last_pos, last_quat)
+        return n
+
     def _add_geom(self, g: int):
         m, s = self.model, self.server.scene
         kind = mujoco.mjtGeom(int(m.geom_type[g]))
-        size, colour, name = m.geom_size[g], _rgb(m.geom_rgba[g]), f"/robot/geom_{g}"
+        body = int(m.geom_bodyid[g])
+        if body not in self.body_path:
+            return None  # the world's plane: drawn as the grid
+        size, colour = m.geom_size[g], _rgb(m.geom_rgba[g])
+        name, pose = f"{self.body_path[body]}/geom_{g}", {"position": m.geom_pos[g], "wxyz": m.geom_quat[g]}
         if kind == mujoco.mjtGeom.mjGEOM_BOX:
-            return s.add_box(name, color=colour, dimensions=2 * size)
+            return s.add_box(name, color=colour, dimensions=2 * size, **pose)
         if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            return s.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=colour)
+            return s.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=colour, **pose)
         if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-            return s.add_icosphere(name, radius=float(size[0]), color=colour, subdivisions=2)
+            return s.add_icosphere(name, radius=float(size[0]), color=colour, subdivisions=2, **pose)
         if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # along local z, half-length size[1]
             mesh = trimesh.creation.capsule(height=float(2 * size[1]), radius=float(size[0]), count=[12, 12])
             return s.add_mesh_simple(name, vertices=np.asarray(mesh.vertices, np.float32),
-                                     faces=np.asarray(mesh.faces, np.uint32), color=colour)
-        return None  # plane (drawn as the grid) and types the model does not use
+                                     faces=np.asarray(mesh.faces, np.uint32), color=colour, **pose)
+        return None  # types the model does not use
+
+    def _add_cut(self, name: str, kind: str, i: int):
+        """A cut's frame, fixed in its body: B1..B7 are the link frames, Pc, Pp, EE sites."""
+        m = self.model
+        body, pose = (i, {}) if kind == "body" else \
+            (int(m.site_bodyid[i]), {"position": m.site_pos[i], "wxyz": m.site_quat[i]})
+        return self.server.scene.add_frame(f"{self.body_path[body]}/cut_{name}", axes_length=0.12,
+                                           axes_radius=0.006, origin_radius=0.025, origin_color=VPF_COLOURS[0],
+                                           **pose)
 
     def _cut_frames(self) -> dict[str, tuple[str, int]]:
         """Cut name -> (kind "site"/"body", id) of its frame in the model."""
@@ -122,8 +190,9 @@ class RobotScene:
             return self._desired.site_xpos[self.index.ee_site].copy()
         return None
 
-    def update(self, st: PlantState | None, platform_tel: dict | None = None, vpf: dict | None = None) -> None:
-        """Pose every geom from `st` (None: the model's initial pose) and colour the cuts by VPF."""
+    def update(self, st: PlantState | None, platform_tel: dict | None = None, vpf: dict | None = None) -> int:
+        """Pose the scene from `st` (None: the model's initial pose) and colour the cuts by
+        VPF. Returns the number of properties sent (0 while nobody watches)."""
         m, d = self.model, self.data
         with self._lock:
             if st is None:
@@ -137,27 +206,30 @@ class RobotScene:
                 if des is not None:
                     self.paths["ee_desired"].append(des)
             if not self.server.get_clients():  # nobody watches: pose only what the API reports
-                return
-            with self.server.atomic():
-                for g, h in self.geoms:
-                    h.position = d.geom_xpos[g]
-                    h.wxyz = _quat(d.geom_xmat[g])
-                for name, (kind, i) in self._cuts.items():
-                    f = self.frames[name]
-                    if kind == "site":
-                        f.position, f.wxyz = d.site_xpos[i], _quat(d.site_xmat[i])
-                    else:
-                        f.position, f.wxyz = d.xpos[i], d.xquat[i]
-                    v = (vpf or {}).get(name)
-                    colour = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
-                    if self._cut_colour.get(name) != colour:  # each property set is a message
-                        f.origin_color = self._cut_colour[name] = colour
+                return 0
+            return self.push(vpf)
+
+    def push(self, vpf: dict | None = None) -> int:
+        """Send the moved body poses and the changed cut colours (caller holds the lock)."""
+        n = 0
+        with self.server.atomic():
+            for b in self.moving:
+                n += self._send_pose(b)
+            for name in self._cuts:
+                v = (vpf or {}).get(name)
+                colour = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
+                if self._cut_colour.get(name) != colour:  # each property set is a message
+                    self.frames[name].origin_color = self._cut_colour[name] = colour
+                    n += 1
+        return n
 
     def draw_paths(self) -> None:
-        """Redraw the three paths as line segments (call at a few Hz)."""
-        if not self.server.get_clients():
+        """Redraw the three paths as line segments (call at a few Hz; nothing is sent while
+        nobody watches or the robot has not moved on since the last redraw)."""
+        if not self.server.get_clients() or self.tick == self._paths_drawn:
             return
         with self._lock:
+            self._paths_drawn = self.tick
             pts = {k: np.array(p) for k, p in self.paths.items() if len(p) >= 2}
         for k, p in pts.items():
             segs = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)

@@ -12,7 +12,6 @@ Names that match no rule are still shown, in an "other" panel of their node.
 from __future__ import annotations
 
 import threading
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,40 +90,63 @@ class History:
 
     A name that appears later (or changes size) starts its own history; the arrays are
     aligned on the most recent samples. Thread-safe: zenoh callbacks append, HTTP reads.
+    Each name is one preallocated (capacity, n) array, so a read copies a few arrays
+    instead of stacking `capacity` small ones per name.
     """
 
     def __init__(self, capacity: int = 300) -> None:
         self.capacity = capacity
         self._lock = threading.Lock()
-        self._t: deque[float] = deque(maxlen=capacity)
-        self._data: dict[str, deque[np.ndarray]] = {}
+        self._t = _Ring(capacity, 1)
+        self._data: dict[str, _Ring] = {}
         self.latest: dict[str, np.ndarray] = {}
 
     def append(self, t: float, arrays: dict[str, np.ndarray]) -> None:
         with self._lock:
-            self._t.append(float(t))
+            self._t.push(np.array([float(t)]))
             for name, a in arrays.items():
                 flat = np.ravel(a)
                 buf = self._data.get(name)
-                if buf is None or (buf and buf[-1].shape != flat.shape):
-                    buf = self._data[name] = deque(maxlen=self.capacity)
-                buf.append(flat)
+                if buf is None or buf.width != flat.size:
+                    buf = self._data[name] = _Ring(self.capacity, flat.size)
+                buf.push(flat)
             self.latest = dict(arrays)
 
     def series(self, every: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(t, {name: samples x components}) of the newest samples, every `every`-th one."""
         with self._lock:
-            t = np.fromiter(self._t, float)
-            data = {n: np.array(b) for n, b in self._data.items() if b}
+            t = self._t.ordered()[:, 0]
+            data = {n: b.ordered() for n, b in self._data.items() if b.count}
         out = {n: d[::-1][::every][::-1] for n, d in data.items()}
         return t[::-1][::every][::-1], out
 
 
-def panels(node: str, hist: History, every: int = 2) -> list[dict]:
-    """JSON-ready plot panels of a node: one per panel kind present.
+class _Ring:
+    """The newest `capacity` rows of width `width`, oldest first on read."""
 
-    Each panel: ``{"kind", "title", "node", "red", "lines": [{"label", "t", "y"}]}``;
-    ``red`` is set for a virtual-stability margin whose newest value is negative.
+    def __init__(self, capacity: int, width: int) -> None:
+        self.buf = np.empty((capacity, width))
+        self.width, self.head, self.count = width, 0, 0
+
+    def push(self, row: np.ndarray) -> None:
+        self.buf[self.head] = row
+        self.head = (self.head + 1) % len(self.buf)
+        self.count = min(self.count + 1, len(self.buf))
+
+    def ordered(self) -> np.ndarray:
+        if self.count < len(self.buf):
+            return self.buf[:self.count].copy()
+        return np.concatenate((self.buf[self.head:], self.buf[:self.head]))
+
+
+def panels(node: str, hist: History, every: int = 2) -> list[dict]:
+    """Plot panels of a node: one per panel kind present.
+
+    Each panel: ``{"kind", "title", "node", "red", "t", "lines": [{"label", "y"}]}``, with
+    `t` the node's sample times [s] shared by its lines; a line that started later holds
+    the newest ``len(y)`` samples (it ends at ``t[-1]``). ``red`` is set for a
+    virtual-stability margin whose newest value is negative. Arrays stay numpy arrays
+    (`dashboard.api` encodes them compactly).
     """
     t, data = hist.series(every)
     by_kind: dict[str, list[dict]] = {}
@@ -133,20 +155,19 @@ def panels(node: str, hist: History, every: int = 2) -> list[dict]:
         kind = kind_of(name)
         if kind is None:
             continue
-        d = data[name]
-        tt = t[-len(d):]
+        d = data[name][-len(t):] if len(t) else data[name][:0]
         lines = by_kind.setdefault(kind, [])
         if d.shape[1] <= MAX_LINES:
             for j in range(d.shape[1]):
                 label = name if d.shape[1] == 1 else f"{name}[{j}]"
-                lines.append({"label": label, "t": tt.tolist(), "y": d[:, j].tolist()})
+                lines.append({"label": label, "y": d[:, j]})
         else:
-            lines.append({"label": f"|{name}|", "t": tt.tolist(), "y": np.linalg.norm(d, axis=1).tolist()})
+            lines.append({"label": f"|{name}|", "y": np.linalg.norm(d, axis=1)})
         if kind == "vs_margin" and len(d) and np.any(d[-1] < 0):
             red[kind] = True
     titles = dict(PANEL_KINDS)
     return [{"kind": k, "title": f"{node}: {titles[k]}", "node": node, "red": red.get(k, False),
-             "lines": by_kind[k]} for k, _ in PANEL_KINDS if k in by_kind]
+             "t": t, "lines": by_kind[k]} for k, _ in PANEL_KINDS if k in by_kind]
 
 
 def cut_vpf(latest: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:

@@ -24,9 +24,13 @@ function drawPanel(canvas, panel) {
   const ctx = canvas.getContext("2d"), W = canvas.width, H = canvas.height, pad = 28;
   ctx.clearRect(0, 0, W, H);
   let tmin = Infinity, tmax = -Infinity, ymin = Infinity, ymax = -Infinity;
+  // The lines share panel.t; a line that started later holds the newest l.y.length samples.
+  const T = panel.t;
   for (const l of panel.lines) {
-    for (let i = 0; i < l.t.length; i++) {
-      tmin = Math.min(tmin, l.t[i]); tmax = Math.max(tmax, l.t[i]);
+    const off = T.length - l.y.length;
+    for (let i = 0; i < l.y.length; i++) {
+      if (l.y[i] === null) continue;
+      tmin = Math.min(tmin, T[off + i]); tmax = Math.max(tmax, T[off + i]);
       ymin = Math.min(ymin, l.y[i]); ymax = Math.max(ymax, l.y[i]);
     }
   }
@@ -40,7 +44,8 @@ function drawPanel(canvas, panel) {
   ctx.stroke();
   panel.lines.forEach((l, k) => {
     ctx.strokeStyle = COLOURS[k % COLOURS.length]; ctx.lineWidth = 1.2; ctx.beginPath();
-    l.t.forEach((t, i) => (i ? ctx.lineTo(X(t), Y(l.y[i])) : ctx.moveTo(X(t), Y(l.y[i]))));
+    const off = T.length - l.y.length;
+    l.y.forEach((y, i) => (i && y !== null ? ctx.lineTo(X(T[off + i]), Y(y)) : ctx.moveTo(X(T[off + i]), Y(y ?? 0))));
     ctx.stroke();
   });
   ctx.fillStyle = "#444"; ctx.font = "9px sans-serif";

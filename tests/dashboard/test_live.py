@@ -27,7 +27,8 @@ def _omega_after(stack, t0: float) -> np.ndarray:
     """Admittance telemetry omega [rad/s] of the samples with sim time > t0, shape (n, 4)."""
     (panel,) = [p for p in stack.get("/api/plots")["panels"] if p["node"] == "admittance" and p["kind"] == "other"]
     lines = [ln for ln in panel["lines"] if ln["label"].startswith("omega[")]
-    keep = [i for i, t in enumerate(lines[0]["t"]) if t > t0]
+    t = panel["t"][-len(lines[0]["y"]):]  # the lines end at the panel's newest sample time
+    keep = [i for i, ti in enumerate(t) if ti > t0]
     return np.array([[ln["y"][i] for ln in lines] for i in keep])
 
 

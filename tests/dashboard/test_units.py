@@ -28,9 +28,22 @@ def test_panels_group_todays_and_prefixed_names():
     kinds = {p["kind"]: p for p in panels("arm", h, every=1)}
     assert set(kinds) == {"vpf", "nu", "vs_margin", "error", "timing", "other"}
     assert {ln["label"] for ln in kinds["vpf"]["lines"]} == {f"vpf_B[{i}]" for i in range(7)} | {"vpf/Pp"}
-    assert len(kinds["vpf"]["lines"][0]["t"]) == 3
+    assert len(kinds["vpf"]["t"]) == 3 and all(len(ln["y"]) == 3 for ln in kinds["vpf"]["lines"])
     assert not kinds["vs_margin"]["red"]
     assert all("theta" not in ln["label"] for p in kinds.values() for ln in p["lines"])
+
+
+def test_a_name_that_starts_later_holds_the_newest_samples():
+    h = History(capacity=4)
+    for i in range(6):  # "late" appears at the 4th sample; the ring keeps the newest 4
+        h.append(0.1 * i, {"e_q": np.array([float(i)]), **({"e_late": np.array([10.0 + i])} if i >= 3 else {})})
+    (p,) = panels("arm", h, every=1)
+    np.testing.assert_allclose(p["t"], [0.2, 0.3, 0.4, 0.5])
+    y = {ln["label"]: ln["y"] for ln in p["lines"]}
+    np.testing.assert_allclose(y["e_q"], [2, 3, 4, 5])
+    np.testing.assert_allclose(y["e_late"], [13, 14, 15])  # its samples end at t[-1]
+    t, _ = h.series(every=2)
+    np.testing.assert_allclose(t, [0.3, 0.5])  # decimation keeps the newest sample
 
 
 def test_margin_panel_is_red_only_while_violated():
@@ -195,3 +208,9 @@ def test_plot_payload_is_strict_json_with_non_finite_values_as_null():
     raw = _json_bytes({"a": [1.0, float("nan"), float("inf")], "b": {"age_ms": float("-inf")}, "c": (2, "x")})
     assert json.loads(raw, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}")) == {
         "a": [1.0, None, None], "b": {"age_ms": None}, "c": [2, "x"]}
+    # Arrays: 5 significant digits, sample times "t" to 0.1 ms, non-finite as null.
+    y = np.array([1.234567e-7, -98765.4321, np.nan, 3.0])
+    v = json.loads(_json_bytes({"t": np.array([1234.56789]), "y": y, "ok": np.array([True, False])}))
+    assert v["t"] == [1234.5679] and v["ok"] == [True, False]
+    assert v["y"][2] is None and v["y"][3] == 3.0
+    np.testing.assert_allclose([v["y"][0], v["y"][1]], [1.2346e-7, -98765.0], rtol=0, atol=1e-12)
