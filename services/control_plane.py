@@ -197,6 +197,7 @@ class ControlPlane:
             "paused": int(h.paused and node is h.plant),
             "wrong_source": int(h.wrong_source),
             "peers_lost": int(h.peers_lost),
+            "overflow": int(h.overflow),
         }
         dropped = getattr(h.consumers[node.name], "dropped", None)
         if dropped is not None:

@@ -39,6 +39,7 @@ from typing import Any
 
 import msgpack
 import numpy as np
+import zenoh
 
 from services import keys
 from services.launch import endpoint, free_port_base, respawn, spawn_set, stop_set
@@ -133,6 +134,8 @@ class Rig:
         except (ValueError, TypeError, AttributeError, IndexError, msgpack.UnpackException):
             return
         lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
+        if a.shape != (7 if "tau" in raw else 4,):
+            return  # a mis-shaped payload: the plant refuses it
         if not np.isfinite(a).all() or (raw.get("type") == "arm_torque" and np.any(np.abs(a) > 10 * lim)):
             self.bad_cmds += 1  # the plant saturates anything finite; a 10x excess means a broken law
 
@@ -255,7 +258,7 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         lost_ms = (rig.lost[node] - t_kill) * 1e3 if node in rig.lost else math.nan
         # restart it, as the supervisor of `wmm up` would, and release the stop
         rig.child(node)["proc"].wait(timeout=5)
-        respawn(rig.child(node))
+        respawn(rig.child(node), rig.endpoints)
         back = rig.wait_live({node}, timeout=90.0)
         time.sleep(1.0)
         still_latched = bool(rig.status("plant").get("estop_latched"))
@@ -374,34 +377,44 @@ def case_fuzz(per_key: int = 2000) -> Case:
     try:
         if (why := rig.started(300)) is not None:
             return Case(False, {"error": why})
-        before = {n: _refusals(rig.status(n)) for n in ("plant", *CONTROLLERS)}
+        before_c = {n: rig.status(n) for n in ("plant", *CONTROLLERS)}
+        before = {n: _refusals(c) for n, c in before_c.items()}
         consumers = {"plant": (keys.ARM_TORQUE, keys.WHEEL_VELOCITY), "platform": (keys.STATE, keys.FORCE),
                      "arm": (keys.STATE, keys.VELOCITY), "admittance": (keys.WHEEL_TORQUE,)}
         rng = np.random.default_rng(7)
         sent: dict[str, int] = {}
         t0 = time.monotonic()
         for stream in keys.CONTROL_STREAMS:
-            pub = rig.session.declare_publisher(keys.key(rig.robot, stream))
+            # BLOCK: none is dropped on the way out, so every payload reaches its consumers;
+            # REMOTE: the rig's own observer must not read its fuzzed states as the plant's tick
+            pub = rig.session.declare_publisher(keys.key(rig.robot, stream),
+                                                congestion_control=zenoh.CongestionControl.BLOCK,
+                                                allowed_destination=zenoh.Locality.REMOTE)
             for payload in _fuzz_payloads(stream, per_key, rng, rig.tick()):
                 pub.put(payload)
             sent[stream] = per_key
             pub.undeclare()
         run_payloads = _fuzz_payloads(keys.RUN, per_key // 4, rng, 0)
-        pub = rig.session.declare_publisher(keys.key(rig.robot, keys.RUN))
+        pub = rig.session.declare_publisher(keys.key(rig.robot, keys.RUN),
+                                            congestion_control=zenoh.CongestionControl.BLOCK,
+                                            allowed_destination=zenoh.Locality.REMOTE)
         for payload in run_payloads:
             pub.put(payload)
         send_s = time.monotonic() - t0
         k = rig.tick()
         advancing = rig.wait_tick(k + 500, timeout=30.0)
         time.sleep(1.0)  # the last payloads drain
-        after = {n: _refusals(rig.status(n)) for n in ("plant", *CONTROLLERS)}
+        after_c = {n: rig.status(n) for n in ("plant", *CONTROLLERS)}
+        after = {n: _refusals(c) for n, c in after_c.items()}
         per_node = {}
         ok = advancing
         for n, streams in consumers.items():
             expect = sum(sent[s] for s in streams) + len(run_payloads)  # every node consumes ctl/run
             got = after[n] - before[n]
             alive = rig.child(n)["proc"].poll() is None
-            per_node[n] = {"sent": expect, "refused": got, "alive": alive}
+            per_node[n] = {"sent": expect, "refused": got, "alive": alive,
+                           "by_counter": {k: int(after_c[n].get(k, 0)) - int(before_c[n].get(k, 0))
+                                          for k in ("bad_messages", "too_early", "too_late", "duplicates")}}
             ok = ok and alive and got == expect
         return Case(ok, {"per_key": per_key, "payloads": sum(sent.values()) + len(run_payloads),
                          "send_s": round(send_s, 2), "loop_advances": advancing, "nodes": per_node})

@@ -168,10 +168,14 @@ class ServiceHost:
         wake = self._wake_streams()
         self.subs = [s.declare_subscriber(keys.key(r, stream), self._make_cb(stream),
                                           allowed_origin=zenoh.Locality.REMOTE) for stream in sorted(wake)]
-        # The other remote inputs queue in zenoh (no Python wake-up) until a wake stream arrives.
-        self.channels = {stream: s.declare_subscriber(keys.key(r, stream), zenoh.handlers.FifoChannel(CHANNEL_DEPTH),
-                                                      allowed_origin=zenoh.Locality.REMOTE)
-                         for stream in self.remote_in if stream not in wake}
+        # The other remote inputs are validated on arrival and queue (bounded) until a wake
+        # stream's message steps the node. Not a zenoh FIFO channel: a full one blocks zenoh's
+        # receive thread, so a flood on one key (100 000 fuzzed payloads) wedged the session.
+        self.channels: dict[str, deque] = {stream: deque() for stream in self.remote_in if stream not in wake}
+        self.overflow = 0  # channel inputs dropped because CHANNEL_DEPTH were already queued
+        self._channel_subs = [s.declare_subscriber(keys.key(r, stream), self._make_channel_cb(stream),
+                                                   allowed_origin=zenoh.Locality.REMOTE)
+                              for stream in self.channels]
         self.control.declare(s)
         self.live_sub = s.liveliness().declare_subscriber(keys.alive(r, "*"), self._on_liveliness)
         self._await_routes()
@@ -252,8 +256,10 @@ class ServiceHost:
             with self.lock:
                 try:
                     self._drain_channels()
+                    refused = self._refused()
                     self.router.deliver(stream, msg, now_ns)
-                    self._await_channels()
+                    if self._refused() == refused:  # a refused (stale, future, repeated) tick waits for nothing:
+                        self._await_channels()      # else a flood of them would each wait up to --stale
                 except Exception:  # a failing step is logged; the node keeps serving
                     log.exception("node step failed", extra={"fields": {"stream": stream, "tick": msg.tick}})
             if len(self.cb_us) < self.cfg.max_samples:
@@ -281,17 +287,44 @@ class ServiceHost:
         self.watchdog.feed(stream)
         return msg
 
+    def _refused(self) -> int:
+        """Inputs the lockstep schedulers of this process refused or answered again so far."""
+        return sum(c.too_late + c.too_early + c.duplicates for c in self.consumers.values()
+                   if isinstance(c, LockstepScheduler))
+
+    def _make_channel_cb(self, stream: str):
+        mtype = keys.stream_type(stream)
+        queue = self.channels[stream]
+
+        def cb(sample: zenoh.Sample) -> None:
+            if self.closing:
+                return
+            msg = self._accept(stream, mtype, sample, time.time_ns())
+            if msg is None:
+                return
+            if len(queue) >= CHANNEL_DEPTH:  # never block zenoh's thread: drop the oldest, counted
+                try:
+                    queue.popleft()
+                    self.overflow += 1
+                except IndexError:  # drained meanwhile
+                    pass
+            queue.append(msg)
+
+        return cb
+
     def _drain_channels(self, only: str | None = None) -> int:
-        """Deliver every message waiting in the FIFO channels (or in channel `only`)."""
+        """Deliver every message waiting in the channel queues (or in channel `only`)."""
         n = 0
-        for stream, sub in self.channels.items():
+        for stream, queue in self.channels.items():
             if only is not None and stream != only:
                 continue
-            while (sample := sub.try_recv()) is not None:
-                msg = self._accept(stream, keys.stream_type(stream), sample, time.time_ns())
-                if msg is not None:
-                    self.router.deliver(stream, msg)
-                    n += 1
+            while queue:
+                try:
+                    msg = queue.popleft()
+                except IndexError:
+                    break
+                self.router.deliver(stream, msg)
+                n += 1
         return n
 
     def _await_channels(self) -> None:
@@ -431,8 +464,9 @@ class ServiceHost:
         last_save = time.monotonic()
         while not self.stop.wait(0.2):
             if self.lockstep:  # a stale warning says what each node waits for (a stall's diagnosis)
-                self.watchdog.check(lambda: {n: {"waiting_for": c.waiting_for(), **c.dropped()}
-                                             for n, c in self.consumers.items() if isinstance(c, LockstepScheduler)})
+                self.watchdog.check(lambda: {**{n: {"waiting_for": c.waiting_for(), **c.dropped()}
+                                                for n, c in self.consumers.items() if isinstance(c, LockstepScheduler)},
+                                             "bad_messages": dict(self.bad), "overflow": self.overflow})
             if self.cfg.state_dir and time.monotonic() - last_save >= SAVE_PERIOD_S:
                 last_save = time.monotonic()
                 self.save_estimates()

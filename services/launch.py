@@ -79,9 +79,18 @@ def spawn_set(groups: list[list[str]], port_base: int, extra: list[str], robot: 
     return children
 
 
-def respawn(child: dict) -> None:
-    """Start a child again with its own command line (same endpoint, same flags)."""
-    child["proc"] = subprocess.Popen(child["cmd"], **child["popen"])
+def respawn(child: dict, peers: list[str] = ()) -> None:
+    """Start a child again with its own command line (same endpoint, same flags).
+
+    `peers`: the endpoints of the set's other (running) processes. A node of the mesh dials
+    only the ones started before it, so a restarted node would wait for the later ones to
+    re-dial it (zenoh's retry back-off: after a platform restart the admittance had not
+    reconnected 4 s later and the stop re-latched at reset). It dials them all itself."""
+    cmd = list(child["cmd"])
+    for ep in peers:
+        if ep != child.get("listen") and ep not in cmd:
+            cmd += ["--connect", ep]
+    child["proc"] = subprocess.Popen(cmd, **child["popen"])
     child["pid"] = child["proc"].pid
     child["restarts"] += 1
 
@@ -125,7 +134,7 @@ class Supervisor:
             elif now >= self.due[key]:
                 del self.due[key]
                 self.history[key].append(now)
-                respawn(c)
+                respawn(c, [o["listen"] for o in children if o is not c and o.get("listen")])
                 log(f"{'+'.join(c['nodes'])} restarted as pid {c['pid']}")
         return None
 

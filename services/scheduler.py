@@ -14,6 +14,7 @@ from services.nodes.base import Node
 LOCKSTEP_WINDOW = 16
 RESEND_DEPTH = 4  # lockstep: the outputs of this many last steps are kept to answer a re-sent trigger
 REALTIME_WINDOW = 64  # real time: ticks a command or input may run ahead of the trigger
+REANCHOR_RUN = 10  # consecutive far-ahead trigger ticks after which a real-time node follows them again
 
 
 def newest_due(msgs: dict[int, Message], k: int) -> Message | None:
@@ -34,8 +35,9 @@ class LockstepScheduler:
     present (ports before their first tick get None). Arrival order never matters, so
     any transport and any grouping of nodes into processes gives the same step sequence.
 
-    A message for a tick already consumed on the trigger (first) port is answered by
-    re-sending the outputs of the step it triggered, if that is one of the last RESEND_DEPTH
+    A message for a tick already consumed on the trigger (first) port is answered (except by
+    the clock master) by re-sending the outputs of the step it triggered, if that is one of
+    the last RESEND_DEPTH
     (lockstep recovery after a lost message: the clock master re-sends its recent states
     when the loop stalls, services.clock.LockstepMaster).
     """
@@ -48,6 +50,11 @@ class LockstepScheduler:
         self.buf: dict[str, dict[int, Message]] = {p.stream: {} for p in node.ports}
         self.sent: dict[int, list[tuple[str, Message]]] = {}  # step -> its outputs, the last RESEND_DEPTH
         self.duplicates = 0  # a trigger for a tick already answered (answered again: recovery)
+        # The clock master does not answer repeats: it re-sends on its own stall timer, and a
+        # master that answered a repeated torque with the state again would echo with the arm
+        # (state, torque, state, ...) for as long as the loop stalls (seen in the 100 000-
+        # payload fuzz case: ~2400 echoes per node).
+        self.answer_repeats = not node.clock_master
         self.too_late = 0  # ticks already consumed: dropped
         self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
@@ -65,7 +72,7 @@ class LockstepScheduler:
             again = self.sent.get(msg.tick + port.lag) if stream == self.trigger else None
             if again is not None:
                 self.duplicates += 1
-                return list(again)
+                return list(again) if self.answer_repeats else []
             self.too_late += 1
             return []
         if msg.tick > need + LOCKSTEP_WINDOW:
@@ -141,9 +148,28 @@ class RealtimeScheduler:
         self.skipped = 0
         self.too_late = 0  # trigger ticks at or before the last one stepped
         self.too_early = 0  # ticks beyond REALTIME_WINDOW ahead of the last step
+        self.reanchored = 0  # times the trigger stream resumed far ahead (its producer restarted)
+        self._early = (0, 0)  # (last too-early trigger tick, length of its consecutive run)
 
     def dropped(self) -> dict[str, int]:
-        return {"too_late": self.too_late, "too_early": self.too_early, "skipped": self.skipped}
+        return {"too_late": self.too_late, "too_early": self.too_early, "skipped": self.skipped,
+                "reanchored": self.reanchored}
+
+    def _resumed_far_ahead(self, msg: Message) -> bool:
+        """A trigger stream that comes back beyond the window (its producer restarted, or this
+        node's input was cut for longer than the window) is followed again once REANCHOR_RUN
+        consecutive ticks arrived: a live stream, not a single far-future message (the
+        fuzz case's kind, which stays refused)."""
+        last, run = self._early
+        run = run + 1 if msg.tick == last + 1 else 1
+        self._early = (msg.tick, run)
+        if run < REANCHOR_RUN:
+            return False
+        self.reanchored += 1
+        self.last_k = msg.tick - 1
+        for r in self.recent.values():
+            r.clear()
+        return True
 
     @property
     def steps(self) -> int:
@@ -151,8 +177,9 @@ class RealtimeScheduler:
 
     def offer(self, stream: str, msg: Message, now_ns: int | None = None) -> list[tuple[str, Message]]:
         if self.last_k > -(10**9) and msg.tick > self.last_k + REALTIME_WINDOW:
-            self.too_early += 1
-            return []
+            if stream != self.trigger or not self._resumed_far_ahead(msg):
+                self.too_early += 1
+                return []
         if stream != self.trigger:
             r = self.recent.get(stream)
             if r is not None:

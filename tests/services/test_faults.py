@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import pytest
@@ -34,7 +35,7 @@ def test_fuzz_gain_edits_and_observer_churn():
     edits are refused with the reason and change nothing; observers never hang the mesh."""
     res = run_suite(["fuzz", "gains", "churn"], quick=True)
     for name, case in res["cases"].items():
-        assert case["passed"], (name, case)
+        assert case["passed"], f"{name}: {json.dumps(case)}"  # a string: pytest does not cut it
     assert res["cases"]["churn"]["hangs"] == 0
     nodes = res["cases"]["fuzz"]["nodes"]
     assert all(n["refused"] == n["sent"] > 0 and n["alive"] for n in nodes.values())

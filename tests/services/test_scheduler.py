@@ -226,3 +226,35 @@ def test_lockstep_scheduler_resends_last_outputs_on_a_duplicate_trigger():
     first = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "p", tau=np.ones(4)))
     again = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "p", tau=np.ones(4)))
     assert len(first) == 1 and again == first and sched.steps == 1
+
+
+def test_the_clock_master_counts_a_repeated_trigger_but_does_not_answer_it():
+    """Else a stalled loop echoes: the plant re-answers a repeated torque with the state,
+    the arm re-answers that state with the torque, and so on while the ticks are kept."""
+    cfg = NodeConfig(duration=1.0)
+    plant = make_node("plant", cfg)
+    sched = LockstepScheduler(plant)
+    plant.start()
+    sched.offer(keys.ARM_TORQUE, ArmTorque.make(0, 0.0, "arm", tau=np.zeros(7)))
+    sched.offer(keys.WHEEL_VELOCITY, WheelVelocity.make(0, 0.0, "admittance", omega=np.zeros(4)))
+    assert sched.steps == 1 and sched.sent  # stepped, its outputs kept for the re-send timer
+    again = sched.offer(keys.ARM_TORQUE, ArmTorque.make(0, 0.0, "arm", tau=np.zeros(7)))
+    assert again == [] and sched.duplicates == 1 and sched.steps == 1
+
+
+def test_realtime_node_follows_a_trigger_stream_that_resumes_far_ahead_but_not_one_message():
+    """A producer restarted seconds later publishes ticks far beyond the window: after
+    REANCHOR_RUN consecutive ticks the node steps on them again (before, the admittance
+    refused a restarted platform for good and the safe stop re-latched at reset). A single
+    far-future message, as the fuzz case sends, stays refused."""
+    from services.scheduler import REALTIME_WINDOW, REANCHOR_RUN
+
+    sched = RealtimeScheduler(make_node("admittance", NodeConfig(duration=10.0)))
+    for k in range(5):
+        assert sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(k, k * DT, "platform", tau=np.ones(4)))
+    far = 4 + REALTIME_WINDOW + 1000
+    assert sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(10**6, 0.0, "platform", tau=np.ones(4))) == []
+    outs = [sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(far + i, 0.0, "platform", tau=np.ones(4)))
+            for i in range(REANCHOR_RUN + 3)]
+    assert all(o == [] for o in outs[:REANCHOR_RUN - 1]) and all(outs[REANCHOR_RUN - 1:])
+    assert sched.too_early == REANCHOR_RUN and sched.reanchored == 1 and sched.steps == 5 + 4
