@@ -5,6 +5,8 @@
 - ``drop:<stream>:<p>``: each message of the stream is dropped with probability p (seeded).
 - ``delay:<stream>:<s>``: each message is published s seconds late (a timer thread keeps
   the order).
+- ``wedge:<node>:<s>``: s seconds after its first publication, every put of the process
+  hosting <node> blocks for good, as in a wedged zenoh session (the session probe's case).
 
 Off unless WMM_FAULTS is set; a malformed spec is a one-line error at start.
 """
@@ -30,6 +32,7 @@ class Faults:
 
     drop: dict[str, float] = field(default_factory=dict)
     delay: dict[str, float] = field(default_factory=dict)
+    wedge: dict[str, float] = field(default_factory=dict)  # node -> seconds after its first put
     seed: int = 0
 
     @staticmethod
@@ -43,9 +46,14 @@ class Faults:
         for item in filter(None, (x.strip() for x in spec.split(","))):
             kind, _, rest = item.partition(":")
             stream, _, value = rest.rpartition(":")
-            if kind not in ("drop", "delay"):
-                raise ValueError(f"{ENV}: {item!r}: kind must be drop or delay")
-            if stream not in keys.STREAMS:
+            if kind not in ("drop", "delay", "wedge"):
+                raise ValueError(f"{ENV}: {item!r}: kind must be drop, delay or wedge")
+            if kind == "wedge":
+                from services.nodes import NODE_NAMES
+
+                if stream not in NODE_NAMES:
+                    raise ValueError(f"{ENV}: {item!r}: unknown node {stream!r}; valid: {', '.join(NODE_NAMES)}")
+            elif stream not in keys.STREAMS:
                 raise ValueError(f"{ENV}: {item!r}: unknown stream {stream!r}; valid: {', '.join(keys.STREAMS)}")
             try:
                 x = float(value)
@@ -53,8 +61,8 @@ class Faults:
                 raise ValueError(f"{ENV}: {item!r}: {value!r} is not a number") from None
             if kind == "drop" and not 0.0 <= x <= 1.0:
                 raise ValueError(f"{ENV}: {item!r}: a drop probability is in [0, 1]")
-            if kind == "delay" and not 0.0 <= x <= 10.0:
-                raise ValueError(f"{ENV}: {item!r}: a delay is in [0, 10] s")
+            if kind in ("delay", "wedge") and not 0.0 <= x <= (10.0 if kind == "delay" else 3600.0):
+                raise ValueError(f"{ENV}: {item!r}: a delay is in [0, 10] s, a wedge in [0, 3600] s")
             getattr(f, kind)[stream] = x
         return f
 
@@ -64,10 +72,31 @@ class Faults:
         return Faults.parse(spec) if spec else None
 
 
-class FaultyPut:
-    """Wraps `put(payload)` of one stream with the configured drop and delay."""
+class Wedge:
+    """A simulated wedged session: `check()` blocks for good once `after_s` passed since the
+    process's first stream publication (None: never)."""
 
-    def __init__(self, faults: Faults, stream: str, put: Callable[[bytes], None]) -> None:
+    def __init__(self, after_s: float | None) -> None:
+        self.after_s = after_s
+        self.deadline: float | None = None
+
+    def check(self, start: bool = True) -> None:
+        """Block if wedged; `start`: this put starts the clock (a stream's, not the probe's)."""
+        if self.after_s is None:
+            return
+        now = time.monotonic()
+        if self.deadline is None:
+            if start:
+                self.deadline = now + self.after_s
+        elif now >= self.deadline:
+            threading.Event().wait()  # never returns: the put is stuck, as in zenoh's deadlock
+
+
+class FaultyPut:
+    """Wraps `put(payload)` of one stream with the configured drop, delay and wedge."""
+
+    def __init__(self, faults: Faults, stream: str, put: Callable[[bytes], None], wedge: Wedge | None = None) -> None:
+        self.wedge = wedge
         self.p_drop = faults.drop.get(stream, 0.0)
         self.delay = faults.delay.get(stream, 0.0)
         self.put_now = put
@@ -80,6 +109,8 @@ class FaultyPut:
             threading.Thread(target=self._release, name=f"delay {stream}", daemon=True).start()
 
     def __call__(self, payload: bytes) -> None:
+        if self.wedge is not None:
+            self.wedge.check()
         if self.p_drop and self.rng.random() < self.p_drop:
             self.dropped += 1
             return

@@ -7,6 +7,9 @@ multicast off), breaks something, measures, and stops only the processes it star
   the plant's latched safe stop, how long the loss of its liveliness took to be seen,
   non-finite values or out-of-limit commands on the wire; then the node is restarted, the
   stop reset, and the jump at resume measured (EE position and wheel-rate step per tick).
+- ``wedge_arm``: real time; every put of the arm's process blocks (a wedged session): its
+  session probe must exit it with WEDGED_EXIT within the limit, the plant latch the stop;
+  restarted without the fault and reset, the set runs again.
 - ``drop_5`` / ``drop_20``: real time; every process drops that share of its outgoing
   control messages at random. Figures: tracking error, stale events, latched or not.
 - ``delay_1ms`` / ``delay_5ms`` / ``delay_50ms``: real time; the arm torque published late.
@@ -101,6 +104,7 @@ class Rig:
         self.states: deque = deque(maxlen=20000)  # (tick, wall, ee xyz, wheel_rate, finite)
         self.tel: dict[str, deque] = {}
         self.bad_cmds = 0  # non-finite or beyond-limit commands seen on the wire
+        self.last_cmd: dict[str, float] = {}  # producer -> wall time of its last command seen
         self.lost: dict[str, float] = {}  # node -> wall time its liveliness was lost
         self._subs = [
             self.session.declare_subscriber(keys.key(self.robot, keys.STATE), self._on_state),
@@ -133,6 +137,7 @@ class Rig:
             a = np.frombuffer(arr[1], dtype="<f8") if isinstance(arr, list) else np.array([np.nan])
         except (ValueError, TypeError, AttributeError, IndexError, msgpack.UnpackException):
             return
+        self.last_cmd["arm" if "tau" in raw else "admittance"] = time.monotonic()
         lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
         if a.shape != (7 if "tau" in raw else 4,):
             return  # a mis-shaped payload: the plant refuses it
@@ -284,6 +289,43 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and still_latched and back and released
               and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 1e-3)
               and wheel_step <= max(2 * typical_wheel, 0.5))
+        return Case(ok, figures)
+    finally:
+        rig.close()
+
+
+def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
+    """The node's session wedges (every put blocks, WMM_FAULTS wedge): its own probe must
+    find it and exit with WEDGED_EXIT; the plant latches the stop meanwhile; restarted (as
+    `wmm up`'s supervisor does, without the fault) and reset, the set runs again."""
+    from services.session_probe import WEDGE_LIMIT_S, WEDGED_EXIT
+
+    rig = _rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s}"})
+    try:
+        if (why := rig.started(800)) is not None:
+            return Case(False, {"error": why})
+        child = rig.child(node)
+        try:
+            code = child["proc"].wait(timeout=after_s + WEDGE_LIMIT_S + 10.0)
+        except Exception:  # subprocess.TimeoutExpired: the probe did not fire
+            code = None
+        t_exit = time.monotonic()
+        wedged_for = t_exit - rig.last_cmd.get(node, t_exit)  # since its last command on the wire
+        st = rig.status("plant")
+        latched = bool(st.get("estop_latched"))
+        child["popen"]["env"] = {k: v for k, v in (child["popen"]["env"] or os.environ).items() if k != "WMM_FAULTS"}
+        respawn(child, rig.endpoints)
+        back = rig.wait_live({node}, timeout=90.0)
+        time.sleep(1.0)
+        k_reset = rig.tick()
+        rig.run_control("reset")
+        advanced = rig.wait_tick(k_reset + 1000, timeout=30.0)
+        released = not rig.status("plant").get("estop_latched", 1)
+        figures = {"exit_code": code, "expected_exit": WEDGED_EXIT, "detected_after_s": round(wedged_for, 2),
+                   "limit_s": WEDGE_LIMIT_S, "plant_latched": latched, "restarted": back,
+                   "released_by_reset": released, "runs_after_reset": advanced, "bad_commands_on_wire": rig.bad_cmds}
+        ok = (code == WEDGED_EXIT and wedged_for <= WEDGE_LIMIT_S + 2.0 and latched and back and released
+              and advanced and rig.bad_cmds == 0)
         return Case(ok, figures)
     finally:
         rig.close()
@@ -521,6 +563,7 @@ CASES: dict[str, Callable[[bool], Case]] = {
     "kill_platform": lambda q: case_kill("platform"),
     "kill_arm": lambda q: case_kill("arm"),
     "kill_admittance": lambda q: case_kill("admittance"),
+    "wedge_arm": lambda q: case_wedge("arm"),
     "drop_5": lambda q: case_drop(0.05, 3.0 if q else 6.0),
     "drop_20": lambda q: case_drop(0.20, 3.0 if q else 6.0),
     "delay_1ms": lambda q: case_delay(0.001),

@@ -27,7 +27,7 @@ import zenoh
 from services import keys
 from services.clock import LockstepMaster, RealtimeMaster, RealtimePlantClock
 from services.control_plane import ControlPlane
-from services.faultinject import Faults, FaultyPut
+from services.faultinject import Faults, FaultyPut, Wedge
 from services.messages import Message, MessageError, RunControl, Telemetry, decode, encode
 from services.nodes.base import DT, Node
 from services.persist import SAVE_PERIOD_S, EstimateStore
@@ -35,6 +35,7 @@ from services.recording import save_states
 from services.routing import Consumer, Router
 from services.scheduler import LockstepScheduler, RealtimeScheduler, consumer_for
 from services.session import live_nodes
+from services.session_probe import SessionProbe
 from services.watchdog import Watchdog
 
 log = logging.getLogger("wmm.host")
@@ -145,9 +146,16 @@ class ServiceHost:
         self.watchdog = Watchdog({s: cfg.stale_s for s in self.remote_in})
         self.control = ControlPlane(self)
         self.faults = Faults.from_env()  # the fault-injection suite only (WMM_FAULTS)
+        self.wedge: Wedge | None = None
         if self.faults:
-            log.warning("fault injection on", extra={"fields": {"drop": self.faults.drop, "delay": self.faults.delay}})
+            mine = [self.faults.wedge[n.name] for n in nodes if n.name in self.faults.wedge]
+            self.wedge = Wedge(min(mine)) if mine else None
+            log.warning("fault injection on", extra={"fields": {"drop": self.faults.drop, "delay": self.faults.delay,
+                                                                "wedge_after_s": min(mine) if mine else None}})
         self._declare()
+        name = "+".join(n.name for n in nodes)
+        self.probe = SessionProbe(session, keys.key(self.robot, f"probe/{name}/{os.getpid()}"),
+                                  before_put=(lambda: self.wedge.check(start=False)) if self.wedge else None)
 
     # --- zenoh declarations -----------------------------------------------------------
     def _declare(self) -> None:
@@ -159,7 +167,7 @@ class ServiceHost:
             for out in n.outputs:
                 pub = s.declare_publisher(keys.key(r, out), express=True, priority=zenoh.Priority.REAL_TIME,
                                           congestion_control=rel, allowed_destination=zenoh.Locality.REMOTE)
-                self.pubs[out] = FaultyPut(self.faults, out, pub.put) if self.faults else pub.put
+                self.pubs[out] = FaultyPut(self.faults, out, pub.put, self.wedge) if self.faults else pub.put
                 self._publishers[out] = pub
         self.tel_pubs = {n.name: s.declare_publisher(keys.telemetry(r, n.name),
                                                      allowed_destination=zenoh.Locality.REMOTE)
@@ -524,6 +532,7 @@ class ServiceHost:
 
     def close(self) -> None:
         self.closing = True
+        self.probe.close()
         with self.lock:
             for t in self.tokens:
                 try:

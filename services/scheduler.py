@@ -149,11 +149,13 @@ class RealtimeScheduler:
         self.too_late = 0  # trigger ticks at or before the last one stepped
         self.too_early = 0  # ticks beyond REALTIME_WINDOW ahead of the last step
         self.reanchored = 0  # times the trigger stream resumed far ahead (its producer restarted)
+        self.repeats = 0  # a re-sent trigger of the last step, answered again with its outputs
+        self.last_out: list[tuple[str, Message]] = []
         self._early = (0, 0)  # (last too-early trigger tick, length of its consecutive run)
 
     def dropped(self) -> dict[str, int]:
         return {"too_late": self.too_late, "too_early": self.too_early, "skipped": self.skipped,
-                "reanchored": self.reanchored}
+                "reanchored": self.reanchored, "repeats": self.repeats}
 
     def _resumed_far_ahead(self, msg: Message) -> bool:
         """A trigger stream that comes back beyond the window (its producer restarted, or this
@@ -187,6 +189,12 @@ class RealtimeScheduler:
                 if len(r) > self.KEEP:
                     r.pop(min(r))
             return []
+        if msg.tick == self.last_k and self.last_out:
+            # the plant re-sends state 0 until every command stream answered it: a consumer
+            # whose subscription reached this node after the first answer gets it again
+            # (else the real-time start stalled at tick 0, ~1 start in 4 on a busy host)
+            self.repeats += 1
+            return list(self.last_out)
         if msg.tick <= self.last_k:
             self.too_late += 1
             return []
@@ -197,7 +205,8 @@ class RealtimeScheduler:
             self.skipped += 1  # not stepped: a re-sent state of this tick is answered later
             return []
         self.last_k = msg.tick
-        return self.node.run(msg.tick, inputs)
+        self.last_out = self.node.run(msg.tick, inputs)
+        return self.last_out
 
 
 

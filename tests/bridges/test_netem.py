@@ -61,10 +61,13 @@ def test_delay_jitter_loss_as_configured(mesh):
     loss = 1 - len(res) / 1000
     assert 0.14 < loss < 0.26, loss  # binomial(1000, 0.2): 4.7 sigma either side
     assert relay.summary()["dropped"]["plant/state"] - dropped0 == 1000 - len(res)
-    p1, p99 = delays[len(delays) // 100], delays[len(delays) * 99 // 100]
-    assert 14.5 < p1 < 16.0 and 24.0 < p99 < 30.0, (p1, p99)  # 20 +- 5, plus ~0.3 ms of two hops
-    assert abs(statistics.mean(delays) - 20.3) < 1.5, statistics.mean(delays)
-    assert 2.3 < statistics.pstdev(delays) < 3.6, statistics.pstdev(delays)  # uniform +-5: 2.89
+    # 20 +- 5 ms uniform, plus ~0.3 ms of two hops. Robust figures: a scheduling hiccup of the
+    # shared host delays a few messages by tens of ms (one CI run: p99 41 ms, p1 15.5).
+    q = lambda f: delays[int(len(delays) * f)]  # noqa: E731
+    assert 14.5 < q(0.01) < 16.0 and 23.5 < q(0.95) < 26.0, (q(0.01), q(0.95))
+    assert sum(d > 30.0 for d in delays) <= 0.03 * len(delays), delays[-20:]
+    assert abs(statistics.median(delays) - 20.3) < 1.0, statistics.median(delays)
+    assert 4.0 < q(0.75) - q(0.25) < 6.0, q(0.75) - q(0.25)  # uniform +-5: IQR 5
 
 
 def test_order_kept_per_key_and_other_streams_pass_at_once(mesh):
@@ -78,7 +81,9 @@ def test_order_kept_per_key_and_other_streams_pass_at_once(mesh):
         relay.close()
     assert [s for s, _ in res] == list(range(300))  # nothing lost, nothing overtaken
     assert min(d for _, d in res) > 5.5
-    assert len(fast) == 100 and max(d for _, d in fast) < 8.0
+    # unaffected streams pass at once: the median hop, and no more than a hiccup's few late
+    fast_d = sorted(d for _, d in fast)
+    assert len(fast) == 100 and fast_d[50] < 2.0 and fast_d[96] < 8.0, fast_d[-10:]
 
 
 def test_liveliness_is_mirrored(mesh):

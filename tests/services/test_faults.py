@@ -15,7 +15,8 @@ from services.faults import run_suite
 def test_fault_spec_parses_and_refuses_with_the_reason():
     f = Faults.parse(f"drop:{keys.ARM_TORQUE}:0.05,delay:{keys.WHEEL_VELOCITY}:0.005")
     assert f.drop == {keys.ARM_TORQUE: 0.05} and f.delay == {keys.WHEEL_VELOCITY: 0.005}
-    for bad, why in [("drop:cmd/arm/torque:1.5", "in [0, 1]"), ("lose:cmd/arm/torque:0.1", "drop or delay"),
+    for bad, why in [("drop:cmd/arm/torque:1.5", "in [0, 1]"), ("lose:cmd/arm/torque:0.1", "drop, delay or wedge"),
+                     ("wedge:wheelie:1", "unknown node"),
                      ("drop:cmd/nope:0.1", "unknown stream"), ("delay:cmd/arm/torque:x", "not a number")]:
         with pytest.raises(ValueError, match=re.escape(why)):
             Faults.parse(bad)
@@ -39,3 +40,18 @@ def test_fuzz_gain_edits_and_observer_churn():
     assert res["cases"]["churn"]["hangs"] == 0
     nodes = res["cases"]["fuzz"]["nodes"]
     assert all(n["refused"] == n["sent"] > 0 and n["alive"] for n in nodes.values())
+
+
+@pytest.mark.slow
+def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
+    """wedge_arm: the arm's puts block for good; its session probe exits it with 75 within the
+    limit, the plant latches, and restarted and reset the set runs again. kill_platform: the
+    stop latches within the staleness limit, holds until the reset, and the reset releases
+    it (before, the admittance refused the restarted platform's far-ahead ticks for good and
+    the stop re-latched). The resume jump is a known gap (README), reported, not asserted."""
+    res = run_suite(["wedge_arm", "kill_platform"])
+    wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
+    assert wedge["passed"], json.dumps(wedge)
+    assert kill["ticks_to_safe_stop"] is not None and kill["ticks_to_safe_stop"] <= 80, json.dumps(kill)
+    assert kill["held_until_reset"] and kill["restarted"] and kill["released_by_reset"], json.dumps(kill)
+    assert kill["bad_commands_on_wire"] == 0, json.dumps(kill)

@@ -258,3 +258,16 @@ def test_realtime_node_follows_a_trigger_stream_that_resumes_far_ahead_but_not_o
             for i in range(REANCHOR_RUN + 3)]
     assert all(o == [] for o in outs[:REANCHOR_RUN - 1]) and all(outs[REANCHOR_RUN - 1:])
     assert sched.too_early == REANCHOR_RUN and sched.reanchored == 1 and sched.steps == 5 + 4
+
+
+def test_realtime_node_answers_a_repeated_state_of_its_last_step_again():
+    """The plant re-sends state 0 until every command stream answered it; a node that
+    already stepped on it answers with the same outputs (a consumer that subscribed late
+    gets them), and a repeat of an older tick stays refused."""
+    sched = RealtimeScheduler(make_node("admittance", NodeConfig(duration=1.0)))
+    first = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "platform", tau=np.ones(4)))
+    again = sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "platform", tau=np.ones(4)))
+    assert first and again == first and sched.steps == 1 and sched.repeats == 1
+    sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(1, DT, "platform", tau=np.ones(4)))
+    assert sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "platform", tau=np.ones(4))) == []
+    assert sched.too_late == 1 and sched.steps == 2
