@@ -160,6 +160,16 @@ class Rig:
             time.sleep(0.1)
         return False
 
+    def commands_flowing(self, since: float, timeout: float = 30.0) -> bool:
+        """Both command streams seen again after `since` (a restarted node answers): a reset
+        sent before that would re-latch the stop 50 ticks later on a slow host."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(self.last_cmd.get(p, 0.0) > since for p in ("arm", "admittance")):
+                return True
+            time.sleep(0.02)
+        return False
+
     def tick(self) -> int:
         return self.states[-1][0] if self.states else -1
 
@@ -263,9 +273,11 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         lost_ms = (rig.lost[node] - t_kill) * 1e3 if node in rig.lost else math.nan
         # restart it, as the supervisor of `wmm up` would, and release the stop
         rig.child(node)["proc"].wait(timeout=5)
+        t_respawn = time.monotonic()
         respawn(rig.child(node), rig.endpoints)
         back = rig.wait_live({node}, timeout=90.0)
         time.sleep(1.0)
+        flowing = rig.commands_flowing(t_respawn)
         still_latched = bool(rig.status("plant").get("estop_latched"))
         k_reset = rig.tick()
         rig.run_control("reset")
@@ -280,6 +292,7 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         figures = {
             "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1),
             "held_until_reset": still_latched, "restarted": back, "released_by_reset": released,
+            "commands_flowing_before_reset": flowing,
             "resume_ee_step_mm": round(ee_step * 1e3, 4), "max_ee_step_before_mm": round(typical_ee * 1e3, 4),
             "resume_wheel_rate_step": round(wheel_step, 4), "max_wheel_rate_step_before": round(typical_wheel, 4),
             "bad_commands_on_wire": rig.bad_cmds,
@@ -314,15 +327,17 @@ def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
         st = rig.status("plant")
         latched = bool(st.get("estop_latched"))
         child["popen"]["env"] = {k: v for k, v in (child["popen"]["env"] or os.environ).items() if k != "WMM_FAULTS"}
+        t_respawn = time.monotonic()
         respawn(child, rig.endpoints)
         back = rig.wait_live({node}, timeout=90.0)
-        time.sleep(1.0)
+        flowing = rig.commands_flowing(t_respawn)
         k_reset = rig.tick()
         rig.run_control("reset")
         advanced = rig.wait_tick(k_reset + 1000, timeout=30.0)
         released = not rig.status("plant").get("estop_latched", 1)
         figures = {"exit_code": code, "expected_exit": WEDGED_EXIT, "detected_after_s": round(wedged_for, 2),
                    "limit_s": WEDGE_LIMIT_S, "plant_latched": latched, "restarted": back,
+                   "commands_flowing_before_reset": flowing,
                    "released_by_reset": released, "runs_after_reset": advanced, "bad_commands_on_wire": rig.bad_cmds}
         ok = (code == WEDGED_EXIT and wedged_for <= WEDGE_LIMIT_S + 2.0 and latched and back and released
               and advanced and rig.bad_cmds == 0)
