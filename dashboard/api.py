@@ -85,10 +85,9 @@ def _json_bytes(obj) -> bytes:
 
 
 def _float_array(a: np.ndarray, fmt: str) -> str:
-    items = [fmt % x for x in np.ravel(a).tolist()]
-    if not np.isfinite(a).all():
-        for i in np.flatnonzero(~np.isfinite(np.ravel(a))):
-            items[i] = "null"
+    items = [fmt % x for x in a.tolist()]
+    for i in np.flatnonzero(~np.isfinite(a)):
+        items[i] = "null"
     return "[" + ",".join(items) + "]"
 
 

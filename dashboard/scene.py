@@ -38,12 +38,6 @@ def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
     return tuple(int(round(255 * c)) for c in rgba[:3])
 
 
-def _quat(mat9: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, mat9)
-    return q
-
-
 class RobotScene:
     """Scene handles and the MjData they are posed from.
 

@@ -103,7 +103,7 @@ class History:
 
     def append(self, t: float, arrays: dict[str, np.ndarray]) -> None:
         with self._lock:
-            self._t.push(np.array([float(t)]))
+            self._t.push(float(t))
             for name, a in arrays.items():
                 flat = np.ravel(a)
                 buf = self._data.get(name)
@@ -128,8 +128,8 @@ class _Ring:
         self.buf = np.empty((capacity, width))
         self.width, self.head, self.count = width, 0, 0
 
-    def push(self, row: np.ndarray) -> None:
-        self.buf[self.head] = row
+    def push(self, row: np.ndarray | float) -> None:
+        self.buf[self.head] = row  # a scalar fills a width-1 row
         self.head = (self.head + 1) % len(self.buf)
         self.count = min(self.count + 1, len(self.buf))
 

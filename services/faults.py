@@ -137,10 +137,10 @@ class Rig:
             a = np.frombuffer(arr[1], dtype="<f8") if isinstance(arr, list) else np.array([np.nan])
         except (ValueError, TypeError, AttributeError, IndexError, msgpack.UnpackException):
             return
-        self.last_cmd["arm" if "tau" in raw else "admittance"] = time.monotonic()
-        lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
         if a.shape != (7 if "tau" in raw else 4,):
             return  # a mis-shaped payload: the plant refuses it
+        self.last_cmd["arm" if "tau" in raw else "admittance"] = time.monotonic()
+        lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
         if not np.isfinite(a).all() or (raw.get("type") == "arm_torque" and np.any(np.abs(a) > 10 * lim)):
             self.bad_cmds += 1  # the plant saturates anything finite; a 10x excess means a broken law
 
@@ -169,6 +169,25 @@ class Rig:
                 return True
             time.sleep(0.02)
         return False
+
+    def restart_and_reset(self, node: str, resume_ticks: int, drop_env: str | None = None) -> dict:
+        """Restart `node` as `wmm up`'s supervisor would (dialling every other node; without
+        the env variable `drop_env`), and once its commands flow, check the stop still holds,
+        reset it and let `resume_ticks` run. Returns the figures and the reset tick."""
+        child = self.child(node)
+        if drop_env:
+            child["popen"]["env"] = {k: v for k, v in (child["popen"]["env"] or os.environ).items() if k != drop_env}
+        t_respawn = time.monotonic()
+        respawn(child, self.endpoints)
+        back = self.wait_live({node}, timeout=90.0)
+        flowing = self.commands_flowing(t_respawn)
+        held = bool(self.status("plant").get("estop_latched"))
+        k_reset = self.tick()
+        self.run_control("reset")
+        advanced = self.wait_tick(k_reset + resume_ticks, timeout=30.0)
+        return {"restarted": back, "commands_flowing_before_reset": flowing, "held_until_reset": held,
+                "runs_after_reset": advanced, "released_by_reset": not self.status("plant").get("estop_latched", 1),
+                "k_reset": k_reset}
 
     def tick(self) -> int:
         return self.states[-1][0] if self.states else -1
@@ -271,35 +290,25 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
                 break
             time.sleep(0.01)
         lost_ms = (rig.lost[node] - t_kill) * 1e3 if node in rig.lost else math.nan
-        # restart it, as the supervisor of `wmm up` would, and release the stop
         rig.child(node)["proc"].wait(timeout=5)
-        t_respawn = time.monotonic()
-        respawn(rig.child(node), rig.endpoints)
-        back = rig.wait_live({node}, timeout=90.0)
-        time.sleep(1.0)
-        flowing = rig.commands_flowing(t_respawn)
-        still_latched = bool(rig.status("plant").get("estop_latched"))
-        k_reset = rig.tick()
-        rig.run_control("reset")
-        rig.wait_tick(k_reset + 600, timeout=30.0)
+        resumed = rig.restart_and_reset(node, resume_ticks=600)
+        k_reset = resumed.pop("k_reset")
         after = [s for s in list(rig.states) if s[0] >= k_reset - 5]
         ee = np.array([s[2] for s in after])
         wr = np.array([s[3] for s in after])
         ee_step = float(np.abs(np.diff(ee, axis=0)).max()) if len(ee) > 1 else math.nan
         wheel_step = float(np.abs(np.diff(wr, axis=0)).max()) if len(wr) > 1 else math.nan
-        released = not rig.status("plant").get("estop_latched", 1)
         to_stop = (latched_tick - k_kill) if latched_tick is not None else None
         figures = {
-            "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1),
-            "held_until_reset": still_latched, "restarted": back, "released_by_reset": released,
-            "commands_flowing_before_reset": flowing,
+            "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1), **resumed,
             "resume_ee_step_mm": round(ee_step * 1e3, 4), "max_ee_step_before_mm": round(typical_ee * 1e3, 4),
             "resume_wheel_rate_step": round(wheel_step, 4), "max_wheel_rate_step_before": round(typical_wheel, 4),
             "bad_commands_on_wire": rig.bad_cmds,
         }
         # no jump: no step at resume larger than twice the largest step of the running loop
         # before the fault (or than 1 mm / 0.5 rad/s per tick, whichever is larger)
-        ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and still_latched and back and released
+        ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and resumed["held_until_reset"]
+              and resumed["restarted"] and resumed["released_by_reset"]
               and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 1e-3)
               and wheel_step <= max(2 * typical_wheel, 0.5))
         return Case(ok, figures)
@@ -311,7 +320,7 @@ def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
     """The node's session wedges (every put blocks, WMM_FAULTS wedge): its own probe must
     find it and exit with WEDGED_EXIT; the plant latches the stop meanwhile; restarted (as
     `wmm up`'s supervisor does, without the fault) and reset, the set runs again."""
-    from services.session_probe import WEDGE_LIMIT_S, WEDGED_EXIT
+    from services.session_probe import PERIOD_S, WEDGE_LIMIT_S, WEDGED_EXIT
 
     rig = _rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s}"})
     try:
@@ -326,21 +335,14 @@ def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
         wedged_for = t_exit - rig.last_cmd.get(node, t_exit)  # since its last command on the wire
         st = rig.status("plant")
         latched = bool(st.get("estop_latched"))
-        child["popen"]["env"] = {k: v for k, v in (child["popen"]["env"] or os.environ).items() if k != "WMM_FAULTS"}
-        t_respawn = time.monotonic()
-        respawn(child, rig.endpoints)
-        back = rig.wait_live({node}, timeout=90.0)
-        flowing = rig.commands_flowing(t_respawn)
-        k_reset = rig.tick()
-        rig.run_control("reset")
-        advanced = rig.wait_tick(k_reset + 1000, timeout=30.0)
-        released = not rig.status("plant").get("estop_latched", 1)
+        resumed = rig.restart_and_reset(node, resume_ticks=1000, drop_env="WMM_FAULTS")
+        resumed.pop("k_reset")
         figures = {"exit_code": code, "expected_exit": WEDGED_EXIT, "detected_after_s": round(wedged_for, 2),
-                   "limit_s": WEDGE_LIMIT_S, "plant_latched": latched, "restarted": back,
-                   "commands_flowing_before_reset": flowing,
-                   "released_by_reset": released, "runs_after_reset": advanced, "bad_commands_on_wire": rig.bad_cmds}
-        ok = (code == WEDGED_EXIT and wedged_for <= WEDGE_LIMIT_S + 2.0 and latched and back and released
-              and advanced and rig.bad_cmds == 0)
+                   "limit_s": WEDGE_LIMIT_S, "plant_latched": latched, **resumed, "bad_commands_on_wire": rig.bad_cmds}
+        # the last echo precedes the wedge by up to a period, and the watch polls once a period
+        detected = WEDGE_LIMIT_S - PERIOD_S - 0.2 <= wedged_for <= WEDGE_LIMIT_S + PERIOD_S + 0.5
+        ok = (code == WEDGED_EXIT and detected and latched and rig.bad_cmds == 0
+              and all(resumed[k] for k in ("restarted", "held_until_reset", "released_by_reset", "runs_after_reset")))
         return Case(ok, figures)
     finally:
         rig.close()

@@ -37,9 +37,8 @@ class LockstepScheduler:
 
     A message for a tick already consumed on the trigger (first) port is answered (except by
     the clock master) by re-sending the outputs of the step it triggered, if that is one of
-    the last RESEND_DEPTH
-    (lockstep recovery after a lost message: the clock master re-sends its recent states
-    when the loop stalls, services.clock.LockstepMaster).
+    the last RESEND_DEPTH (lockstep recovery after a lost message: the clock master re-sends
+    its recent states when the loop stalls, services.clock.LockstepMaster).
     """
 
     def __init__(self, node: Node) -> None:

@@ -58,7 +58,6 @@ class SessionProbe:
         self.limit_s, self.period_s, self.on_wedged = limit_s, period_s, on_wedged
         self.sent = self.echoed = 0
         self.last_echo = time.monotonic()
-        self.wedged = False
         self._stop = threading.Event()
         self._sub = session.declare_subscriber(key, self._echo, allowed_origin=zenoh.Locality.SESSION_LOCAL)
         self._pub = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
@@ -86,7 +85,6 @@ class SessionProbe:
         while not self._stop.wait(self.period_s):
             age = time.monotonic() - self.last_echo
             if age > self.limit_s and not self._stop.is_set():
-                self.wedged = True
                 self.on_wedged(age, {"sent": self.sent, "echoed": self.echoed})
                 return
 

@@ -45,7 +45,12 @@ function drawPanel(canvas, panel) {
   panel.lines.forEach((l, k) => {
     ctx.strokeStyle = COLOURS[k % COLOURS.length]; ctx.lineWidth = 1.2; ctx.beginPath();
     const off = T.length - l.y.length;
-    l.y.forEach((y, i) => (i && y !== null ? ctx.lineTo(X(T[off + i]), Y(y)) : ctx.moveTo(X(T[off + i]), Y(y ?? 0))));
+    let pen = false;  // a null (non-finite) sample lifts the pen: no line through it
+    l.y.forEach((y, i) => {
+      if (y === null) { pen = false; return; }
+      if (pen) ctx.lineTo(X(T[off + i]), Y(y)); else ctx.moveTo(X(T[off + i]), Y(y));
+      pen = true;
+    });
     ctx.stroke();
   });
   ctx.fillStyle = "#444"; ctx.font = "9px sans-serif";
