@@ -264,6 +264,7 @@ class LockstepMaster:
                                 extra={"fields": {"tick": plant.tick, "waiting_for": self.sched.waiting_for(),
                                                   "resent": [m.tick for m in again]}})
                     host.publish([(keys.STATE, m) for m in again])
+                    host.resent_states += len(again)
                 last_change = now
         return 0
 

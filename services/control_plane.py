@@ -22,6 +22,7 @@ import zenoh
 from services import keys
 from services.messages import GainsAck, GainsUpdate, MessageError, NodeStatus, RunControl, decode, encode
 from services.nodes.base import DT, Node
+from services.scheduler import LockstepScheduler
 from vdc_core.task import TRAJECTORIES
 
 if TYPE_CHECKING:
@@ -29,6 +30,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("wmm.control")
 
+PLANT = "plant"  # the clock master's node name (the plant or a robot bridge), its announcements' src
 GAINS_MIN_INTERVAL_S = 0.1  # at most 10 gain updates per second per node
 
 
@@ -52,6 +54,7 @@ class ControlPlane:
         self.host = host
         self._gains_last: dict[str, float] = {}
         self._pending: dict[str, deque[GainsUpdate]] = {n.name: deque() for n in host.nodes}
+        self._stops: dict[str, deque[tuple[bool, float | None]]] = {n.name: deque() for n in host.nodes}
         for n in host.nodes:
             n.before_step = self._apply_pending
 
@@ -78,14 +81,76 @@ class ControlPlane:
             h.stop.set()
         elif m.command == "restart":
             self._restart(m)
+        elif m.command in ("estop", "reset"):
+            self._safe_stop(m)
         elif h.plant is None:  # the rest acts on the clock master only
             return
         elif m.command in ("pause", "resume"):
             h.set_paused(m.command == "pause", m.src)
-        elif m.command in ("estop", "reset"):
-            h.plant.latch_estop(m.command == "estop", m.src)
         else:
             log.warning("run command not supported by this plant", extra={"fields": {"command": m.command}})
+
+    def _safe_stop(self, m: RunControl) -> None:
+        """E-stop / reset. The clock master latches or releases its safe stop (and announces
+        every change itself: `ServiceHost.announce_safe_stop`, src "plant", t = the latch
+        time). Controllers hold their reference and estimates while the robot is held and
+        resume from there after the reset (`Node.safe_stop`), applied before their next step."""
+        h, latched = self.host, m.command == "estop"
+        announced = m.src == PLANT
+        if h.plant is not None and not announced:  # (its own announcement comes back here)
+            h.plant.latch_estop(latched, m.src)
+        self.queue_safe_stop(latched, m.t if latched and announced else None)  # an operator's e-stop: "now"
+
+    def queue_safe_stop(self, latched: bool, t_latch: float | None) -> None:
+        """Between ticks: now if no step runs, else before the node's next step."""
+        for n in self.host.nodes:
+            if not n.clock_master:
+                self._stops[n.name].append((latched, t_latch))
+        if self.host.lock.acquire(blocking=False):
+            try:
+                for n in self.host.nodes:
+                    self._apply_stops(n)
+            finally:
+                self.host.lock.release()
+
+    def _apply_stops(self, node: Node) -> None:
+        stops = self._stops.get(node.name)
+        while stops:
+            try:
+                event = stops.popleft()
+            except IndexError:  # the other thread took it
+                return
+            node.safe_stop(*event)
+
+    def plant_status(self, session: zenoh.Session, timeout: float = 1.0) -> dict:
+        """The clock master's status counters ({} when it does not answer)."""
+        try:
+            for r in session.get(keys.status(self.host.robot, PLANT), timeout=timeout):
+                if r.ok is not None:
+                    return decode(r.ok.payload.to_bytes(), NodeStatus).counters
+        except (MessageError, zenoh.ZError) as e:
+            log.info("plant status not available", extra={"fields": {"error": str(e)}})
+        return {}
+
+    def join_running_set(self, session: zenoh.Session) -> None:
+        """A node that starts (a supervisor's restart) while the set runs joins it: in
+        lockstep it steps first near the plant's tick, not at tick 0; and if the robot is held,
+        it holds too, from the latch tick (`queue_safe_stop`)."""
+        h, c = self.host, self.plant_status(session)
+        tick = int(c.get("tick", 0))
+        if tick > 0 and h.lockstep:
+            joining = []
+            with h.lock:
+                for sched in h.consumers.values():
+                    if isinstance(sched, LockstepScheduler) and sched.node.steps == 0:
+                        sched.join(tick)
+                        joining.append(sched.node.name)
+            if joining:
+                log.warning("joining a running set", extra={"fields": {"plant_tick": tick, "nodes": joining}})
+        if c.get("estop_latched"):
+            k = int(c.get("latched_at", -1))
+            log.warning("the robot is held: holding the reference until the reset", extra={"fields": {"latched_at": k}})
+            self.queue_safe_stop(True, k * DT if k >= 0 else None)
 
     def _restart(self, m: RunControl) -> None:
         """Every process ends with RESTART_EXIT and its supervisor (`wmm up`) starts the whole
@@ -125,6 +190,7 @@ class ControlPlane:
             self.host.lock.release()
 
     def _apply_pending(self, node: Node) -> None:
+        self._apply_stops(node)
         q = self._pending.get(node.name)
         while q:
             self._apply(node, q.popleft())
@@ -202,9 +268,13 @@ class ControlPlane:
         dropped = getattr(h.consumers[node.name], "dropped", None)
         if dropped is not None:
             counters.update({k: int(v) for k, v in dropped().items()})
+        held = getattr(node.controller, "held", None)
+        if held is not None:  # a controller holding its reference while the robot is held
+            counters["held"] = int(bool(held))
         if node is h.plant:
             counters["estop_latched"] = int(node.estop_latched)  # type: ignore[attr-defined]
             counters["latched_at"] = int(node.latched_at)  # type: ignore[attr-defined]
+            counters["resent"] = int(h.resent_states)
         return NodeStatus(tick=tick, t=tick * DT, src=node.name, node=node.name, mode=h.cfg.mode,
                           rate_hz=float(h.rate_hz(node)), pid=os.getpid(), host=socket.gethostname(),
                           counters=counters)

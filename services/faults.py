@@ -465,6 +465,10 @@ def case_fuzz(per_key: int = 2000) -> Case:
         time.sleep(1.0)  # the last payloads drain
         after_c = {n: rig.status(n) for n in ("plant", *CONTROLLERS)}
         after = {n: _refusals(c) for n, c in after_c.items()}
+        # A flood that holds the loop past --stale makes the master re-send its last states;
+        # each re-sent state reaches a node at most twice more (the state itself or the
+        # answers to it), as duplicates or too-late ticks on top of what the fuzzer sent.
+        resent = int(after_c["plant"].get("resent", 0)) - int(before_c["plant"].get("resent", 0))
         per_node = {}
         ok = advancing
         for n, streams in consumers.items():
@@ -474,9 +478,10 @@ def case_fuzz(per_key: int = 2000) -> Case:
             per_node[n] = {"sent": expect, "refused": got, "alive": alive,
                            "by_counter": {k: int(after_c[n].get(k, 0)) - int(before_c[n].get(k, 0))
                                           for k in ("bad_messages", "too_early", "too_late", "duplicates")}}
-            ok = ok and alive and got == expect
+            ok = ok and alive and expect <= got <= expect + 2 * resent
         return Case(ok, {"per_key": per_key, "payloads": sum(sent.values()) + len(run_payloads),
-                         "send_s": round(send_s, 2), "loop_advances": advancing, "nodes": per_node})
+                         "send_s": round(send_s, 2), "loop_advances": advancing, "states_resent": resent,
+                         "nodes": per_node})
     finally:
         rig.close()
 

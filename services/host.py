@@ -109,6 +109,8 @@ class ServiceHost:
         self._paused_at = 0
         self.lockstep = cfg.mode == "lockstep"
         self.plant: Any = next((n for n in nodes if n.clock_master), None)
+        self._announced = False  # the safe-stop state last announced (announce_safe_stop)
+        self.resent_states = 0  # states the lockstep master re-sent on a stall (status `resent`)
         self.clock: RealtimePlantClock | None = None
         self.consumers: dict[str, Consumer] = {}
         for n in nodes:
@@ -380,8 +382,28 @@ class ServiceHost:
         if delay > 0:
             time.sleep(delay)
 
+    def announce_safe_stop(self) -> None:
+        """The clock master tells every node when its safe stop latches or is released,
+        whatever latched it (a stale stream, an e-stop): run control estop / reset with src
+        "plant" and t = the latch time, so controllers stop their reference where the robot
+        stopped (ControlPlane._safe_stop). Checked after every plant step."""
+        latched = bool(self.plant.estop_latched)
+        if latched == self._announced:
+            return
+        self._announced = latched
+        k = int(self.plant.latched_at) if latched else int(self.plant.tick)
+        try:
+            self.run_pub.put(encode(RunControl(tick=k, t=k * DT, src=self.plant.name,
+                                               command="estop" if latched else "reset",
+                                               arg=str(getattr(self.plant, "latched_by", ""))[:200])))
+        except Exception as e:  # an announcement never stops the plant
+            self.count_bad(keys.RUN, e)
+
     def _after_step(self, node: Node, k: int) -> None:
-        """Node hook after every step: its timing sample and its (decimated) telemetry."""
+        """Node hook after every step: the safe-stop announcement (clock master), its timing
+        sample and its (decimated) telemetry."""
+        if node is self.plant:
+            self.announce_safe_stop()
         lst = self.step_us[node.name]
         if len(lst) < self.cfg.max_samples:
             lst.append(node.step_us)
@@ -460,6 +482,8 @@ class ServiceHost:
     def run(self) -> int:
         """Serve until stopped (signal, ctl/run stop, or the plant's run end)."""
         threading.Thread(target=self._rate_loop, name="rates", daemon=True).start()
+        if self.plant is None:
+            self.control.join_running_set(self.session)
         if self.plant is not None:
             if not self.wait_for_peers():
                 return 0

@@ -57,15 +57,33 @@ class LockstepScheduler:
         self.too_late = 0  # ticks already consumed: dropped
         self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
+        self.joining: int | None = None  # joining a running set near this tick (`join`)
+        self.joined_at = -1
 
     @property
     def steps(self) -> int:
         return self.node.steps
 
+    def join(self, tick: int) -> None:
+        """This node (re)started while the set runs at `tick` (a supervisor's restart): it
+        cannot start at tick 0. It steps first at the earliest tick near `tick` for which
+        every input is there (the clock master re-sends its last states when the loop
+        stalls, and the other nodes answer them again), and goes on from there."""
+        if self.node.steps == 0 and tick > 0:
+            self.joining = int(tick)
+
+    def _join_tick(self) -> int | None:
+        for k in sorted(m + self.ports[self.trigger].lag for m in self.buf[self.trigger]):
+            if all(k - p.lag in self.buf[s] for s, p in self.ports.items()):
+                return k
+        return None
+
     def offer(self, stream: str, msg: Message, now_ns: int | None = None) -> list[tuple[str, Message]]:
         port = self.ports.get(stream)
         if port is None:
             return []
+        if self.joining is not None:
+            return self._offer_joining(stream, msg)
         need = self.next_k - port.lag
         if msg.tick < need:
             again = self.sent.get(msg.tick + port.lag) if stream == self.trigger else None
@@ -78,6 +96,24 @@ class LockstepScheduler:
             self.too_early += 1
             return []
         self.buf[stream][msg.tick] = msg
+        return self._run()
+
+    def _offer_joining(self, stream: str, msg: Message) -> list[tuple[str, Message]]:
+        lo, hi = self.joining - 2 * LOCKSTEP_WINDOW, self.joining + LOCKSTEP_WINDOW  # type: ignore[operator]
+        if msg.tick < lo:
+            self.too_late += 1
+            return []
+        if msg.tick > hi:
+            self.too_early += 1
+            return []
+        self.buf[stream][msg.tick] = msg
+        k = self._join_tick()
+        if k is None:
+            return []
+        self.joining, self.next_k, self.joined_at = None, k, k
+        for st, p in self.ports.items():  # what came before the join tick is never consumed
+            for j in [j for j in self.buf[st] if j < k - p.lag]:
+                del self.buf[st][j]
         return self._run()
 
     def dropped(self) -> dict[str, int]:

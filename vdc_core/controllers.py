@@ -64,6 +64,7 @@ class ArmController:
         self.vs = StabilityTelemetry("arm")  # stability telemetry (vdc_core.stability)
         self._vs_prev: tuple | None = None
         self._ticks = 0
+        self.held = False  # the robot is held by the plant's safe stop: no adaptation
 
     def get_gains(self) -> dict:
         return gains_to_dict(self._gains)
@@ -74,6 +75,15 @@ class ArmController:
         self.params = make_arm_params(self.chain, self._gains, self.params.dt)
         return self.get_gains()
 
+    def hold(self, t_latch: float | None = None) -> None:
+        """The plant's safe stop holds the arm: the torque applied is the hold law's, not this
+        law's, so the estimates stop learning until `release` (they would learn the hold)."""
+        del t_latch
+        self.held = True
+
+    def release(self) -> None:
+        self.held = False
+
     def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
@@ -82,7 +92,8 @@ class ArmController:
             phi, dphi = self.motor.step(meas.q, meas.dq, meas.tau_t, self.state.theta[self.params.slices["kf"]])
             meas = ArmMeasurement(q=meas.q, dq=meas.dq, phi=phi, dphi=dphi)
         theta_in = self.state.theta
-        self.state, res = arm_step(self.params, self.state, meas, vel, self.data)
+        params = replace(self.params, rho=np.zeros_like(self.params.rho)) if self.held else self.params
+        self.state, res = arm_step(params, self.state, meas, vel, self.data)
         self.last = res
         prev, self._vs_prev = self._vs_prev, (res, meas, vel, theta_in, tau_t)  # references, no copies
         self._ticks += 1
@@ -124,6 +135,19 @@ class PlatformController:
         self.vs = StabilityTelemetry("platform")  # stability telemetry (vdc_core.stability)
         self._vs_prev: tuple | None = None
         self._ticks = 0
+
+    @property
+    def held(self) -> bool:
+        return self.task.clock.held
+
+    def hold(self, t_latch: float | None = None) -> None:
+        """The plant's safe stop latched at sim time t_latch (None: now): the reference stops
+        there and the estimates stop learning (vdc_core.reference_clock)."""
+        self.task.clock.hold(t_latch)
+
+    def release(self) -> None:
+        """The stop was reset: the reference resumes from where it stopped, from rest."""
+        self.task.clock.release()
 
     def get_gains(self) -> dict:
         return gains_to_dict(self._gains)
@@ -189,14 +213,14 @@ class PlatformController:
         t0 = time.perf_counter()
         if isinstance(meas, PlatformSensors):
             meas = self.estimate(meas)
-        xi_r, dxi_r, dq_r, ddq_r, d, x_ee = self._required(meas)
+        xi_r, dxi_r, dq_r, ddq_r, d, x_ee = self._required(meas)  # (applies a pending hold / release)
         q_r = self.q_r.copy()  # integral of dq_r: phi_r - q_r of eq. (38) needs q_r
         self.q_r = self.q_r + dq_r * self.dt
         inp = PlatformInputs(twist=meas.twist, wheel_angle=meas.wheel_angle, wheel_rate=meas.wheel_rate,
                              xi_r=xi_r, dxi_r=dxi_r, omega_r=self.K @ xi_r, domega_r=self.K @ dxi_r,
                              F_r_Pp=F_r_Pp, F_Pp_measured=F_Pp_measured)
         theta_in = self.state.theta
-        self.state, res = platform_step(self.params, self.state, inp)
+        self.state, res = platform_step(self.params, self.state, inp, adapt=not self.held)
         self.last = res
         prev, self._vs_prev = self._vs_prev, (res, inp, theta_in)  # references, no copies
         self._ticks += 1
@@ -227,6 +251,7 @@ class WheelAdmittance:
     def __init__(self, cfg: AdmittanceConfig | None = None, n_wheels: int = 4):
         self.cfg = cfg or AdmittanceConfig()
         self.v = np.zeros(n_wheels)
+        self.held = False  # the plant's safe stop holds the wheels (hold / release)
 
     def get_gains(self) -> dict:
         return {"inertia": self.cfg.params.inertia, "damping": self.cfg.params.damping, "v_limit": self.cfg.v_limit}
@@ -245,6 +270,15 @@ class WheelAdmittance:
         p = replace(self.cfg.params, inertia=new["inertia"], damping=new["damping"])
         self.cfg = replace(self.cfg, params=p, v_limit=new["v_limit"])
         return self.get_gains()
+
+    def hold(self, t_latch: float | None = None) -> None:
+        """The plant holds the wheels at rest; the admittance restarts from rest on `release`."""
+        del t_latch
+        self.held = True
+
+    def release(self) -> None:
+        self.held = False
+        self.v = np.zeros_like(self.v)  # the held wheels are at rest: no wound-up velocity
 
     def step(self, tau_wheels: np.ndarray) -> np.ndarray:
         self.v = admittance_step(self.cfg, self.v, np.asarray(tau_wheels, dtype=float))

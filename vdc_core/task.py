@@ -15,7 +15,7 @@ Positions are world coordinates; EE positions of the paper are in the paper fram
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -23,6 +23,7 @@ import pinocchio as pin
 from vdc_core.jit import dls as jit_dls
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import WmmModel, build_wmm_model
+from vdc_core.reference_clock import ReferenceClock
 from vdc_core.robot_params import Q_PAPER0, ROBOT, RobotParams
 
 
@@ -60,6 +61,14 @@ class Desired:
     def __init__(self, mode: str, q_p=_Z3, dq_p=_Z3, ddq_p=_Z3, q=_Z7, dq=_Z7, ddq=_Z7, x_ee=_Z3, dx_ee=_Z3):
         self.mode, self.q_p, self.dq_p, self.ddq_p = mode, q_p, dq_p, ddq_p
         self.q, self.dq, self.ddq, self.x_ee, self.dx_ee = q, dq, ddq, x_ee, dx_ee
+
+
+def time_scaled(d: Desired, sigma: float, dsigma: float) -> Desired:
+    """The desired motion at reference time s seen at sim time t with ds/dt = sigma
+    (vdc_core.reference_clock): velocities sigma x', accelerations sigma^2 x'' + dsigma x'."""
+    s2 = sigma * sigma
+    return Desired(d.mode, q_p=d.q_p, dq_p=sigma * d.dq_p, ddq_p=s2 * d.ddq_p + dsigma * d.dq_p, q=d.q,
+                   dq=sigma * d.dq, ddq=s2 * d.ddq + dsigma * d.dq, x_ee=d.x_ee, dx_ee=sigma * d.dx_ee)
 
 
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
@@ -274,6 +283,7 @@ class TaskLevel:
         lambda_q, lambda_x: position feedback gains (joint / task space) [1/s].
         damping: DLS damping.
         lambda_posture: null-space pull towards the start posture (task modes) [1/s].
+        clock: the reference's time (held while the robot is held; vdc_core.reference_clock).
     """
 
     ref: Reference
@@ -282,6 +292,7 @@ class TaskLevel:
     damping: float = 1e-3
     lambda_posture: float = 1.0
     robot: RobotParams = ROBOT
+    clock: ReferenceClock = field(default_factory=ReferenceClock)
 
     def __post_init__(self) -> None:
         self.wmm = build_wmm_model(self.robot)
@@ -306,7 +317,10 @@ class TaskLevel:
         Joint mode: q_dot_r = q_dot_d + lambda (q_d - q) for the arm and the platform
         (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
         """
-        d = self.ref.desired(t)
+        s_ref, sigma, dsigma = self.clock.at(t)
+        d = self.ref.desired(s_ref)
+        if sigma != 1.0 or dsigma != 0.0:
+            d = time_scaled(d, sigma, dsigma)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         if d.mode == "joint":

@@ -158,6 +158,14 @@ class Node(ABC):
         """One representative step of `controller` at rest; by default nothing to warm up."""
         del controller
 
+    def safe_stop(self, latched: bool, t_latch: float | None = None) -> None:
+        """The clock master's safe stop latched (at sim time t_latch; None: now) or was reset.
+        A controller holds its reference and estimates while the robot is held and resumes
+        from there, from rest, after the reset (vdc_core.reference_clock); others ignore it."""
+        c = self.controller
+        if c is not None and hasattr(c, "hold"):
+            c.hold(t_latch) if latched else c.release()
+
     @abstractmethod
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         """Consume tick k's inputs (tick k - lag of each port); return [(stream, message)]."""

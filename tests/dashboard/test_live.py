@@ -121,14 +121,23 @@ def test_scene_is_posed_from_the_newest_state(stack):
 
 
 def test_estop_latches_the_safe_stop_until_reset(stack):
+    """The plant holds the robot until the reset, and every controller holds its reference
+    and estimates as long (status counter `held`), so the reset resumes from rest."""
+    def counters(node: str) -> dict:
+        return stack.get("/api/status")["nodes"].get(node, {}).get("counters", {})
+
+    controllers = ("platform", "arm", "admittance")
     assert stack.request("POST", "/api/run", {"command": "estop"})[0] == 200
     try:
-        assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 1, 3.0)
+        assert _wait(lambda: counters("plant").get("estop_latched") == 1, 3.0)
+        assert _wait(lambda: all(counters(n).get("held") == 1 for n in controllers), 3.0), \
+            {n: counters(n).get("held") for n in controllers}
         time.sleep(0.5)
         assert np.abs(stack.get("/api/state")["wheel_rate"]).max() < 1e-2
     finally:
         assert stack.request("POST", "/api/run", {"command": "reset"})[0] == 200
-    assert _wait(lambda: stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 0, 3.0)
+    assert _wait(lambda: counters("plant").get("estop_latched") == 0, 3.0)
+    assert _wait(lambda: all(counters(n).get("held") == 0 for n in controllers), 3.0)
 
 
 def test_restart_with_a_reference_goes_back_to_the_initial_state(stack):

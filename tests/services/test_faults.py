@@ -32,14 +32,15 @@ def test_drop_probability_is_what_was_asked():
 
 @pytest.mark.slow
 def test_fuzz_gain_edits_and_observer_churn():
-    """Every node survives fuzzed payloads and counts exactly what was sent to it; bad gain
+    """Every node survives fuzzed payloads and counts what was sent to it; bad gain
     edits are refused with the reason and change nothing; observers never hang the mesh."""
     res = run_suite(["fuzz", "gains", "churn"], quick=True)
     for name, case in res["cases"].items():
         assert case["passed"], f"{name}: {json.dumps(case)}"  # a string: pytest does not cut it
     assert res["cases"]["churn"]["hangs"] == 0
-    nodes = res["cases"]["fuzz"]["nodes"]
-    assert all(n["refused"] == n["sent"] > 0 and n["alive"] for n in nodes.values())
+    nodes, resent = res["cases"]["fuzz"]["nodes"], res["cases"]["fuzz"]["states_resent"]
+    # exact, but for the recovery's own re-sends if the flood held the loop past --stale
+    assert all(0 < n["sent"] <= n["refused"] <= n["sent"] + 2 * resent and n["alive"] for n in nodes.values())
 
 
 @pytest.mark.slow
@@ -48,10 +49,10 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     limit, the plant latches, and restarted and reset the set runs again. kill_platform: the
     stop latches within the staleness limit, holds until the reset, and the reset releases
     it (before, the admittance refused the restarted platform's far-ahead ticks for good and
-    the stop re-latched). The resume jump is a known gap (README), reported, not asserted."""
+    the stop re-latched), and the set resumes without a jump: the restarted platform learns
+    from the plant's status that the robot is held and holds its reference from the latch
+    tick (before: a wheel-rate step of 1.1-1.5 rad/s per tick at resume)."""
     res = run_suite(["wedge_arm", "kill_platform"])
     wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
     assert wedge["passed"], json.dumps(wedge)
-    assert kill["ticks_to_safe_stop"] is not None and kill["ticks_to_safe_stop"] <= 80, json.dumps(kill)
-    assert kill["held_until_reset"] and kill["restarted"] and kill["released_by_reset"], json.dumps(kill)
-    assert kill["bad_commands_on_wire"] == 0, json.dumps(kill)
+    assert kill["passed"], json.dumps(kill)

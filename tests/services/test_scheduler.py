@@ -271,3 +271,34 @@ def test_realtime_node_answers_a_repeated_state_of_its_last_step_again():
     sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(1, DT, "platform", tau=np.ones(4)))
     assert sched.offer(keys.WHEEL_TORQUE, WheelTorque.make(0, 0.0, "platform", tau=np.ones(4))) == []
     assert sched.too_late == 1 and sched.steps == 2
+
+
+def test_lockstep_scheduler_joins_a_running_set_at_the_first_complete_tick():
+    """A restarted node cannot start at tick 0 while the set runs at tick 1500: without
+    `join` it refuses the re-sent ticks as too early for good; joined, it steps first at the
+    earliest tick whose inputs are all there and goes on from there."""
+    cfg = NodeConfig(duration=1.0)
+    fresh = LockstepScheduler(make_node("admittance", cfg))
+    assert fresh.offer(keys.WHEEL_TORQUE, WheelTorque.make(1501, 1.501, "p", tau=np.ones(4))) == []
+    assert fresh.too_early == 1 and fresh.steps == 0
+
+    arm = make_node("arm", cfg)
+    sched = LockstepScheduler(arm)
+    sched.join(1504)
+    z6, z7 = np.zeros(6), np.zeros(7)
+    state = PlantNode(cfg, plant=DoublePlant()).start()[0][1]
+
+    def vel(k: int):
+        return VelocityElementMsg.make(k, k * 1e-3, "p", V=z6, V_r=z6, dV_r=z6, q_r=z7, dq_r=z7, ddq_r=z7)
+
+    def st(k: int):
+        return type(state).make(k, k * 1e-3, "plant", **{n: getattr(state, n) for n in type(state).ARRAYS})
+
+    assert sched.offer(keys.STATE, st(9000)) == [] and sched.too_early == 1  # outside the join window
+    assert sched.offer(keys.STATE, st(1501)) == []  # velocity@1500 never comes (the set moved on)
+    assert sched.offer(keys.STATE, st(1502)) == []
+    out = sched.offer(keys.VELOCITY, vel(1501))  # state@1502 + velocity@1501: the first complete tick
+    assert sched.joined_at == 1502 and sched.steps == 1 and sched.joining is None
+    assert {m.tick for _, m in out} == {1502, 1503}  # force@1502, torque@1503 (one-tick delay)
+    sched.offer(keys.VELOCITY, vel(1502))
+    assert sched.offer(keys.STATE, st(1503)) and sched.steps == 2 and not sched.buf[keys.STATE]

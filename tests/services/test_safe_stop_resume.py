@@ -1,0 +1,127 @@
+"""Resume after a safe stop without a jump: the closed loop on the MuJoCo plant (in process).
+
+The plant holds the robot for 1 s while sim time runs on. With the controllers told
+(`Node.safe_stop`: reference held, estimates frozen, admittance from rest), the wheels and
+the EE move after the reset no more abruptly than in the tracking before the stop. Without
+it (the plant's own 50-tick blend only) the same stop ends in a lunge towards where the
+reference had got to: that run is the check that this test can fail.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from services.faults import CONTROLLERS, Rig
+from services.inprocess import InProcessBus
+from services.launch import respawn
+from services.nodes import NODE_NAMES, NodeConfig, make_node
+from services.nodes.base import DT
+from services.nodes.plant import PlantNode
+
+K_LATCH, K_RESET, K_END = 1500, 2500, 4000
+
+
+def _run(tell_controllers: bool, k_end: int = K_END):
+    cfg = NodeConfig(scenario="realistic", trajectory="dual1", duration=0)
+    plant = PlantNode(cfg, record=True)
+    ctrls = [make_node(n, cfg) for n in NODE_NAMES if n != "plant"]
+    bus = InProcessBus([plant, *ctrls])
+    bus.publish(plant.start())
+    bus.run(until=lambda: plant.tick >= K_LATCH)
+    plant.latch_estop(True, "test")
+    for n in ctrls if tell_controllers else ():
+        n.safe_stop(True, plant.latched_at * DT)
+    bus.run(until=lambda: plant.tick >= K_RESET)
+    held = {n.name: n.controller.held for n in ctrls}
+    plant.latch_estop(False, "test")
+    for n in ctrls if tell_controllers else ():
+        n.safe_stop(False)
+    bus.run(until=lambda: plant.tick >= k_end)
+    tr = plant.truth_states
+    w = np.array([s.wheel_rate for s in tr])
+    ee = np.array([s.ee_pose[:3] for s in tr])
+    steps = {"wheel": np.abs(np.diff(w, axis=0)).max(1), "ee": np.abs(np.diff(ee, axis=0)).max(1)}
+    return plant, ctrls, held, steps, w
+
+
+def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
+    plant, ctrls, held, steps, w = _run(True)
+    assert held == {"platform": True, "arm": True, "admittance": True}
+    assert not any(n.controller.held for n in ctrls)
+    before = slice(K_LATCH - 1000, K_LATCH - 1)
+    after = slice(K_RESET - 1, K_END - 1)
+    for sig in ("wheel", "ee"):  # measured: wheel 0.0031 vs 0.0022 rad/s per tick; EE 0.05 vs 0.07 mm
+        assert steps[sig][after].max() <= 2 * steps[sig][before].max(), (sig, steps[sig][after].max(),
+                                                                         steps[sig][before].max())
+    assert np.abs(w[K_RESET:]).max() <= 2 * np.abs(w[:K_LATCH]).max()  # no catching up
+    # The reference resumed where it stopped: the platform tracks it again, and its own time
+    # lags sim time by the hold plus half the ramp.
+    platform = next(n for n in ctrls if n.name == "platform").controller
+    s, sigma, _ = platform.task.clock.at(K_END * DT)
+    assert sigma == 1.0 and abs((K_END * DT - s) - ((K_RESET - K_LATCH) * DT + 0.5)) < 2e-3
+    e_mp = np.abs(platform.reference.desired(s).q_p[:2] - plant.truth_states[-1].pose[:2]).max()
+    assert e_mp < 1e-3, e_mp  # measured 0.27 mm (Table IV, e_M of MP x: 1.89 mm)
+
+
+def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
+    _, _, held, steps, w = _run(False, k_end=K_RESET + 300)
+    assert not any(held.values())
+    before = steps["wheel"][K_LATCH - 1000:K_LATCH - 1].max()
+    assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 2.8 vs 0.0022 rad/s per tick
+
+
+@pytest.mark.slow
+def test_a_controller_restarted_while_held_holds_too_and_the_reset_resumes_all():
+    """Four processes, lockstep: an operator e-stop holds every controller (status `held`);
+    the admittance is killed and restarted meanwhile, learns from the plant's status that
+    the robot is held (`ControlPlane.join_safe_stop`), and after the reset every node runs
+    on from rest: no wheel-rate or EE step larger than twice the tracking's own (or than a
+    floor far below the lunge of a reference that ran on: the in-process tests above)."""
+    rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep")
+    try:
+        assert rig.started(1500) is None
+        before = list(rig.states)[-500:]
+        rig.run_control("estop")
+        assert _until(lambda: all(rig.status(n).get("held") == 1 for n in CONTROLLERS)), \
+            {n: rig.status(n) for n in CONTROLLERS}
+        k_latch = rig.status("plant")["latched_at"]
+        os.kill(rig.child("admittance")["pid"], signal.SIGKILL)
+        rig.child("admittance")["proc"].wait(timeout=10)
+        respawn(rig.child("admittance"), rig.endpoints)
+        assert rig.wait_live({"admittance"}, timeout=90.0)
+        assert _until(lambda: rig.status("admittance").get("held") == 1), rig.status("admittance")
+        assert rig.status("plant").get("estop_latched") == 1
+        k_reset = rig.tick()
+        rig.run_control("reset")
+        assert _until(lambda: not any(rig.status(n).get("held") for n in CONTROLLERS))
+        assert rig.wait_tick(k_reset + 1500, timeout=60.0)
+        after = [s for s in list(rig.states) if k_reset - 5 <= s[0] <= k_reset + 1500]
+        # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.35 and 2.8)
+        for i, name, floor in ((2, "ee", 5e-5), (3, "wheel", 0.05)):
+            typical, resumed = _max_step(before, i), _max_step(after, i)
+            assert resumed <= max(2 * typical, floor), (name, resumed, typical, k_latch, k_reset)
+    finally:
+        rig.close()
+
+
+def _max_step(states: list, i: int) -> float:
+    """Largest tick-to-tick change of field i over consecutive ticks (the stalled lockstep
+    master re-sends its last states: the observer sees some ticks twice, out of order)."""
+    by_tick = {s[0]: s[i] for s in states}
+    ticks = sorted(by_tick)
+    return max(float(np.abs(by_tick[b] - by_tick[a]).max()) for a, b in zip(ticks, ticks[1:], strict=False)
+               if b == a + 1)
+
+
+def _until(pred, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return False
