@@ -277,6 +277,9 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
     try:
         if (why := rig.started(settle_ticks)) is not None:
             return Case(False, {"error": why})
+        if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the kill's
+            return Case(False, {"error": f"the stop latched before the kill, at tick {st.get('latched_at')} "
+                                         f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}"})
         before = list(rig.states)[-500:]
         typical_ee = float(np.abs(np.diff(np.array([s[2] for s in before]), axis=0)).max())
         typical_wheel = float(np.abs(np.diff(np.array([s[3] for s in before]), axis=0)).max())
@@ -307,7 +310,7 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         }
         # no jump: no step at resume larger than twice the largest step of the running loop
         # before the fault (or than 1 mm / 0.5 rad/s per tick, whichever is larger)
-        ok = (to_stop is not None and to_stop <= SAFE_STOP_TICKS + 30 and resumed["held_until_reset"]
+        ok = (to_stop is not None and 0 <= to_stop <= SAFE_STOP_TICKS + 30 and resumed["held_until_reset"]
               and resumed["restarted"] and resumed["released_by_reset"]
               and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 1e-3)
               and wheel_step <= max(2 * typical_wheel, 0.5))
@@ -326,6 +329,8 @@ def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
     try:
         if (why := rig.started(800)) is not None:
             return Case(False, {"error": why})
+        if rig.status("plant").get("estop_latched"):  # the stop must be the wedge's
+            return Case(False, {"error": f"the stop latched before the wedge; log: {rig.log_tail()}"})
         child = rig.child(node)
         try:
             code = child["proc"].wait(timeout=after_s + WEDGE_LIMIT_S + 10.0)
