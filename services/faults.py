@@ -57,6 +57,7 @@ from services.messages import (
     encode,
 )
 from services.session import SessionConfig, live_nodes, open_session
+from services.soak import case_soak
 from vdc_core.robot_params import ARM_JOINTS
 
 TAU_LIMIT = np.array([j.tau_limit for j in ARM_JOINTS])  # [N m], Gen3 (robot_params)
@@ -602,10 +603,14 @@ CASES: dict[str, Callable[[bool], Case]] = {
     "fuzz": lambda q: case_fuzz(500 if q else 100_000 // len(keys.CONTROL_STREAMS)),
     "gains": lambda q: case_gains(),
     "churn": lambda q: case_churn(40 if q else 500),
+    "soak": lambda q: case_soak(1.0 if q else SOAK_MINUTES),  # services.soak; not in the default run
 }
+DEFAULT_CASES = tuple(n for n in CASES if n != "soak")
+SOAK_MINUTES = 30.0
 
 
-def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None,
+              soak_minutes: float | None = None) -> dict:
     """Run the named cases (CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
     out: dict[str, Any] = {}
     for name in names:
@@ -613,7 +618,10 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
             progress(f"{name} ...")
         t0 = time.monotonic()
         try:
-            case = CASES[name](quick)
+            if name == "soak":
+                case = case_soak(soak_minutes or (1.0 if quick else SOAK_MINUTES), progress=progress)
+            else:
+                case = CASES[name](quick)
         except Exception as e:  # a broken case is a failed case, with the reason
             case = Case(False, {"error": f"{type(e).__name__}: {e}"})
         d = case.as_dict()

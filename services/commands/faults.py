@@ -2,6 +2,7 @@
 
     wmm faults --json                 # every case, full size (a few minutes)
     wmm faults --quick --cases fuzz,gains,churn
+    wmm faults --cases soak --soak-minutes 30 --json   # the soak (not in the default run)
 
 Progress goes to stderr; the JSON (`{"cases": {name: {"passed": ..., figures}}, "passed"}`)
 is the last line on stdout. Exit status 0 when every case passed.
@@ -11,15 +12,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
-from services.faults import CASES, run_suite
+from services.faults import CASES, DEFAULT_CASES, SOAK_MINUTES, run_suite
 
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="wmm faults", description="fault-injection suite")
-    p.add_argument("--cases", default=",".join(CASES), help=f"comma list (default all): {', '.join(CASES)}")
+    p.add_argument("--cases", default=",".join(DEFAULT_CASES),
+                   help=f"comma list (default all but soak): {', '.join(CASES)}")
     p.add_argument("--quick", action="store_true", help="smaller cases (the test suite's size)")
+    p.add_argument("--soak-minutes", type=float, default=None,
+                   help=f"length of the soak case (default {SOAK_MINUTES:g}; 1 with --quick)")
     p.add_argument("--json", action="store_true", help="print only the JSON result on stdout")
     args = p.parse_args(argv)
     names = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -27,10 +32,14 @@ def main(argv: list[str]) -> int:
     if bad:
         print(f"wmm faults: unknown case {bad[0]!r}; valid: {', '.join(CASES)}", file=sys.stderr)
         return 2
-    res = run_suite(names, args.quick, progress=lambda m: print(f"wmm faults: {m}", file=sys.stderr, flush=True))
+    if args.soak_minutes is not None and not (math.isfinite(args.soak_minutes) and args.soak_minutes > 0):
+        print(f"wmm faults: --soak-minutes must be a positive number, got {args.soak_minutes}", file=sys.stderr)
+        return 2
+    res = run_suite(names, args.quick, progress=lambda m: print(f"wmm faults: {m}", file=sys.stderr, flush=True),
+                    soak_minutes=args.soak_minutes)
     if not args.json:
         for name, c in res["cases"].items():
             print(f"{'PASS' if c['passed'] else 'FAIL'}  {name:<16} "
-                  + ", ".join(f"{k}={v}" for k, v in c.items() if k != "passed" and not isinstance(v, dict)))
+                  + ", ".join(f"{k}={v}" for k, v in c.items() if k != "passed" and not isinstance(v, dict | list)))
     print(json.dumps(res, default=str))
     return 0 if res["passed"] else 1
