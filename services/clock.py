@@ -22,6 +22,7 @@ import numpy as np
 from services import keys
 from services.messages import Message
 from services.nodes.base import DT, Node
+from services.samples import Samples
 from services.scheduler import REALTIME_WINDOW, RESEND_DEPTH, LockstepScheduler, newest_due
 
 if TYPE_CHECKING:
@@ -60,8 +61,8 @@ class StreamStats:
 
     on_time: int = 0
     late: int = 0
-    latency_ns: list[int] = field(default_factory=list)
-    hold_age: list[int] = field(default_factory=list)
+    latency_ns: Samples = field(default_factory=Samples)  # the newest (fixed memory)
+    hold_age: Samples = field(default_factory=Samples)
     stale_events: int = 0
     too_early: int = 0
 
@@ -194,10 +195,10 @@ class RealtimePlantClock:
         ticks = max(self.stepped + 1, 0)
         out = {}
         for s, st in self.stats.items():
-            lat = np.array(st.latency_ns, dtype=float) / 1e3
+            lat = st.latency_ns.values() / 1e3
             expected = max(ticks - self.first_tick.get(s, 0), 0)
             missed = max(expected - st.on_time - st.late, 0)
-            ages = np.array(st.hold_age or [0])
+            ages = st.hold_age.values() if len(st.hold_age) else np.zeros(1)
             out[s] = {
                 "ticks": expected,
                 "on_time": st.on_time,
@@ -276,7 +277,7 @@ class RealtimeMaster:
         self.host = host
         self.clock = clock
         self.overruns = 0
-        self.wake_late_us: list[float] = []
+        self.wake_late_us = Samples(host.cfg.max_samples)
 
     def run(self) -> int:
         host, clock, plant = self.host, self.clock, self.host.plant
@@ -307,8 +308,7 @@ class RealtimeMaster:
                     due = now
                 time.sleep(0)
             woke = time.monotonic_ns()
-            if len(self.wake_late_us) < host.cfg.max_samples:
-                self.wake_late_us.append((woke - due) / 1e3)
+            self.wake_late_us.append((woke - due) / 1e3)
             with host.lock:
                 host.emit(clock.step())
             if woke / 1e9 >= next_rate:

@@ -33,6 +33,7 @@ from services.nodes.base import DT, Node
 from services.persist import SAVE_PERIOD_S, EstimateStore
 from services.recording import save_states
 from services.routing import Consumer, Router
+from services.samples import Samples
 from services.scheduler import LockstepScheduler, RealtimeScheduler, consumer_for
 from services.session import live_nodes
 from services.session_probe import SessionProbe
@@ -70,7 +71,7 @@ class HostConfig:
         stale_s: staleness watchdog limit per consumed stream [s].
         record: plant only: save every state to this .npz at exit.
         start_delay_s: wait after every expected node is live, before state 0.
-        max_samples: cap of each timing sample list.
+        max_samples: each timing series keeps its newest max_samples values (services.samples).
         stale_ticks: real time: a command stream older than this many ticks brings a safe stop.
         state_dir: save each controller's estimates here once a second (services.persist).
     """
@@ -132,9 +133,9 @@ class ServiceHost:
         self._bad_logged: dict[str, float] = {}
         self.received: dict[str, int] = defaultdict(int)
         self.sent: dict[str, int] = defaultdict(int)
-        self.hop_us: dict[str, list[float]] = defaultdict(list)
-        self.cb_us: list[float] = []
-        self.step_us: dict[str, list[float]] = {n.name: [] for n in nodes}
+        self.hop_us: dict[str, Samples] = defaultdict(lambda: Samples(cfg.max_samples))
+        self.cb_us = Samples(cfg.max_samples)
+        self.step_us: dict[str, Samples] = {n.name: Samples(cfg.max_samples) for n in nodes}
         self.tel_every = max(1, int(round(1.0 / (cfg.telemetry_hz * DT)))) if cfg.telemetry_hz > 0 else 0
         for n in nodes:  # nodes build their telemetry only on the ticks that publish it
             n.tel_every = self.tel_every
@@ -272,8 +273,7 @@ class ServiceHost:
                         self._await_channels()      # else a flood of them would each wait up to --stale
                 except Exception:  # a failing step is logged; the node keeps serving
                     log.exception("node step failed", extra={"fields": {"stream": stream, "tick": msg.tick}})
-            if len(self.cb_us) < self.cfg.max_samples:
-                self.cb_us.append((time.perf_counter() - t0) * 1e6)
+            self.cb_us.append((time.perf_counter() - t0) * 1e6)
 
         return cb
 
@@ -291,9 +291,7 @@ class ServiceHost:
                                                 f"(expected {want!r})"))
             return None
         self.received[stream] += 1
-        hop = self.hop_us[stream]
-        if len(hop) < self.cfg.max_samples:
-            hop.append((now_ns - msg.stamp_ns) / 1e3)
+        self.hop_us[stream].append((now_ns - msg.stamp_ns) / 1e3)
         self.watchdog.feed(stream)
         return msg
 
@@ -404,9 +402,7 @@ class ServiceHost:
         sample and its (decimated) telemetry."""
         if node is self.plant:
             self.announce_safe_stop()
-        lst = self.step_us[node.name]
-        if len(lst) < self.cfg.max_samples:
-            lst.append(node.step_us)
+        self.step_us[node.name].append(node.step_us)
         if not node.telemetry or not node.telemetry_due(k):
             return
         try:
@@ -530,9 +526,9 @@ class ServiceHost:
             "bad_messages": dict(self.bad),
             "received": dict(self.received),
             "sent": dict(self.sent),
-            "hop_us": dict(self.hop_us),
-            "callback_us": _pct(self.cb_us),
-            "step_us": {n: _pct(v) for n, v in self.step_us.items()},
+            "hop_us": {s: v.values().tolist() for s, v in self.hop_us.items()},
+            "callback_us": _pct(self.cb_us.values()),
+            "step_us": {n: _pct(v.values()) for n, v in self.step_us.items()},
         }
         for n in self.nodes:
             c = self.consumers[n.name]
@@ -551,7 +547,7 @@ class ServiceHost:
             if isinstance(self.master, RealtimeMaster):
                 rep["realtime"] = self.master.clock.summary()
                 rep["overruns"] = self.master.overruns
-                rep["wake_late_us"] = _pct(self.master.wake_late_us)
+                rep["wake_late_us"] = _pct(self.master.wake_late_us.values())
         return rep
 
     def close(self) -> None:

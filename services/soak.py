@@ -5,8 +5,9 @@
 Four node processes as `wmm up` runs them (lockstep, paced at real time). An observer
 samples, every window: each process's resident memory (/proc/<pid>/status VmRSS), the loop
 rate, and the loop latency, measured on one clock (the observer's): the arrival of the arm
-torque that answers state k minus the arrival of state k. After a warm-up (the first fifth),
-a least-squares line through the window figures gives each slope. Pass: every process grows
+torque that answers state k minus the arrival of state k. After a warm-up (the first fifth,
+and at least WARM_TICKS), a least-squares line through the window figures gives each
+slope. Pass: every process grows
 by at most RSS_MB_PER_H, and the median latency moves by at most a fifth of itself (or
 LATENCY_FLOOR_US) over the run; the loop never stops.
 """
@@ -25,6 +26,7 @@ from services.messages import MessageError, decode
 
 RSS_MB_PER_H = 10.0  # a leak of 1 kB per second is 3.6 MB/h: well above allocator noise, well below a leak per tick
 LATENCY_FLOOR_US = 50.0
+WARM_TICKS = 250_000  # the hosts' timing series fill their 200 000-sample rings (services.samples)
 
 
 def rss_mb(pid: int) -> float:
@@ -117,7 +119,8 @@ def case_soak(minutes: float, window_s: float = 30.0, progress: Callable[[str], 
             if progress:
                 progress(f"soak {row['t_s'] / 60:.1f}/{minutes:g} min: {row['rate_hz']} Hz, "
                          f"latency p50 {row['latency_p50_us']} us, rss {row['rss_mb']}")
-        warm = rows[len(rows) // 5:] if len(rows) >= 5 else rows
+        # warm-up: the first fifth, and until the hosts' timing rings are full (services.samples)
+        warm = [r for i, r in enumerate(rows) if i >= len(rows) // 5 and r["tick"] >= WARM_TICKS] or rows
         t = np.array([r["t_s"] for r in warm])
         p50 = np.array([r["latency_p50_us"] for r in warm])
         rss_slope = {n: round(_slope_per_h(t, np.array([r["rss_mb"][n] for r in warm])), 3) for n in names}
