@@ -21,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from vdc_core.admittance import AdmittanceConfig, admittance_step
-from vdc_core.arm import ArmResult, arm_step, initial_arm_state, make_arm_params
+from vdc_core.arm import ArmParams, ArmResult, arm_step, initial_arm_state, make_arm_params
 from vdc_core.estimation import MotorSideEstimator, Odometry
 from vdc_core.filters import filtered_derivative
 from vdc_core.gains import ArmGains, PlatformGains, apply_overrides, gains_to_dict
@@ -64,7 +64,11 @@ class ArmController:
         self.vs = StabilityTelemetry("arm")  # stability telemetry (vdc_core.stability)
         self._vs_prev: tuple | None = None
         self._ticks = 0
-        self.held = False  # the robot is held by the plant's safe stop: no adaptation
+        self._frozen: ArmParams | None = None  # while the plant's safe stop holds the arm: no adaptation
+
+    @property
+    def held(self) -> bool:
+        return self._frozen is not None
 
     def get_gains(self) -> dict:
         return gains_to_dict(self._gains)
@@ -73,16 +77,18 @@ class ArmController:
         """Validate and apply gain edits (takes effect at the next tick); returns the active set."""
         self._gains = apply_overrides(self._gains, overrides)
         self.params = make_arm_params(self.chain, self._gains, self.params.dt)
+        if self.held:
+            self.hold()
         return self.get_gains()
 
     def hold(self, t_latch: float | None = None) -> None:
         """The plant's safe stop holds the arm: the torque applied is the hold law's, not this
         law's, so the estimates stop learning until `release` (they would learn the hold)."""
         del t_latch
-        self.held = True
+        self._frozen = replace(self.params, rho=np.zeros_like(self.params.rho))
 
     def release(self) -> None:
-        self.held = False
+        self._frozen = None
 
     def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
@@ -92,7 +98,7 @@ class ArmController:
             phi, dphi = self.motor.step(meas.q, meas.dq, meas.tau_t, self.state.theta[self.params.slices["kf"]])
             meas = ArmMeasurement(q=meas.q, dq=meas.dq, phi=phi, dphi=dphi)
         theta_in = self.state.theta
-        params = replace(self.params, rho=np.zeros_like(self.params.rho)) if self.held else self.params
+        params = self._frozen if self._frozen is not None else self.params
         self.state, res = arm_step(params, self.state, meas, vel, self.data)
         self.last = res
         prev, self._vs_prev = self._vs_prev, (res, meas, vel, theta_in, tau_t)  # references, no copies

@@ -36,8 +36,12 @@ def _run(tell_controllers: bool, k_end: int = K_END):
     plant.latch_estop(True, "test")
     for n in ctrls if tell_controllers else ():
         n.safe_stop(True, plant.latched_at * DT)
+    bus.run(until=lambda: plant.tick >= K_LATCH + 10)
+    theta0 = {n.name: n.controller.state.theta.copy() for n in ctrls if n.name != "admittance"}
     bus.run(until=lambda: plant.tick >= K_RESET)
     held = {n.name: n.controller.held for n in ctrls}
+    frozen = {k: bool(np.array_equal(v, next(n for n in ctrls if n.name == k).controller.state.theta))
+              for k, v in theta0.items()}
     plant.latch_estop(False, "test")
     for n in ctrls if tell_controllers else ():
         n.safe_stop(False)
@@ -46,12 +50,13 @@ def _run(tell_controllers: bool, k_end: int = K_END):
     w = np.array([s.wheel_rate for s in tr])
     ee = np.array([s.ee_pose[:3] for s in tr])
     steps = {"wheel": np.abs(np.diff(w, axis=0)).max(1), "ee": np.abs(np.diff(ee, axis=0)).max(1)}
-    return plant, ctrls, held, steps, w
+    return plant, ctrls, held, steps, w, frozen
 
 
 def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
-    plant, ctrls, held, steps, w = _run(True)
+    plant, ctrls, held, steps, w, frozen = _run(True)
     assert held == {"platform": True, "arm": True, "admittance": True}
+    assert frozen == {"platform": True, "arm": True}  # the hold law's torque teaches nothing
     assert not any(n.controller.held for n in ctrls)
     before = slice(K_LATCH - 1000, K_LATCH - 1)
     after = slice(K_RESET - 1, K_END - 1)
@@ -69,8 +74,8 @@ def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
 
 
 def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
-    _, _, held, steps, w = _run(False, k_end=K_RESET + 300)
-    assert not any(held.values())
+    _, _, held, steps, w, frozen = _run(False, k_end=K_RESET + 300)
+    assert not any(held.values()) and not any(frozen.values())  # the estimates learnt the hold
     before = steps["wheel"][K_LATCH - 1000:K_LATCH - 1].max()
     assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 2.8 vs 0.0022 rad/s per tick
 
