@@ -16,11 +16,13 @@ multicast off), breaks something, measures, and stops only the processes it star
   It must hold (zero-order hold) and, beyond the 50-tick staleness limit, latch the stop.
 - ``fuzz``: lockstep; malformed, wrong-type, non-finite, wrong-source, stale and future
   payloads on every control key. Every node stays alive and its refusal counters grow by
-  exactly what was sent to it.
+  exactly what was sent to it (plus at most 2 per state the stalled master re-sent).
 - ``gains``: out-of-bounds, unknown, mis-shaped and malformed gain edits on every node:
   each refused with the reason named, the active set unchanged.
 - ``churn``: observers join and leave the running mesh (a session, a liveliness query, a
   status query, close): no join may hang, and the loop's rate must not fall.
+- ``soak`` (not in the default run; services.soak): the set runs for --soak-minutes; memory
+  and loop latency must not grow.
 """
 
 from __future__ import annotations
