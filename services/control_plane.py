@@ -13,6 +13,7 @@ import os
 import socket
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import msgpack
@@ -53,8 +54,8 @@ class ControlPlane:
     def __init__(self, host: ServiceHost) -> None:
         self.host = host
         self._gains_last: dict[str, float] = {}
-        self._pending: dict[str, deque[GainsUpdate]] = {n.name: deque() for n in host.nodes}
-        self._stops: dict[str, deque[tuple[bool, float | None]]] = {n.name: deque() for n in host.nodes}
+        # work for a node between its ticks that came while a step ran (gain edits, safe stops)
+        self._pending: dict[str, deque[Callable[[], Any]]] = {n.name: deque() for n in host.nodes}
         for n in host.nodes:
             n.before_step = self._apply_pending
 
@@ -102,25 +103,9 @@ class ControlPlane:
         self.queue_safe_stop(latched, m.t if latched and announced else None)  # an operator's e-stop: "now"
 
     def queue_safe_stop(self, latched: bool, t_latch: float | None) -> None:
-        """Between ticks: now if no step runs, else before the node's next step."""
         for n in self.host.nodes:
             if not n.clock_master:
-                self._stops[n.name].append((latched, t_latch))
-        if self.host.lock.acquire(blocking=False):
-            try:
-                for n in self.host.nodes:
-                    self._apply_stops(n)
-            finally:
-                self.host.lock.release()
-
-    def _apply_stops(self, node: Node) -> None:
-        stops = self._stops.get(node.name)
-        while stops:
-            try:
-                event = stops.popleft()
-            except IndexError:  # the other thread took it
-                return
-            node.safe_stop(*event)
+                self._between_ticks(n, lambda n=n: n.safe_stop(latched, t_latch))
 
     def plant_status(self, session: zenoh.Session, timeout: float = 1.0) -> dict:
         """The clock master's status counters ({} when it does not answer)."""
@@ -181,19 +166,29 @@ class ControlPlane:
         """Apply between ticks, rate-limited, logged, acknowledged. If the process is inside
         a step (a whole lockstep chain runs in one call when every node is local), the
         update waits for the node's next tick (`_apply_pending`, in the stepping thread)."""
+        return self._between_ticks(node, lambda: self._apply(node, m))
+
+    def _between_ticks(self, node: Node, work: Callable[[], Any]) -> Any:
+        """Run `work` now if no step runs (its result), else queue it for just before the
+        node's next step (None). Queued work runs first, in arrival order."""
         if not self.host.lock.acquire(blocking=False):
-            self._pending[node.name].append(m)
+            self._pending[node.name].append(work)
             return None
         try:
-            return self._apply(node, m)
+            self._apply_pending(node)
+            return work()
         finally:
             self.host.lock.release()
 
     def _apply_pending(self, node: Node) -> None:
-        self._apply_stops(node)
+        """The node's queued work, in the stepping thread (`Node.before_step`)."""
         q = self._pending.get(node.name)
         while q:
-            self._apply(node, q.popleft())
+            try:
+                work = q.popleft()
+            except IndexError:  # another thread took it
+                return
+            work()
 
     def _apply(self, node: Node, m: GainsUpdate) -> GainsAck:
         """Between ticks (the caller holds the step lock or is the stepping thread)."""

@@ -605,15 +605,15 @@ CASES: dict[str, Callable[[bool], Case]] = {
     "fuzz": lambda q: case_fuzz(500 if q else 100_000 // len(keys.CONTROL_STREAMS)),
     "gains": lambda q: case_gains(),
     "churn": lambda q: case_churn(40 if q else 500),
-    "soak": lambda q: case_soak(1.0 if q else SOAK_MINUTES),  # services.soak; not in the default run
 }
-DEFAULT_CASES = tuple(n for n in CASES if n != "soak")
+DEFAULT_CASES = tuple(CASES)
+ALL_CASES = (*CASES, "soak")  # the soak (services.soak) runs only when named
 SOAK_MINUTES = 30.0
 
 
 def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None,
               soak_minutes: float | None = None) -> dict:
-    """Run the named cases (CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
+    """Run the named cases (ALL_CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
     out: dict[str, Any] = {}
     for name in names:
         if progress:

@@ -480,7 +480,7 @@ class ServiceHost:
         threading.Thread(target=self._rate_loop, name="rates", daemon=True).start()
         if self.plant is None:
             self.control.join_running_set(self.session)
-        if self.plant is not None:
+        else:
             if not self.wait_for_peers():
                 return 0
             if self.stop.wait(self.cfg.start_delay_s):

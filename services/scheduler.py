@@ -58,7 +58,6 @@ class LockstepScheduler:
         self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
         self.joining: int | None = None  # joining a running set near this tick (`join`)
-        self.joined_at = -1
 
     @property
     def steps(self) -> int:
@@ -110,7 +109,7 @@ class LockstepScheduler:
         k = self._join_tick()
         if k is None:
             return []
-        self.joining, self.next_k, self.joined_at = None, k, k
+        self.joining, self.next_k = None, k
         for st, p in self.ports.items():  # what came before the join tick is never consumed
             for j in [j for j in self.buf[st] if j < k - p.lag]:
                 del self.buf[st][j]

@@ -15,22 +15,22 @@ import json
 import math
 import sys
 
-from services.faults import CASES, DEFAULT_CASES, SOAK_MINUTES, run_suite
+from services.faults import ALL_CASES, DEFAULT_CASES, SOAK_MINUTES, run_suite
 
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="wmm faults", description="fault-injection suite")
     p.add_argument("--cases", default=",".join(DEFAULT_CASES),
-                   help=f"comma list (default all but soak): {', '.join(CASES)}")
+                   help=f"comma list (default all but soak): {', '.join(ALL_CASES)}")
     p.add_argument("--quick", action="store_true", help="smaller cases (the test suite's size)")
     p.add_argument("--soak-minutes", type=float, default=None,
                    help=f"length of the soak case (default {SOAK_MINUTES:g}; 1 with --quick)")
     p.add_argument("--json", action="store_true", help="print only the JSON result on stdout")
     args = p.parse_args(argv)
     names = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = [n for n in names if n not in CASES]
+    bad = [n for n in names if n not in ALL_CASES]
     if bad:
-        print(f"wmm faults: unknown case {bad[0]!r}; valid: {', '.join(CASES)}", file=sys.stderr)
+        print(f"wmm faults: unknown case {bad[0]!r}; valid: {', '.join(ALL_CASES)}", file=sys.stderr)
         return 2
     if args.soak_minutes is not None and not (math.isfinite(args.soak_minutes) and args.soak_minutes > 0):
         print(f"wmm faults: --soak-minutes must be a positive number, got {args.soak_minutes}", file=sys.stderr)

@@ -63,6 +63,16 @@ def procs():
     ps.stop_all()
 
 
+def wait_until(pred, timeout: float = 5.0, every: float = 0.02) -> bool:
+    """Poll `pred` until it holds (True) or `timeout` [s] passes (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(every)
+    return False
+
+
 def wait_live(robot: str, endpoint: str, names: set[str], timeout: float = 30.0) -> list[str]:
     """Poll liveliness from a fresh peer session until `names` are live (bounded)."""
     from services.session import SessionConfig, live_nodes, open_session

@@ -11,7 +11,7 @@ from services import keys
 from services.launch import free_port_base
 from services.messages import GainsAck, GainsUpdate, NodeStatus, RunControl, decode, encode
 
-from .conftest import DOUBLES, service_cmd, unique_robot, wait_live
+from .conftest import DOUBLES, service_cmd, unique_robot, wait_live, wait_until
 
 
 def _ep(port: int) -> str:
@@ -22,15 +22,6 @@ def _session(port: int):
     from services.session import SessionConfig, open_session
 
     return open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(_ep(port),)))
-
-
-def _wait(pred, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def test_gain_updates_over_zenoh_are_validated_acknowledged_and_queryable(procs):
@@ -50,7 +41,7 @@ def test_gain_updates_over_zenoh_are_validated_acknowledged_and_queryable(procs)
 
         def send(rid: str, gains: dict) -> GainsAck:
             pub.put(encode(GainsUpdate(tick=0, t=0.0, src="test", node="admittance", request_id=rid, gains=gains)))
-            assert _wait(lambda: rid in acks), f"no ack for {rid}"
+            assert wait_until(lambda: rid in acks), f"no ack for {rid}"
             return acks[rid]
 
         ok = send("a", {"damping": 12.5})
@@ -89,16 +80,16 @@ def test_pause_freezes_the_clock_and_resume_continues(procs, mode):
             return decode(r[0].ok.payload.to_bytes(), NodeStatus)
 
         run = s.declare_publisher(keys.key(robot, keys.RUN))
-        assert _wait(lambda: status().tick > 50, timeout=20), "the loop did not start"
+        assert wait_until(lambda: status().tick > 50, timeout=20), "the loop did not start"
         time.sleep(0.3)
         run.put(encode(RunControl(tick=0, t=0.0, src="test", command="pause")))
-        assert _wait(lambda: status().counters["paused"] == 1)
+        assert wait_until(lambda: status().counters["paused"] == 1)
         t1 = status().tick
         time.sleep(0.5)
         t2 = status().tick
         assert t2 == t1, f"plant stepped while paused ({t1} -> {t2})"
         run.put(encode(RunControl(tick=0, t=0.0, src="test", command="resume")))
-        assert _wait(lambda: status().tick > t2 + 100, timeout=5), "no progress after resume"
+        assert wait_until(lambda: status().tick > t2 + 100, timeout=5), "no progress after resume"
         assert status().counters["paused"] == 0
     finally:
         s.close()

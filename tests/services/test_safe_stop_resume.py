@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -22,6 +21,8 @@ from services.launch import respawn
 from services.nodes import NODE_NAMES, NodeConfig, make_node
 from services.nodes.base import DT
 from services.nodes.plant import PlantNode
+
+from .conftest import wait_until
 
 K_LATCH, K_RESET, K_END = 1500, 2500, 4000
 
@@ -92,18 +93,18 @@ def test_a_controller_restarted_while_held_holds_too_and_the_reset_resumes_all()
         assert rig.started(1500) is None
         before = list(rig.states)[-500:]
         rig.run_control("estop")
-        assert _until(lambda: all(rig.status(n).get("held") == 1 for n in CONTROLLERS)), \
+        assert wait_until(lambda: all(rig.status(n).get("held") == 1 for n in CONTROLLERS), 10.0), \
             {n: rig.status(n) for n in CONTROLLERS}
         k_latch = rig.status("plant")["latched_at"]
         os.kill(rig.child("admittance")["pid"], signal.SIGKILL)
         rig.child("admittance")["proc"].wait(timeout=10)
         respawn(rig.child("admittance"), rig.endpoints)
         assert rig.wait_live({"admittance"}, timeout=90.0)
-        assert _until(lambda: rig.status("admittance").get("held") == 1), rig.status("admittance")
+        assert wait_until(lambda: rig.status("admittance").get("held") == 1, 10.0), rig.status("admittance")
         assert rig.status("plant").get("estop_latched") == 1
         k_reset = rig.tick()
         rig.run_control("reset")
-        assert _until(lambda: not any(rig.status(n).get("held") for n in CONTROLLERS))
+        assert wait_until(lambda: not any(rig.status(n).get("held") for n in CONTROLLERS), 10.0)
         assert rig.wait_tick(k_reset + 1500, timeout=60.0)
         after = [s for s in list(rig.states) if k_reset - 5 <= s[0] <= k_reset + 1500]
         # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.22 and 2.3)
@@ -122,11 +123,3 @@ def _max_step(states: list, i: int) -> float:
     return max(float(np.abs(by_tick[b] - by_tick[a]).max()) for a, b in zip(ticks, ticks[1:], strict=False)
                if b == a + 1)
 
-
-def _until(pred, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False

@@ -298,7 +298,7 @@ def test_lockstep_scheduler_joins_a_running_set_at_the_first_complete_tick():
     assert sched.offer(keys.STATE, st(1501)) == []  # velocity@1500 never comes (the set moved on)
     assert sched.offer(keys.STATE, st(1502)) == []
     out = sched.offer(keys.VELOCITY, vel(1501))  # state@1502 + velocity@1501: the first complete tick
-    assert sched.joined_at == 1502 and sched.steps == 1 and sched.joining is None
+    assert sched.next_k == 1503 and sched.steps == 1 and sched.joining is None  # stepped 1502
     assert {m.tick for _, m in out} == {1502, 1503}  # force@1502, torque@1503 (one-tick delay)
     sched.offer(keys.VELOCITY, vel(1502))
     assert sched.offer(keys.STATE, st(1503)) and sched.steps == 2 and not sched.buf[keys.STATE]

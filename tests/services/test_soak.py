@@ -37,6 +37,6 @@ def test_short_soak_reports_memory_latency_and_rate():
     assert f["windows"] >= 5 and f["loop_never_stopped"]
     assert set(f["rss_slope_mb_per_h"]) == {"plant", "platform", "arm", "admittance"}
     assert all(np.isfinite(v) for v in f["rss_slope_mb_per_h"].values())
-    assert all(30.0 < a < 2000.0 for a, _ in f["rss_first_last_mb"].values())
-    assert 0.0 < f["latency_p50_us"] < 20_000.0  # a lockstep chain answers within a few ms
+    assert all(100.0 < a < 1000.0 for a, _ in f["rss_first_last_mb"].values())  # measured 160-290 MB
+    assert 0.0 < f["latency_p50_us"] < 5000.0  # measured 0.6-1.6 ms on a host 2.8x slower than usual
     assert 0.0 < f["rate_hz_median"] < 1050.0  # paced: never faster than real time (1 kHz)
