@@ -22,11 +22,13 @@ chromium:
 	  echo "chromium missing (not root): the dashboard browser tests will fail"
 
 # The whole suite: the layering contracts (import-linter, pyproject.toml), then the fast
-# tests, then the slow system tests.
+# tests, then the slow system tests: the in-process CPU-bound ones (marker cpu) two at a
+# time (pytest-xdist, one per core), then those with processes and clocks one at a time.
 test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow"
-	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "slow and cpu" -n 2 || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "slow and not cpu" || [ $$? -eq 5 ]
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard benchmarks scenarios tests

@@ -281,7 +281,7 @@ class RealtimeMaster:
 
     def run(self) -> int:
         host, clock, plant = self.host, self.clock, self.host.plant
-        dt_ns = int(DT * 1e9)
+        dt_ns = int(DT * 1e9 / (host.cfg.pace or 1.0))  # a slot per tick (HostConfig.pace)
         with host.lock:
             host.emit(plant.start())
         if not self._await_first_answers():

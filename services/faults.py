@@ -70,6 +70,8 @@ CONTROLLERS = ("platform", "arm", "admittance")
 # CPU 1: the commands cross processes (where the faults are injected) and neither CPU is
 # saturated (measured: the admittance starved behind the controllers on one CPU).
 RT_CPUS = "plant:0,admittance:0,arm:1,platform:1"
+RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5", "drop_20", "delay_1ms",
+            "delay_5ms", "delay_50ms")
 
 
 @dataclass
@@ -187,10 +189,16 @@ class Rig:
         held = bool(self.status("plant").get("estop_latched"))
         k_reset = self.tick()
         self.run_control("reset")
+        log_at_reset = self.log_size()
         advanced = self.wait_tick(k_reset + resume_ticks, timeout=30.0)
-        return {"restarted": back, "commands_flowing_before_reset": flowing, "held_until_reset": held,
-                "runs_after_reset": advanced, "released_by_reset": not self.status("plant").get("estop_latched", 1),
-                "k_reset": k_reset}
+        after = self.status("plant")
+        out = {"restarted": back, "commands_flowing_before_reset": flowing, "held_until_reset": held,
+               "runs_after_reset": advanced, "released_by_reset": not after.get("estop_latched", 1),
+               "k_reset": k_reset}
+        if after.get("estop_latched"):  # why: the plant's log says which stream went stale
+            out["relatched_at"] = int(after.get("latched_at", -1))
+            out["log_since_reset"] = self.log_since(log_at_reset)
+        return out
 
     def tick(self) -> int:
         return self.states[-1][0] if self.states else -1
@@ -201,14 +209,18 @@ class Rig:
             time.sleep(0.02)
         return self.tick() >= k
 
-    def status(self, node: str, timeout: float = 2.0) -> dict:
+    def node_status(self, node: str, timeout: float = 2.0) -> NodeStatus | None:
         for r in self.session.get(keys.status(self.robot, node), timeout=timeout):
             if r.ok is not None:
                 try:
-                    return decode(r.ok.payload.to_bytes(), NodeStatus).counters
+                    return decode(r.ok.payload.to_bytes(), NodeStatus)
                 except MessageError:
                     pass
-        return {}
+        return None
+
+    def status(self, node: str, timeout: float = 2.0) -> dict:
+        st = self.node_status(node, timeout)
+        return st.counters if st is not None else {}
 
     def run_control(self, command: str) -> None:
         self.session.put(keys.key(self.robot, keys.RUN), encode(RunControl(tick=0, t=0.0, src="faults",
@@ -224,6 +236,16 @@ class Rig:
             return f"plant at tick {self.tick()} (< {settle_ticks}); plant status {self.status('plant')}; " \
                    f"log: {self.log_tail()}"
         return None
+
+    def log_size(self) -> int:
+        self.log.flush()
+        return Path(self.log.name).stat().st_size
+
+    def log_since(self, offset: int, n: int = 1200) -> str:
+        self.log.flush()
+        with open(self.log.name, "rb") as f:
+            f.seek(offset)
+            return f.read(n).decode(errors="replace")
 
     def log_tail(self, n: int = 600) -> str:
         self.log.flush()
@@ -254,9 +276,9 @@ def _await_listening(ports: list[int], timeout: float) -> None:
             time.sleep(0.2)
 
 
-def _rig_rt(env: dict | None = None) -> Rig:
+def _rig_rt(env: dict | None = None, pace: float = 1.0) -> Rig:
     e = {"WMM_CPUS": RT_CPUS, **(env or {})}
-    return Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "realtime", env=e)
+    return Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "realtime", extra=["--pace", f"{pace:g}"], env=e)
 
 
 def _tracking(rig: Rig, since: float) -> dict[str, float]:
@@ -275,14 +297,15 @@ def _tracking(rig: Rig, since: float) -> dict[str, float]:
 # ---------------------------------------------------------------------------- cases
 
 
-def case_kill(node: str, settle_ticks: int = 1500) -> Case:
-    rig = _rig_rt()
+def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
+    rig = _rig_rt(pace=pace)
     try:
         if (why := rig.started(settle_ticks)) is not None:
             return Case(False, {"error": why})
         if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the kill's
             return Case(False, {"error": f"the stop latched before the kill, at tick {st.get('latched_at')} "
                                          f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}"})
+        plant_rate = getattr(rig.node_status("plant"), "rate_hz", math.nan)
         before = list(rig.states)[-500:]
         typical_ee = float(np.abs(np.diff(np.array([s[2] for s in before]), axis=0)).max())
         typical_wheel = float(np.abs(np.diff(np.array([s[3] for s in before]), axis=0)).max())
@@ -306,7 +329,8 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         wheel_step = float(np.abs(np.diff(wr, axis=0)).max()) if len(wr) > 1 else math.nan
         to_stop = (latched_tick - k_kill) if latched_tick is not None else None
         figures = {
-            "ticks_to_safe_stop": to_stop, "liveliness_loss_seen_ms": round(lost_ms, 1), **resumed,
+            "plant_rate_hz": round(plant_rate, 1), "ticks_to_safe_stop": to_stop,
+            "liveliness_loss_seen_ms": round(lost_ms, 1), **resumed,
             "resume_ee_step_mm": round(ee_step * 1e3, 4), "max_ee_step_before_mm": round(typical_ee * 1e3, 4),
             "resume_wheel_rate_step": round(wheel_step, 4), "max_wheel_rate_step_before": round(typical_wheel, 4),
             "bad_commands_on_wire": rig.bad_cmds,
@@ -322,13 +346,13 @@ def case_kill(node: str, settle_ticks: int = 1500) -> Case:
         rig.close()
 
 
-def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
+def case_wedge(node: str = "arm", after_s: float = 2.0, pace: float = 1.0) -> Case:
     """The node's session wedges (every put blocks, WMM_FAULTS wedge): its own probe must
     find it and exit with WEDGED_EXIT; the plant latches the stop meanwhile; restarted (as
     `wmm up`'s supervisor does, without the fault) and reset, the set runs again."""
     from services.session_probe import PERIOD_S, WEDGE_LIMIT_S, WEDGED_EXIT
 
-    rig = _rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s}"})
+    rig = _rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s}"}, pace)
     try:
         if (why := rig.started(800)) is not None:
             return Case(False, {"error": why})
@@ -356,14 +380,14 @@ def case_wedge(node: str = "arm", after_s: float = 2.0) -> Case:
         rig.close()
 
 
-def case_drop(p: float, seconds: float = 6.0) -> Case:
+def case_drop(p: float, seconds: float = 6.0, pace: float = 1.0) -> Case:
     spec = ",".join(f"drop:{s}:{p}" for s in keys.CONTROL_STREAMS)
-    rig = _rig_rt({"WMM_FAULTS": spec})
+    rig = _rig_rt({"WMM_FAULTS": spec}, pace)
     try:
         if (why := rig.started(500)) is not None:
             return Case(False, {"error": why})
         t0 = rig.tick() * 1e-3
-        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
+        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds / pace * 3 + 10)
         st = rig.status("plant")
         tr = _tracking(rig, t0 + 1.0)
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
@@ -375,12 +399,13 @@ def case_drop(p: float, seconds: float = 6.0) -> Case:
         rig.close()
 
 
-def case_delay(delay_s: float, seconds: float = 3.0) -> Case:
-    rig = _rig_rt({"WMM_FAULTS": f"delay:{keys.ARM_TORQUE}:{delay_s}"})
+def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
+    """`delay_s` of robot time: the put is held delay_s / pace of wall time (as many ticks)."""
+    rig = _rig_rt({"WMM_FAULTS": f"delay:{keys.ARM_TORQUE}:{delay_s / pace:g}"}, pace)
     try:
         if (why := rig.started(800)) is not None:
             return Case(False, {"error": why})
-        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds * 3 + 10)
+        rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds / pace * 3 + 10)
         st = rig.status("plant")
         latched = bool(st.get("estop_latched"))
         expect_latch = delay_s * 1000 >= SAFE_STOP_TICKS  # a 50 ms old command is older than 50 ticks on arrival
@@ -592,19 +617,29 @@ def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
         rig.close()
 
 
-CASES: dict[str, Callable[[bool], Case]] = {
-    "kill_platform": lambda q: case_kill("platform"),
-    "kill_arm": lambda q: case_kill("arm"),
-    "kill_admittance": lambda q: case_kill("admittance"),
-    "wedge_arm": lambda q: case_wedge("arm"),
-    "drop_5": lambda q: case_drop(0.05, 3.0 if q else 6.0),
-    "drop_20": lambda q: case_drop(0.20, 3.0 if q else 6.0),
-    "delay_1ms": lambda q: case_delay(0.001),
-    "delay_5ms": lambda q: case_delay(0.005),
-    "delay_50ms": lambda q: case_delay(0.050),
-    "fuzz": lambda q: case_fuzz(500 if q else 100_000 // len(keys.CONTROL_STREAMS)),
-    "gains": lambda q: case_gains(),
-    "churn": lambda q: case_churn(40 if q else 500),
+@dataclass(frozen=True)
+class Options:
+    """quick: the test suite's sizes; rt_pace: the real-time sets' clock, x real time (1: the
+    robot's 1 kHz; below 1 on a host that cannot keep it, where every limit counted in ticks
+    holds as it is and the wall-clock ones, the session probe's and liveliness, do not move)."""
+
+    quick: bool = False
+    rt_pace: float = 1.0
+
+
+CASES: dict[str, Callable[[Options], Case]] = {
+    "kill_platform": lambda o: case_kill("platform", pace=o.rt_pace),
+    "kill_arm": lambda o: case_kill("arm", pace=o.rt_pace),
+    "kill_admittance": lambda o: case_kill("admittance", pace=o.rt_pace),
+    "wedge_arm": lambda o: case_wedge("arm", pace=o.rt_pace),
+    "drop_5": lambda o: case_drop(0.05, 3.0 if o.quick else 6.0, pace=o.rt_pace),
+    "drop_20": lambda o: case_drop(0.20, 3.0 if o.quick else 6.0, pace=o.rt_pace),
+    "delay_1ms": lambda o: case_delay(0.001, pace=o.rt_pace),
+    "delay_5ms": lambda o: case_delay(0.005, pace=o.rt_pace),
+    "delay_50ms": lambda o: case_delay(0.050, pace=o.rt_pace),
+    "fuzz": lambda o: case_fuzz(500 if o.quick else 100_000 // len(keys.CONTROL_STREAMS)),
+    "gains": lambda o: case_gains(),
+    "churn": lambda o: case_churn(40 if o.quick else 500),
 }
 DEFAULT_CASES = tuple(CASES)
 ALL_CASES = (*CASES, "soak")  # the soak (services.soak) runs only when named
@@ -612,8 +647,11 @@ SOAK_MINUTES = 30.0
 
 
 def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None,
-              soak_minutes: float | None = None) -> dict:
+              soak_minutes: float | None = None, rt_pace: float = 1.0) -> dict:
     """Run the named cases (ALL_CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
+    if not (math.isfinite(rt_pace) and 0 < rt_pace <= 1):
+        raise ValueError(f"rt_pace must be in (0, 1], got {rt_pace}")
+    opts = Options(quick, rt_pace)
     out: dict[str, Any] = {}
     for name in names:
         if progress:
@@ -623,10 +661,12 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
             if name == "soak":
                 case = case_soak(soak_minutes or (1.0 if quick else SOAK_MINUTES), progress=progress)
             else:
-                case = CASES[name](quick)
+                case = CASES[name](opts)
         except Exception as e:  # a broken case is a failed case, with the reason
             case = Case(False, {"error": f"{type(e).__name__}: {e}"})
         d = case.as_dict()
+        if name in RT_CASES:
+            d["rt_pace"] = rt_pace
         d["wall_s"] = round(time.monotonic() - t0, 1)
         out[name] = d
         if progress:

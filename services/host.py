@@ -65,7 +65,9 @@ class HostConfig:
         mode: "lockstep" or "realtime".
         telemetry_hz: telemetry publication rate per node [Hz] (0: off).
         expect: nodes that must be live before the plant starts.
-        pace: lockstep only, cap the loop at pace x real time (None: as fast as possible).
+        pace: lockstep: cap the loop at pace x real time (None: as fast as possible). Real
+            time: the plant's clock runs at pace x real time (None: 1), a slot of DT / pace
+            of wall time; for a host that cannot keep 1 kHz (limits in ticks hold as they are).
         exit_at_end: stop this process when the plant's run ends (ctl/run "stop").
         report: write a JSON report of timings and counters here at exit.
         stale_s: staleness watchdog limit per consumed stream [s].
@@ -177,13 +179,15 @@ class ServiceHost:
                          for n in self.nodes}
         self.run_pub = s.declare_publisher(keys.key(r, keys.RUN))
         wake = self._wake_streams()
-        self.subs = [s.declare_subscriber(keys.key(r, stream), self._make_cb(stream),
-                                          allowed_origin=zenoh.Locality.REMOTE) for stream in sorted(wake)]
         # The other remote inputs are validated on arrival and queue (bounded) until a wake
         # stream's message steps the node. Not a zenoh FIFO channel: a full one blocks zenoh's
         # receive thread, so a flood on one key (100 000 fuzzed payloads) wedged the session.
+        # Built before any subscriber: a node joining a running set gets states at once, and
+        # each one drains these queues.
         self.channels: dict[str, deque] = {stream: deque() for stream in self.remote_in if stream not in wake}
         self.overflow = 0  # channel inputs dropped because CHANNEL_DEPTH were already queued
+        self.subs = [s.declare_subscriber(keys.key(r, stream), self._make_cb(stream),
+                                          allowed_origin=zenoh.Locality.REMOTE) for stream in sorted(wake)]
         self._channel_subs = [s.declare_subscriber(keys.key(r, stream), self._make_channel_cb(stream),
                                                    allowed_origin=zenoh.Locality.REMOTE)
                               for stream in self.channels]
@@ -361,7 +365,7 @@ class ServiceHost:
     def publish(self, out: list[tuple[str, Message]]) -> list[tuple[str, Message]]:
         """The router's transport: put every message on zenoh (if anyone remote consumes it)."""
         for s, m in out:
-            if m.tick > 0 and s == keys.STATE and self.cfg.pace:
+            if m.tick > 0 and s == keys.STATE and self.cfg.pace and self.lockstep:
                 self._pace(m.tick)
             put = self.pubs.get(s)
             if put is not None:

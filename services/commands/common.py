@@ -90,7 +90,9 @@ def add_run_args(p: argparse.ArgumentParser, duration_default: float | None = No
     g.add_argument("--trajectory", choices=TRAJECTORIES, default=None,
                    help="run this reference instead of the scenario's")
     g.add_argument("--telemetry-hz", type=non_negative, default=50.0, help="telemetry rate per node [Hz] (0: off)")
-    g.add_argument("--pace", type=non_negative, default=None, help="lockstep: cap at this x real time (0: unpaced)")
+    g.add_argument("--pace", type=non_negative, default=None,
+                   help="lockstep: cap at this x real time (0: unpaced); realtime: run the plant's clock at "
+                        "this x real time (default 1; below 1 for a host that cannot keep 1 kHz)")
     g.add_argument("--exit-at-end", action="store_true", help="stop every node when the plant's run ends")
     g.add_argument("--stale", type=positive, default=1.0, help="staleness watchdog limit per stream [s]")
     g.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))

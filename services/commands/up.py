@@ -97,8 +97,6 @@ def up_main(argv: list[str]) -> int:
         return 2
     if args.quiet:
         args.log_level = "WARNING"
-    if args.mode != "lockstep":
-        args.pace = None
     if args.duration:  # a finite run ends the whole set: the plant's stop reaches every node
         args.exit_at_end = True
     extra = run_argv(run_group, args)

@@ -1,7 +1,9 @@
 """A live stack for the dashboard's process tests: `wmm up` with a unique robot and ports.
 
 One stack for this package's tests (started on first use, stopped after them): plant, platform, arm, admittance and
-the dashboard, lockstep paced at 1x, loopback only. Teardown signals only the `wmm up`
+the dashboard, lockstep paced at 0.5x, loopback only. Half speed: at 1x the loop's four
+processes take ~1.5 of the host's 2 cores, and headless Chromium's software WebGL, starved,
+took 130 s for one screenshot on a slow CI host (one timed out at 90 s). Teardown signals only the `wmm up`
 process this fixture started (it stops its own children), then SIGKILLs that process
 group if anything is left.
 """
@@ -114,7 +116,7 @@ def stop_stack(st: Stack) -> None:
 def stack():
     """Stopped when this package's tests are done: a set left running would load the
     shared host through every later process test."""
-    st = start_stack()
+    st = start_stack(pace="0.5")
     yield st
     stop_stack(st)
 

@@ -9,6 +9,8 @@ import pytest
 from plant_sim.plant import Plant
 from vdc_core.hold import HoldController
 
+pytestmark = pytest.mark.cpu  # in one process, no clocks: `make test` runs two at a time
+
 
 @pytest.mark.slow
 @pytest.mark.parametrize("wheels", ["ideal", "rollers"])

@@ -22,6 +22,12 @@ def test_fault_spec_parses_and_refuses_with_the_reason():
             Faults.parse(bad)
 
 
+def test_rt_pace_out_of_range_is_refused():
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="rt_pace"):
+            run_suite(["gains"], rt_pace=bad)
+
+
 def test_drop_probability_is_what_was_asked():
     got: list[bytes] = []
     put = FaultyPut(Faults(drop={keys.ARM_TORQUE: 0.2}, seed=3), keys.ARM_TORQUE, got.append)
@@ -51,8 +57,14 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     it (before, the admittance refused the restarted platform's far-ahead ticks for good and
     the stop re-latched), and the set resumes without a jump: the restarted platform learns
     from the plant's status that the robot is held and holds its reference from the latch
-    tick (before: a wheel-rate step of 1.1-1.5 rad/s per tick at resume)."""
-    res = run_suite(["wedge_arm", "kill_platform"])
+    tick (before: a wheel-rate step of 1.1-1.5 rad/s per tick at resume).
+
+    At half the real-time rate (--rt-pace 0.5): a shared 2-core CI host cannot always hold
+    four processes at 1 kHz (measured on one: the set latched at start-up, or re-latched at
+    the reset because the restarted node's neighbours lagged 50 ticks; at 0.5 both cases
+    pass there). Every limit checked here counts ticks or is the probe's own wall clock."""
+    res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)
     wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
     assert wedge["passed"], json.dumps(wedge)
     assert kill["passed"], json.dumps(kill)
+    assert 400 <= kill["plant_rate_hz"] <= 520, kill["plant_rate_hz"]  # the plant's clock ran at 0.5 x 1 kHz

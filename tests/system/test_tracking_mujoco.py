@@ -13,6 +13,8 @@ import pytest
 
 from tests.system.runs import lockstep
 
+pytestmark = pytest.mark.cpu  # in one process, no clocks: `make test` runs two at a time
+
 # The paper's Table III VDC row (RMS): joints 2 / 4 / 6 [rad], platform x [m].
 TABLE_III = np.array([1.2e-3, 7e-4, 9e-4, 0.71e-3])
 EE_MAX = (1.51e-3, 3.02e-3)  # Section V-C, max EE error y / z [m]

@@ -10,6 +10,8 @@ import pytest
 from services.commands.stability import Mutation, run
 from vdc_core.stability import arm_cuts, arm_subsystems, platform_cuts, platform_subsystems
 
+pytestmark = pytest.mark.cpu  # in one process, no clocks: `make test` runs two at a time
+
 SHORT = 0.4  # [s] fast tests
 DT = 1e-3
 # (required velocity, the required acceleration the stability terms use), per tick as
