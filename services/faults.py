@@ -247,6 +247,14 @@ class Rig:
             f.seek(offset)
             return f.read(n).decode(errors="replace")
 
+    def latch_reason(self) -> str:
+        """The plant's log line on the first latch: which stream went stale, how old."""
+        self.log.flush()
+        for line in Path(self.log.name).read_text(errors="replace").splitlines():
+            if '"stale command stream, safe stop"' in line or '"e-stop latched"' in line:
+                return line[-300:]
+        return ""
+
     def log_tail(self, n: int = 600) -> str:
         self.log.flush()
         return Path(self.log.name).read_text(errors="replace")[-n:]
@@ -336,10 +344,13 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
             "bad_commands_on_wire": rig.bad_cmds,
         }
         # no jump: no step at resume larger than twice the largest step of the running loop
-        # before the fault (or than 1 mm / 0.5 rad/s per tick, whichever is larger)
+        # before the fault (or than 0.2 mm / 0.5 rad/s per tick, whichever is larger: the
+        # arm's torque chatters on the noisy realistic robot, and measured resume steps reach
+        # 0.10 mm / 0.077 rad/s; a resume without the controllers' hold lunges, 0.22 mm and
+        # 2.3 rad/s per tick after a 1 s stop, more after the seconds a restart takes)
         ok = (to_stop is not None and 0 <= to_stop <= SAFE_STOP_TICKS + 30 and resumed["held_until_reset"]
               and resumed["restarted"] and resumed["released_by_reset"]
-              and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 1e-3)
+              and rig.bad_cmds == 0 and ee_step <= max(2 * typical_ee, 2e-4)
               and wheel_step <= max(2 * typical_wheel, 0.5))
         return Case(ok, figures)
     finally:
@@ -393,6 +404,8 @@ def case_drop(p: float, seconds: float = 6.0, pace: float = 1.0) -> Case:
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
         figures = {"drop": p, "latched": bool(st.get("estop_latched")), "late": st.get("late"), **tr,
                    "finite": finite, "bad_commands_on_wire": rig.bad_cmds}
+        if figures["latched"]:
+            figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
         ok = (not figures["latched"] and finite and rig.bad_cmds == 0 and tr["max_joint_error_rad"] < 0.02)
         return Case(ok, figures)
     finally:
@@ -413,6 +426,8 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
         figures = {"delay_ms": delay_s * 1e3, "latched": latched, "expected_latch": expect_latch,
                    "late": st.get("late"), "finite": finite,
                    **_tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
+        if latched:
+            figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
         return Case(latched == expect_latch and finite, figures)
     finally:
         rig.close()
@@ -646,9 +661,46 @@ ALL_CASES = (*CASES, "soak")  # the soak (services.soak) runs only when named
 SOAK_MINUTES = 30.0
 
 
+RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
+PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
+
+
+def probe_rt_pace(progress: Callable[[str], None] | None = None) -> tuple[float, list[dict]]:
+    """The fastest of RT_PACES at which a fault-free real-time set of this host runs
+    PROBE_TICKS without latching its safe stop, and what each try measured. A slow or shared
+    host cannot hold the four processes at 1 kHz: a fault case there would report the
+    host, not the fault."""
+    tries: list[dict] = []
+    for pace in RT_PACES:
+        rig = _rig_rt(pace=pace)
+        try:
+            why = rig.started(PROBE_TICKS)
+            st = rig.node_status("plant")
+            c = st.counters if st is not None else {}
+            t = {"pace": pace, "held": why is None and not c.get("estop_latched", 1),
+                 "plant_rate_hz": round(getattr(st, "rate_hz", math.nan), 1)}
+            if c.get("estop_latched"):
+                t["latched_at"] = int(c.get("latched_at", -1))
+            if why is not None:
+                t["error"] = why[:300]
+        finally:
+            rig.close()
+        tries.append(t)
+        if progress:
+            progress(f"real-time probe at {pace:g} x: {'holds' if t['held'] else 'does not hold'} ({t})")
+        if t["held"]:
+            return pace, tries
+    return RT_PACES[-1], tries
+
+
 def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None,
-              soak_minutes: float | None = None, rt_pace: float = 1.0) -> dict:
-    """Run the named cases (ALL_CASES) in order; {"cases": {name: {...}}, "passed": bool}."""
+              soak_minutes: float | None = None, rt_pace: float | None = 1.0) -> dict:
+    """Run the named cases (ALL_CASES) in order; {"cases": {name: {...}}, "passed": bool}.
+    rt_pace None: the real-time cases run at what `probe_rt_pace` finds (its tries are
+    reported under "rt_probe")."""
+    probe = None
+    if rt_pace is None:
+        rt_pace, probe = probe_rt_pace(progress) if any(n in RT_CASES for n in names) else (1.0, None)
     if not (math.isfinite(rt_pace) and 0 < rt_pace <= 1):
         raise ValueError(f"rt_pace must be in (0, 1], got {rt_pace}")
     opts = Options(quick, rt_pace)
@@ -671,5 +723,8 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
         out[name] = d
         if progress:
             progress(f"{name}: {'PASS' if case.passed else 'FAIL'} ({d['wall_s']} s)")
-    return {"cases": out, "passed": all(c["passed"] for c in out.values())}
+    res: dict[str, Any] = {"cases": out, "passed": all(c["passed"] for c in out.values())}
+    if probe is not None:
+        res["rt_probe"] = probe
+    return res
 

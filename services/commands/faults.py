@@ -3,7 +3,7 @@
     wmm faults --json                 # every case, full size (a few minutes)
     wmm faults --quick --cases fuzz,gains,churn
     wmm faults --cases soak --soak-minutes 30 --json   # the soak (not in the default run)
-    wmm faults --rt-pace 0.5 --json   # real-time cases at half speed (a host short of CPU)
+    wmm faults --rt-pace 1 --json     # real-time cases at 1 kHz whatever the host (default: auto)
 
 Progress goes to stderr; the JSON (`{"cases": {name: {"passed": ..., figures}}, "passed"}`)
 is the last line on stdout. Exit status 0 when every case passed.
@@ -26,9 +26,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--quick", action="store_true", help="smaller cases (the test suite's size)")
     p.add_argument("--soak-minutes", type=float, default=None,
                    help=f"length of the soak case (default {SOAK_MINUTES:g}; 1 with --quick)")
-    p.add_argument("--rt-pace", type=float, default=1.0,
-                   help="the real-time cases' clock, x real time (default 1: 1 kHz; e.g. 0.5 on a host that "
-                        "cannot keep 1 kHz, where every limit counted in ticks still holds)")
+    p.add_argument("--rt-pace", default="auto",
+                   help="the real-time cases' clock, x real time: a number in (0, 1] (1: the robot's 1 kHz), or "
+                        "auto (default): the fastest of 1, 0.5, 0.25 at which a fault-free real-time set of this "
+                        "host holds (reported under rt_probe); every limit counted in ticks holds at any pace")
     p.add_argument("--json", action="store_true", help="print only the JSON result on stdout")
     args = p.parse_args(argv)
     names = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -39,11 +40,15 @@ def main(argv: list[str]) -> int:
     if args.soak_minutes is not None and not (math.isfinite(args.soak_minutes) and args.soak_minutes > 0):
         print(f"wmm faults: --soak-minutes must be a positive number, got {args.soak_minutes}", file=sys.stderr)
         return 2
-    if not (math.isfinite(args.rt_pace) and 0 < args.rt_pace <= 1):
-        print(f"wmm faults: --rt-pace must be in (0, 1], got {args.rt_pace}", file=sys.stderr)
+    try:
+        rt_pace = None if args.rt_pace == "auto" else float(args.rt_pace)
+    except ValueError:
+        rt_pace = math.nan
+    if rt_pace is not None and not (math.isfinite(rt_pace) and 0 < rt_pace <= 1):
+        print(f"wmm faults: --rt-pace must be auto or a number in (0, 1], got {args.rt_pace!r}", file=sys.stderr)
         return 2
     res = run_suite(names, args.quick, progress=lambda m: print(f"wmm faults: {m}", file=sys.stderr, flush=True),
-                    soak_minutes=args.soak_minutes, rt_pace=args.rt_pace)
+                    soak_minutes=args.soak_minutes, rt_pace=rt_pace)
     if not args.json:
         for name, c in res["cases"].items():
             print(f"{'PASS' if c['passed'] else 'FAIL'}  {name:<16} "

@@ -28,6 +28,41 @@ def test_rt_pace_out_of_range_is_refused():
             run_suite(["gains"], rt_pace=bad)
 
 
+def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
+    """--rt-pace auto: 1 kHz if a fault-free set holds there, else the next slower pace;
+    no probe without a real-time case."""
+    from types import SimpleNamespace
+
+    from services import faults
+
+    made = []
+
+    class FakeRig:  # a set that latches its safe stop at 1 kHz and holds at half speed
+        def __init__(self, pace):
+            self.pace = pace
+            made.append(pace)
+
+        def started(self, ticks):
+            return None
+
+        def node_status(self, node):
+            latched = self.pace > 0.75
+            return SimpleNamespace(rate_hz=1000 * self.pace * (0.76 if latched else 1.0),
+                                   counters={"estop_latched": int(latched), "latched_at": 1311 if latched else -1})
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(faults, "_rig_rt", lambda pace=1.0, env=None: FakeRig(pace))
+    pace, tries = faults.probe_rt_pace()
+    assert pace == 0.5 and made == [1.0, 0.5]
+    assert tries[0] == {"pace": 1.0, "held": False, "plant_rate_hz": 760.0, "latched_at": 1311}
+    assert tries[1]["held"] and tries[1]["plant_rate_hz"] == 500.0
+    made.clear()
+    res = run_suite([], rt_pace=None)  # no real-time case: nothing to probe
+    assert made == [] and "rt_probe" not in res
+
+
 def test_drop_probability_is_what_was_asked():
     got: list[bytes] = []
     put = FaultyPut(Faults(drop={keys.ARM_TORQUE: 0.2}, seed=3), keys.ARM_TORQUE, got.append)
