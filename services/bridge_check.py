@@ -112,6 +112,8 @@ class StandIn:
                                                priority=zenoh.Priority.REAL_TIME, congestion_control=rel)
         self.pub_run = session.declare_publisher(keys.key(robot, keys.RUN))
         self.sub = session.declare_subscriber(keys.key(robot, keys.STATE), self._on_state)
+        self.announced: list[RunControl] = []  # the bridge's safe-stop announcements (src "plant")
+        self.sub_run = session.declare_subscriber(keys.key(robot, keys.RUN), self._on_run)
         self.tokens: list = []
 
     def declare_tokens(self) -> None:
@@ -139,6 +141,27 @@ class StandIn:
             self.states.setdefault(st.tick, st)
             self.cond.notify_all()
         self._answer(st)
+
+    def _on_run(self, sample: zenoh.Sample) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), RunControl)
+        except MessageError:
+            return
+        if m.src == "plant":
+            with self.cond:
+                self.announced.append(m)
+                self.cond.notify_all()
+
+    def announcement(self, command: str, since: int, timeout: float = 1.0) -> RunControl | None:
+        """The bridge's first `command` announcement whose latch tick is >= `since`."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                hit = next((m for m in self.announced if m.command == command and m.tick >= since), None)
+                left = deadline - time.monotonic()
+                if hit is not None or left <= 0:
+                    return hit
+                self.cond.wait(min(left, 0.1))
 
     def _answer(self, st: PlantState) -> None:
         k = st.tick
@@ -489,6 +512,7 @@ class Check:
                             f"fresh commands"))
             si.run_control("reset")
             k0 = si.last_tick
+            self._announced(si, "the staleness stop", a, k0)
         self._blend(si, k0, "resume after the safe stop without a jump")
         si.wheel_at[si.last_tick + 5] = np.zeros(4)
         si.wait_tick(si.last_tick + 150, self.cfg.timeout_s)
@@ -515,10 +539,24 @@ class Check:
                         f"{tail:.3f} rad/s 100 ticks later, commands still at {WHEEL_PROBE} rad/s"))
         si.run_control("reset")
         k2 = si.last_tick
+        self._announced(si, "the e-stop", k, k2)
         self._blend(si, k2, "reset releases the e-stop with a blend")
         self.add(Result("reset clears estop_latched", self._latched(si) == 0, f"estop_latched={self._latched(si)}"))
         si.wheel_at[si.last_tick + 5] = np.zeros(4)
         si.wait_tick(si.last_tick + 150, self.cfg.timeout_s)
+
+    def _announced(self, si: StandIn, what: str, since: int, k_reset: int) -> None:
+        """The bridge announced the latch (estop, tick = the latch tick, after `since`) and the
+        release (reset) on ctl/run with src "plant" (docs/bridge.md, run_control)."""
+        on = si.announcement("estop", since)
+        off = si.announcement("reset", max(k_reset - 50, on.tick if on else since))
+        ok = on is not None and off is not None and on.tick <= k_reset
+        fig = (f"estop at tick {on.tick} ({on.arg or 'no reason'})" if on else "no estop announcement") + ", " + \
+              (f"reset at tick {off.tick}" if off else "no reset announcement within 1 s of the reset")
+        self.add(Result(f"announces {what} and its release (ctl/run, src plant)", ok, fig,
+                        "" if ok else "the bridge must announce every latch and release of its safe stop on ctl/run "
+                        "(docs/bridge.md, run_control): the controllers hold their reference at the latch tick "
+                        "only when told, else they resume from a reference that ran on"))
 
     def pause(self, si: StandIn, rt: bool) -> None:
         si.run_control("pause")

@@ -44,7 +44,7 @@ STREAMS: dict[str, Stream] = {s.suffix: s for s in (
     Stream(FORCE, m.ForceElementMsg, "arm", "platform", "arm"),
     Stream(WHEEL_TORQUE, m.WheelTorque, "platform", "admittance", "platform"),
     Stream(WHEEL_VELOCITY, m.WheelVelocity, "admittance", "plant", "admittance"),
-    Stream(RUN, m.RunControl, "dashboard, CLI", "every node", None),
+    Stream(RUN, m.RunControl, "dashboard, CLI, the plant's safe-stop announcements", "every node", None),
     Stream(TRUTH, m.PlantTruth, "plant (simulation only)", "scoring, observers; never a controller", "plant"),
 )}
 CONTROL_STREAMS = (STATE, ARM_TORQUE, WHEEL_TORQUE, WHEEL_VELOCITY, VELOCITY, FORCE)

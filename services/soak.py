@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from services import keys
+from services.fault_rig import CONTROLLERS, Case, Rig
 from services.messages import MessageError, decode
 
 RSS_MB_PER_H = 10.0  # a leak of 1 kB per second is 3.6 MB/h: well above allocator noise, well below a leak per tick
@@ -94,8 +95,6 @@ def _slope_per_h(t_s: np.ndarray, y: np.ndarray) -> float:
 
 
 def case_soak(minutes: float, window_s: float = 30.0, progress: Callable[[str], None] | None = None):
-    from services.faults import CONTROLLERS, Case, Rig
-
     rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
     lat = None
     try:

@@ -309,6 +309,13 @@ class TaskLevel:
         J = np.hstack([J6[:, :3] @ self.F, J6[:, 3:]])
         return M.translation.copy(), M.rotation.copy(), J
 
+    def desired(self, t: float) -> Desired:
+        """The desired motion at sim time t: the reference at its own time s(t), held while
+        the robot is held (self.clock)."""
+        s_ref, sigma, dsigma = self.clock.at(t)
+        d = self.ref.desired(s_ref)
+        return time_scaled(d, sigma, dsigma) if sigma != 1.0 or dsigma != 0.0 else d
+
     def required(self, t: float, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Desired,
                                                                             np.ndarray | None]:
         """Required body twist xi_r (3,), arm joint rates dq_r (7,), the desired motion and
@@ -317,10 +324,7 @@ class TaskLevel:
         Joint mode: q_dot_r = q_dot_d + lambda (q_d - q) for the arm and the platform
         (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
         """
-        s_ref, sigma, dsigma = self.clock.at(t)
-        d = self.ref.desired(s_ref)
-        if sigma != 1.0 or dsigma != 0.0:
-            d = time_scaled(d, sigma, dsigma)
+        d = self.desired(t)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         if d.mode == "joint":

@@ -97,7 +97,10 @@ def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
     op = _client(pki, router, "operator")
     arm = _client(pki, router, "arm")
     dash = _client(pki, router, "dashboard")
+    plant = _client(pki, router, "plant")
     try:
+        assert _delivered(plant, op, "wmm/r/ctl/run") == 5  # the plant announces its safe stop there
+        assert _delivered(plant, op, "wmm/r/cmd/arm/torque") == 0
         assert _delivered(arm, op, "wmm/r/cmd/arm/torque") == 5  # its own stream
         assert _delivered(arm, op, "wmm/r/plant/state") == 0  # another node's stream: dropped
         assert _delivered(arm, op, "wmm/r/ctl/run") == 0  # run control: the dashboard only
@@ -107,7 +110,7 @@ def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
         assert _delivered(dash, op, "wmm/r/cmd/arm/torque") == 0
         assert _delivered(op, arm, "wmm/r/telemetry/arm") == 0  # the operator is read only
     finally:
-        for s in (op, arm, dash):
+        for s in (op, arm, dash, plant):
             s.close()
 
 

@@ -56,6 +56,7 @@ BROKEN = {
     "skip-ticks": ("lockstep", "consecutive ticks from 0"),
     "ignore-pause": ("lockstep", "pause freezes the clock"),
     "no-safe-stop": ("realtime", "staleness safe stop"),
+    "no-announce": ("lockstep", "announces the e-stop and its release"),
 }
 
 

@@ -53,7 +53,7 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
         def close(self):
             pass
 
-    monkeypatch.setattr(faults, "_rig_rt", lambda pace=1.0, env=None: FakeRig(pace))
+    monkeypatch.setattr(faults, "rig_rt", lambda pace=1.0, env=None: FakeRig(pace))
     pace, tries = faults.probe_rt_pace()
     assert pace == 0.5 and made == [1.0, 0.5]
     assert tries[0] == {"pace": 1.0, "held": False, "plant_rate_hz": 760.0, "latched_at": 1311}

@@ -15,11 +15,12 @@ import signal
 import numpy as np
 import pytest
 
-from services.faults import CONTROLLERS, Rig
+from services.fault_rig import CONTROLLERS, Rig
 from services.inprocess import InProcessBus
 from services.launch import respawn
-from services.nodes import NODE_NAMES, NodeConfig, make_node
+from services.nodes import NODE_NAMES, NodeConfig
 from services.nodes.base import DT
+from services.nodes.baseline import make_controller_node
 from services.nodes.plant import PlantNode
 
 from .conftest import wait_until
@@ -27,10 +28,10 @@ from .conftest import wait_until
 K_LATCH, K_RESET, K_END = 1500, 2500, 4000
 
 
-def _run(tell_controllers: bool, k_end: int = K_END):
+def _run(tell_controllers: bool, k_end: int = K_END, controller: str = "vdc"):
     cfg = NodeConfig(scenario="realistic", trajectory="dual1", duration=0)
     plant = PlantNode(cfg, record=True)
-    ctrls = [make_node(n, cfg) for n in NODE_NAMES if n != "plant"]
+    ctrls = [make_controller_node(controller, n, cfg) for n in NODE_NAMES if n != "plant"]
     bus = InProcessBus([plant, *ctrls])
     bus.publish(plant.start())
     bus.run(until=lambda: plant.tick >= K_LATCH)
@@ -38,10 +39,10 @@ def _run(tell_controllers: bool, k_end: int = K_END):
     for n in ctrls if tell_controllers else ():
         n.safe_stop(True, plant.latched_at * DT)
     bus.run(until=lambda: plant.tick >= K_LATCH + 10)
-    theta0 = {n.name: n.controller.state.theta.copy() for n in ctrls if n.name != "admittance"}
+    theta0 = {n.name: _learnt(n.controller) for n in ctrls if n.name != "admittance"}
     bus.run(until=lambda: plant.tick >= K_RESET)
     held = {n.name: n.controller.held for n in ctrls}
-    frozen = {k: bool(np.array_equal(v, next(n for n in ctrls if n.name == k).controller.state.theta))
+    frozen = {k: bool(np.array_equal(v, _learnt(next(n for n in ctrls if n.name == k).controller)))
               for k, v in theta0.items()}
     plant.latch_estop(False, "test")
     for n in ctrls if tell_controllers else ():
@@ -52,6 +53,11 @@ def _run(tell_controllers: bool, k_end: int = K_END):
     ee = np.array([s.ee_pose[:3] for s in tr])
     steps = {"wheel": np.abs(np.diff(w, axis=0)).max(1), "ee": np.abs(np.diff(ee, axis=0)).max(1)}
     return plant, ctrls, held, steps, w, frozen
+
+
+def _learnt(c) -> np.ndarray:
+    """What a controller learns: VDC's estimates, a baseline's integral state (pid)."""
+    return (c.state.theta if hasattr(c, "state") else c.law.state.i_term).copy()
 
 
 def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
@@ -79,6 +85,23 @@ def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
     assert not any(held.values()) and not any(frozen.values())  # the estimates learnt the hold
     before = steps["wheel"][K_LATCH - 1000:K_LATCH - 1].max()
     assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 2.3 vs 0.0022 rad/s per tick
+
+
+def test_a_baseline_holds_through_a_safe_stop_and_resumes_without_a_jump():
+    """The pid baseline in the arm and platform roles: references held (the same task-level
+    clock), integral state frozen while held, and no step after the reset larger than twice
+    the tracking's own (or than 0.05 mm / 0.05 rad/s per tick); without telling it, the
+    same stop winds the integrals up and ends in a lunge."""
+    _, ctrls, held, steps, w, frozen = _run(True, controller="pid")
+    assert held == {"platform": True, "arm": True, "admittance": True}
+    assert frozen == {"platform": True, "arm": True}
+    before, after = slice(K_LATCH - 1000, K_LATCH - 1), slice(K_RESET - 1, K_END - 1)
+    for sig, floor in (("wheel", 0.05), ("ee", 5e-5)):
+        assert steps[sig][after].max() <= max(2 * steps[sig][before].max(), floor), (
+            sig, steps[sig][after].max(), steps[sig][before].max())
+    _, _, held, steps, _, frozen = _run(False, k_end=K_RESET + 300, controller="pid")
+    assert not any(held.values()) and not any(frozen.values())
+    assert steps["wheel"][K_RESET - 1:].max() > 10 * max(steps["wheel"][before].max(), 0.05)
 
 
 @pytest.mark.slow

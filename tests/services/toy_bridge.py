@@ -113,6 +113,8 @@ class Bridge:
 
     def on_run(self, sample) -> None:
         d = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+        if d.get("src") == "plant":  # this bridge's own announcement
+            return
         c = d.get("command")
         if c == "stop":
             self.stop.set()
@@ -146,14 +148,26 @@ class Bridge:
         msg.update({n: arr(v, bad) for n, v in vals.items()})
         self.pub.put(msgpack.packb(msg, use_bin_type=True))
 
+    def announce(self, on: bool, reason: str, tick: int) -> None:
+        """Every latch and release of the safe stop, on ctl/run (docs/bridge.md, run_control)."""
+        if self.brk == "no-announce":
+            return
+        msg = {"v": 1, "type": "run_control", "tick": tick, "t": tick * DT, "stamp_ns": time.time_ns(),
+               "src": "plant", "command": "estop" if on else "reset", "arg": reason}
+        self.s.put(f"wmm/{self.robot}/ctl/run", msgpack.packb(msg, use_bin_type=True))
+
     # --- control ------------------------------------------------------------------------
-    def latch(self, on: bool) -> None:
+    def latch(self, on: bool, reason: str = "e-stop") -> None:
         with self.lock:
+            changed = on != self.latched
             if on and not self.latched:
                 t = self.toy
                 self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
             self.latched = on
             self.ramp = 0
+            k = self.tick
+        if changed:
+            self.announce(on, reason if on else "", k)
 
     def hold_tau(self) -> np.ndarray:
         t = self.toy
@@ -246,12 +260,15 @@ class Bridge:
                 tau = np.zeros(7) if tau is None else tau
                 w = np.zeros(4) if w is None else w
                 age = k - min(jt if jt is not None else -10**9, jw if jw is not None else k)
-                if age > 50 and self.brk != "no-safe-stop" and not self.latched:
+                stale = age > 50 and self.brk != "no-safe-stop" and not self.latched
+                if stale:
                     t = self.toy
                     self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
                     self.latched, self.ramp = True, 0
                 self.apply(k, tau, w)
                 self.tick += 1
+            if stale:
+                self.announce(True, "stale command stream", k)
             self.publish()
 
 

@@ -146,15 +146,19 @@ class _AxisLaw:
             return {"i_term": self.state.i_term, "i_limit": self.params.i_limit}
         return {}
 
-    def step(self, e, de, ddr, z, dt) -> np.ndarray:
+    def step(self, e, de, ddr, z, dt, learn: bool = True) -> np.ndarray:
+        """The command; learn=False keeps the integral / adapted state as it is (while the
+        plant's safe stop holds the robot, the law's command is not applied)."""
         if self.kind == "pid":
-            self.state, u = pid_step(self.params, self.state, e, de, ddr, dt)
+            state, u = pid_step(self.params, self.state, e, de, ddr, dt)
         elif self.kind == "asmc":
-            self.state, u = asmc_step(self.params, self.state, e, de, ddr, dt)
+            state, u = asmc_step(self.params, self.state, e, de, ddr, dt)
         elif self.kind == "nnsmc":
-            self.state, u = nnsmc_step(self.params, self.state, e, de, ddr, z, dt)
+            state, u = nnsmc_step(self.params, self.state, e, de, ddr, z, dt)
         else:
-            u = self.m * ctc_pd(self.params, e, de, ddr)
+            return self.m * ctc_pd(self.params, e, de, ddr)
+        if learn:
+            self.state = state
         return u
 
 
@@ -176,12 +180,23 @@ class BaselineArmController:
                             np.concatenate([q0, np.zeros(7)]))
         self.started = False
         self.last_tau = np.zeros(7)
+        self.held = False  # the plant's safe stop holds the arm: the law's state does not move
 
     def get_gains(self) -> dict:
         return {k: v for k, v in self.gains.__dict__.items() if k != "extra"}
 
     def set_gains(self, overrides: dict) -> dict:
         raise ValueError(f"baseline {self.kind!r}: gains are fixed for a run (docs/baselines.md)")
+
+    def hold(self, t_latch: float | None = None) -> None:
+        """The safe stop latched: the hold law drives the arm, so the integral / adapted state
+        would wind up on it; it stays as it is until `release` (the reference, from the
+        platform, is held there)."""
+        del t_latch
+        self.held = True
+
+    def release(self) -> None:
+        self.held = False
 
     def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
         q, dq = np.asarray(meas.q, dtype=float), np.asarray(meas.dq, dtype=float)
@@ -197,7 +212,7 @@ class BaselineArmController:
             tau = ctc_arm_torque(self.chain.pin_model, self.data, self.chain.rotor_inertia, self.law.params, q, dq,
                                  e, de, vel.ddq_r)
         else:
-            tau = self.law.step(e, de, vel.ddq_r, np.concatenate([q, vel.dq_r]), self.dt)
+            tau = self.law.step(e, de, vel.ddq_r, np.concatenate([q, vel.dq_r]), self.dt, learn=not self.held)
         tau = np.clip(tau, -self.tau_limit, self.tau_limit)
         self.last_tau = tau
         tel = {}
@@ -233,6 +248,19 @@ class BaselinePlatformController:
     def set_gains(self, overrides: dict) -> dict:
         raise ValueError(f"baseline {self.kind!r}: gains are fixed for a run (docs/baselines.md)")
 
+    @property
+    def held(self) -> bool:
+        return self.task.clock.held
+
+    def hold(self, t_latch: float | None = None) -> None:
+        """The safe stop latched at sim time t_latch: the references stop there (the task
+        level's clock, as VDC's) and the law's state does not move until `release`."""
+        self.task.clock.hold(t_latch)
+
+    def release(self) -> None:
+        """Reset: the references resume from where they stopped, from rest."""
+        self.task.clock.release()
+
     def estimate(self, meas: PlatformSensors) -> PlatformMeasurement:
         """Pose and twist by odometry plus localisation (the same estimator as VDC's)."""
         fix = meas.pose if meas.pose_stamp >= 0.0 else None
@@ -245,7 +273,7 @@ class BaselinePlatformController:
 
     def references(self, meas: PlatformMeasurement):
         """(pose_r, dpose_r, ddpose_r) world (3,) and (q_r, dq_r, ddq_r) (7,) at this tick."""
-        d = self.reference.desired(meas.t)
+        d = self.task.desired(meas.t)  # held with the robot (vdc_core.reference_clock)
         if d.mode == "joint":
             return (d.q_p, d.dq_p, d.ddq_p), (d.q, d.dq, d.ddq)
         xi_r, dq_r, _, _ = self.task.required(meas.t, meas.pose, meas.q)
@@ -255,6 +283,10 @@ class BaselinePlatformController:
             self._r = (np.asarray(meas.pose, dtype=float).copy(), np.asarray(meas.q, dtype=float).copy())
             self._prev = (dpose_r, dq_r)
         pose_r, q_r = self._r
+        if self.held:  # anti-windup: the robot cannot follow, so the integrals stand still
+            self._prev = (dpose_r, dq_r)  # (the feedback's value: no derivative step at release)
+            z3, z7 = np.zeros(3), np.zeros(len(dq_r))
+            return (pose_r, z3, z3), (q_r, z7, z7)
         ddpose_r = (dpose_r - self._prev[0]) / self.dt
         ddq_r = (dq_r - self._prev[1]) / self.dt
         self._prev = (dpose_r, dq_r)
@@ -282,7 +314,7 @@ class BaselinePlatformController:
         e = np.asarray(pose_r, dtype=float) - meas.pose
         e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
         de = dpose_r - dpose
-        a_w = self.law.step(e, de, ddpose_r, dpose, self.dt)
+        a_w = self.law.step(e, de, ddpose_r, dpose, self.dt, learn=not self.held)
         a_b = np.array([c * a_w[0] + s * a_w[1], -s * a_w[0] + c * a_w[1], a_w[2]])
         a_b[:2] -= xi[2] * np.array([-xi[1], xi[0]])  # d/dt of Rz^T: the body axes turn with wz
         tau = self.M * (self.K @ a_b) + self.D * meas.wheel_rate
