@@ -419,11 +419,14 @@ SOAK_MINUTES = 30.0
 
 RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
 PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
+PROBE_RATE = 0.9  # and the plant kept >= 90 % of its slots (measured: an edge host ran 795 Hz at 1x, unlatched,
+# and a delay case latched in the next full run; at 0.5x the same host kept 499-500 Hz)
 
 
 def probe_rt_pace(progress: Callable[[str], None] | None = None) -> tuple[float, list[dict]]:
     """The fastest of RT_PACES at which a fault-free real-time set of this host runs
-    PROBE_TICKS without latching its safe stop, and what each try measured. A slow or shared
+    PROBE_TICKS without latching its safe stop and with the plant at >= PROBE_RATE of its
+    rate, and what each try measured. A slow or shared
     host cannot hold the four processes at 1 kHz: a fault case there would report the
     host, not the fault."""
     tries: list[dict] = []
@@ -433,8 +436,9 @@ def probe_rt_pace(progress: Callable[[str], None] | None = None) -> tuple[float,
             why = rig.started(PROBE_TICKS)
             st = rig.node_status("plant")
             c = st.counters if st is not None else {}
-            t = {"pace": pace, "held": why is None and not c.get("estop_latched", 1),
-                 "plant_rate_hz": round(getattr(st, "rate_hz", math.nan), 1)}
+            rate = float(getattr(st, "rate_hz", math.nan))
+            holds = why is None and not c.get("estop_latched", 1) and rate >= PROBE_RATE * 1e3 * pace
+            t = {"pace": pace, "held": holds, "plant_rate_hz": round(rate, 1)}
             if c.get("estop_latched"):
                 t["latched_at"] = int(c.get("latched_at", -1))
             if why is not None:

@@ -58,6 +58,11 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
     assert pace == 0.5 and made == [1.0, 0.5]
     assert tries[0] == {"pace": 1.0, "held": False, "plant_rate_hz": 760.0, "latched_at": 1311}
     assert tries[1]["held"] and tries[1]["plant_rate_hz"] == 500.0
+    made.clear()  # unlatched but missing slots (780 Hz at 1x) is not holding either
+    FakeRig.node_status = lambda self, node: SimpleNamespace(rate_hz=780.0 if self.pace > 0.75 else 500.0,
+                                                             counters={"estop_latched": 0})
+    pace, tries = faults.probe_rt_pace()
+    assert pace == 0.5 and made == [1.0, 0.5] and not tries[0]["held"]
     made.clear()
     res = run_suite([], rt_pace=None)  # no real-time case: nothing to probe
     assert made == [] and "rt_probe" not in res
