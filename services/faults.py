@@ -51,7 +51,7 @@ from services.messages import (
     decode,
     encode,
 )
-from services.session import SessionConfig, live_nodes, open_session
+from services.session import SessionConfig, live_nodes, open_session, wait_connected
 from services.soak import case_soak
 
 RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5", "drop_20", "delay_1ms",
@@ -348,6 +348,7 @@ def _observe(rig: Rig, result: dict, done: threading.Event) -> None:
     s = open_session(SessionConfig(listen=(endpoint(0),), connect=tuple(rig.endpoints), connect_timeout_ms=1000,
                                    gossip=False))
     try:
+        result["peers"] = wait_connected(s, len(rig.endpoints))  # as `wmm status` joins a full mesh
         result["live"] = live_nodes(s, rig.robot, timeout=0.5)
         result["status"] = len(list(s.get(keys.status(rig.robot, "*"), timeout=0.5)))
     finally:
@@ -367,7 +368,7 @@ def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
             return (rig.tick() - k0) / (time.monotonic() - t0)
 
         before = sorted(rate(1.0) for _ in range(3))[1]  # median of three windows: a shared host is noisy
-        hangs, seen_all, t_start = 0, 0, time.monotonic()
+        hangs, seen_all, short_links, t_start = 0, 0, 0, time.monotonic()
         k0 = rig.tick()
         for _ in range(joins):
             done, result = threading.Event(), {}
@@ -376,9 +377,11 @@ def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
                 hangs += 1
                 continue
             seen_all += int({"plant", *CONTROLLERS} <= set(result.get("live", [])))
+            short_links += int(result.get("peers", 0) < len(rig.endpoints))
         during = (rig.tick() - k0) / (time.monotonic() - t_start)
         after = rate(2.0)
-        figures = {"joins": joins, "hangs": hangs, "saw_every_node": seen_all, "rate_before_hz": round(before, 1),
+        figures = {"joins": joins, "hangs": hangs, "saw_every_node": seen_all,
+                   "joins_short_of_a_link_after_1s": short_links, "rate_before_hz": round(before, 1),
                    "rate_during_hz": round(during, 1), "rate_after_hz": round(after, 1)}
         # The rate while observers come and go, against the median before: on a loaded 2-core
         # host 2 s windows vary by ~20 % without any churn (one CI run: 803 before, 632 after

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from dataclasses import dataclass
 
 import zenoh
@@ -103,6 +104,20 @@ def zenoh_config(sc: SessionConfig) -> zenoh.Config:
 
 def open_session(sc: SessionConfig) -> zenoh.Session:
     return zenoh.open(zenoh_config(sc))
+
+
+def wait_connected(session: zenoh.Session, peers: int, timeout: float = 1.0) -> int:
+    """Wait until `session` has `peers` connected peers (bounded); returns how many it has.
+
+    `zenoh.open` returns once its connect endpoints are dialled or its connect timeout ran
+    out; on a loaded host a link can come up later, and a liveliness query sent before it
+    misses that process's nodes (measured: 1 observer join in 500 saw 3 of the 4 nodes)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        n = len(session.info.peers_zid())
+        if n >= peers or time.monotonic() >= deadline:
+            return n
+        time.sleep(0.01)
 
 
 def live_nodes(session: zenoh.Session, robot: str, timeout: float = 0.5) -> list[str]:

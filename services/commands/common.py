@@ -31,7 +31,7 @@ def observer_session(args: argparse.Namespace, what: str):
         (session, endpoints), or (None, endpoints) after printing a one-line error.
     """
     from services.launch import DEFAULT_PORT, default_pid_file, endpoint, set_endpoints
-    from services.session import open_session
+    from services.session import open_session, wait_connected
 
     connect, full_mesh = args.connect, False
     if not connect and not args.zenoh_config:
@@ -41,10 +41,13 @@ def observer_session(args: argparse.Namespace, what: str):
     args.connect = connect
     sc = session_config(args, [endpoint(0)], connect, connect_timeout_ms=1000, gossip=False if full_mesh else None)
     try:
-        return open_session(sc), connect
+        session = open_session(sc)
     except Exception as e:  # zenoh raises its own error types
         print(f"{what}: cannot join the mesh at {', '.join(connect)}: {e}", file=sys.stderr)
         return None, connect
+    if full_mesh:  # every process a direct peer: ask once each link is up (bounded)
+        wait_connected(session, len(connect))
+    return session, connect
 
 
 def hard_deadline(seconds: float, what: str) -> threading.Timer:
