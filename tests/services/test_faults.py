@@ -108,3 +108,15 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     assert wedge["passed"], json.dumps(wedge)
     assert kill["passed"], json.dumps(kill)
     assert 400 <= kill["plant_rate_hz"] <= 520, kill["plant_rate_hz"]  # the plant's clock ran at 0.5 x 1 kHz
+
+
+@pytest.mark.slow
+def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
+    """drop_20: a fifth of every control stream lost at random, the loop stays stable (no
+    stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop.
+    Quick sizes at 0.5x, as the kill and wedge cases above (delay_1ms / delay_5ms, which must
+    hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
+    res = run_suite(["drop_20", "delay_50ms"], quick=True, rt_pace=0.5)
+    drop, late = res["cases"]["drop_20"], res["cases"]["delay_50ms"]
+    assert drop["passed"] and not drop["latched"], json.dumps(drop)
+    assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
