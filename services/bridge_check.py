@@ -153,7 +153,7 @@ class StandIn:
                 self.cond.notify_all()
 
     def announcement(self, command: str, since: int, timeout: float = 1.0) -> RunControl | None:
-        """The bridge's first `command` announcement whose latch tick is >= `since`."""
+        """The bridge's first `command` announcement whose tick is >= `since`."""
         deadline = time.monotonic() + timeout
         with self.cond:
             while True:

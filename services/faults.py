@@ -429,9 +429,8 @@ PROBE_RATE = 0.9  # and the plant kept >= 90 % of its slots (measured: an edge h
 def probe_rt_pace(progress: Callable[[str], None] | None = None) -> tuple[float, list[dict]]:
     """The fastest of RT_PACES at which a fault-free real-time set of this host runs
     PROBE_TICKS without latching its safe stop and with the plant at >= PROBE_RATE of its
-    rate, and what each try measured. A slow or shared
-    host cannot hold the four processes at 1 kHz: a fault case there would report the
-    host, not the fault."""
+    rate, and what each try measured. A slow or shared host cannot hold the four processes
+    at 1 kHz: a fault case there would report the host, not the fault."""
     tries: list[dict] = []
     for pace in RT_PACES:
         rig = rig_rt(pace=pace)
