@@ -56,8 +56,12 @@ def _run(tell_controllers: bool, k_end: int = K_END, controller: str = "vdc"):
 
 
 def _learnt(c) -> np.ndarray:
-    """What a controller learns: VDC's estimates, a baseline's integral state (pid)."""
-    return (c.state.theta if hasattr(c, "state") else c.law.state.i_term).copy()
+    """What a controller integrates: VDC's estimates (and the platform's q_r, which drifted
+    12 mrad in the hold before it stood still), a baseline's integral state (pid)."""
+    if not hasattr(c, "state"):
+        return c.law.state.i_term.copy()
+    q_r = getattr(c, "q_r", None)
+    return np.concatenate([c.state.theta, q_r if q_r is not None else []])
 
 
 def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
