@@ -7,9 +7,8 @@ samples, every window: each process's resident memory (/proc/<pid>/status VmRSS)
 rate, and the loop latency, measured on one clock (the observer's): the arrival of the arm
 torque that answers state k minus the arrival of state k. After a warm-up (the first fifth,
 and at least WARM_TICKS), a least-squares line through the window figures gives each
-slope. Pass: every process grows
-by at most RSS_MB_PER_H, and the median latency moves by at most a fifth of itself (or
-LATENCY_FLOOR_US) over the run; the loop never stops.
+slope. Pass: every process grows by at most RSS_MB_PER_H, and the median latency moves by
+at most a fifth of itself (or LATENCY_FLOOR_US) over the run; the loop never stops.
 """
 
 from __future__ import annotations

@@ -94,13 +94,14 @@ def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
 def test_a_baseline_holds_through_a_safe_stop_and_resumes_without_a_jump():
     """The pid baseline in the arm and platform roles: references held (the same task-level
     clock), integral state frozen while held, and no step after the reset larger than twice
-    the tracking's own (or than 0.05 mm / 0.05 rad/s per tick); without telling it, the
-    same stop winds the integrals up and ends in a lunge."""
+    the tracking's own (or than 0.05 mm / 0.01 rad/s per tick; measured 0.10 mm against 0.074
+    before, 0.004 rad/s against 0.004); without telling it, the same stop winds the integrals
+    up and ends in a lunge (3.6 rad/s per tick)."""
     _, ctrls, held, steps, w, frozen = _run(True, controller="pid")
     assert held == {"platform": True, "arm": True, "admittance": True}
     assert frozen == {"platform": True, "arm": True}
     before, after = slice(K_LATCH - 1000, K_LATCH - 1), slice(K_RESET - 1, K_END - 1)
-    for sig, floor in (("wheel", 0.05), ("ee", 5e-5)):
+    for sig, floor in (("wheel", 0.01), ("ee", 5e-5)):
         assert steps[sig][after].max() <= max(2 * steps[sig][before].max(), floor), (
             sig, steps[sig][after].max(), steps[sig][before].max())
     _, _, held, steps, _, frozen = _run(False, k_end=K_RESET + 300, controller="pid")
