@@ -40,6 +40,8 @@ HOLD_KD = np.array(bridge_contract.schema()["hold"]["kd_Nms_per_rad"])
 K_F = np.array([j.k_f for j in ARM_JOINTS])
 STANDIN_NODES = ("platform", "arm", "admittance")
 WHEEL_PROBE = 2.0  # wheel-rate command of the motion probes [rad/s]
+STALL_MS = 5.0  # real time: a probe whose states arrived this far apart is repeated
+STEP_TRIES = 3  # (a CI host stalled a toy bridge 402 ms inside the three-tick wheel step)
 
 
 @dataclass
@@ -210,6 +212,18 @@ class StandIn:
                 self.cond.wait(min(left, 0.1))
         return True
 
+    def max_gap_ms(self, a: int, b: int) -> float:
+        """The longest wall-clock gap between the arrivals of consecutive states a..b [ms]."""
+        with self.cond:
+            first = {}
+            for t, ns in self.arrivals:
+                if a <= t <= b:
+                    first.setdefault(t, ns)
+        ns = [first[t] for t in sorted(first)]
+        if len(ns) < b - a + 1:
+            return math.inf  # a state missing: as bad as a stall
+        return max(np.diff(ns)) / 1e6 if len(ns) > 1 else 0.0
+
     def run_control(self, command: str) -> None:
         self.pub_run.put(encode(RunControl(tick=0, t=0.0, src="bridge-check", command=command, arg="")))
 
@@ -289,7 +303,7 @@ class Check:
             return
         self.initial_state(si)
         self.applied_tick(si, rt)
-        self.saturation(si)
+        self.saturation(si, rt)
         self.stale(si, rt)
         self.estop(si, rt)
         self.pause(si, rt)
@@ -414,7 +428,7 @@ class Check:
         v = np.array([si.states[j].tau_t[joint] for j in range(a, b) if j in si.states])
         return float(np.std(np.diff(v))) if v.size > 3 else 0.05
 
-    def saturation(self, si: StandIn) -> None:
+    def saturation(self, si: StandIn, rt: bool = False) -> None:
         """A command beyond the limits acts as the limit (arm torques, wheel rates)."""
         for joint in (0, 6):
             L = float(TAU_LIMIT[joint])
@@ -429,20 +443,26 @@ class Check:
                             f"one-tick +- kicks: tau_t response {a:.3f} N m at the limit, {b:.3f} N m at 100x "
                             f"(ratio {ratio:.2f}: 1 when saturated, ~100 when not)",
                             "" if ok else f"the bridge must clip each motor torque to +-{L:g} N m"))
-        k = si.last_tick + 30
-        out = {}
+        out, retried = {}, 0
         for cmd in (WHEEL_LIMIT, 100 * WHEEL_LIMIT):
-            si.wheel_at[k] = np.full(4, cmd)
-            si.wheel_at[k + 3] = np.zeros(4)
-            si.wait_tick(k + 150, self.cfg.timeout_s)
-            out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
-            k = si.last_tick + 30
+            for _ in range(STEP_TRIES):
+                k = si.last_tick + 30
+                si.wheel_at[k] = np.full(4, cmd)
+                si.wheel_at[k + 3] = np.zeros(4)
+                si.wait_tick(k + 150, self.cfg.timeout_s)
+                out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
+                # In real time a stalled bridge holds the step for more than three ticks (the
+                # commands arrive late: zero-order hold), which reads as no saturation: retry.
+                if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS:
+                    break
+                retried += 1
         a, b = out[WHEEL_LIMIT], out[100 * WHEEL_LIMIT]
         ratio = b / a if abs(a) > 1e-9 else math.inf
         ok = 0.5 < ratio < 1.5
         self.add(Result(f"wheel rate command saturated at +-{WHEEL_LIMIT:g} rad/s", ok,
                         f"three-tick step: wheel rate change {a:.3f} rad/s at the limit, {b:.3f} rad/s at 100x "
-                        f"(ratio {ratio:.2f})", "" if ok else f"the bridge must clip wheel rates to +-{WHEEL_LIMIT:g}"))
+                        f"(ratio {ratio:.2f})" + (f"; {retried} step(s) repeated after a stall" if retried else ""),
+                        "" if ok else f"the bridge must clip wheel rates to +-{WHEEL_LIMIT:g}"))
 
     def _wheels(self, si: StandIn, a: int, b: int) -> np.ndarray:
         return np.array([float(np.mean(si.states[j].wheel_rate)) for j in range(a, b) if j in si.states])
