@@ -131,7 +131,7 @@ class PlatformController:
         self.state = initial_platform_state(self.params)
         self.reference = make_reference(trajectory, trajectory_params, q0=q0, pose0=pose0)
         self.task = TaskLevel(self.reference, self._gains.lambda_q, self._gains.lambda_x, self._gains.damping,
-                              self._gains.lambda_posture, robot)
+                              self._gains.lambda_posture, self._gains.lambda_limit, robot)
         self.K = inverse_matrix(robot.platform)
         self.diff = filtered_derivative(self._gains.lp_cutoff_hz, dt, 4, 1)
         self._x_diff: np.ndarray | None = None
@@ -164,8 +164,9 @@ class PlatformController:
         self.params = make_platform_params(self.robot, self._gains, self.dt)
         if self._gains.lp_cutoff_hz != old_cutoff:  # same order: the filter state carries over
             self.diff = filtered_derivative(self._gains.lp_cutoff_hz, self.dt, 4, 1)
-        self.task.lambda_q, self.task.lambda_x, self.task.damping, self.task.lambda_posture = (
-            self._gains.lambda_q, self._gains.lambda_x, self._gains.damping, self._gains.lambda_posture)
+        g = self._gains
+        self.task.lambda_q, self.task.lambda_x, self.task.damping = g.lambda_q, g.lambda_x, g.damping
+        self.task.lambda_posture, self.task.lambda_limit = g.lambda_posture, g.lambda_limit
         return self.get_gains()
 
     def _required(self, meas: PlatformMeasurement):

@@ -19,7 +19,7 @@ GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "rho_e": (0.0, 1e4),
     "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
     "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
-    "lambda_posture": (0.0, 50.0), "lp_cutoff_hz": (0.1, 100.0),
+    "lambda_posture": (0.0, 50.0), "lambda_limit": (0.0, 50.0), "lp_cutoff_hz": (0.1, 100.0),
 }
 
 
@@ -50,8 +50,8 @@ class ArmGains:
     K_B: np.ndarray = field(default_factory=lambda: _arr(3, 20, 3, 3, 3, 3, 3))
     k_vq: np.ndarray = field(default_factory=lambda: _arr(4.5, 18, 4.5, 4.5, 4.5, 4.5, 4.5))
     # Table II has 40, 200, 40, ...; 100 on the 40s. On MuJoCo 40 is stable (decision 29),
-    # but where dual scenario 1 drives joint 4 into its limit it lets the EE err by 12 mm
-    # (2.7 mm with 100). README "Gains".
+    # but in dual scenario 1, where joint 2 passes through 0, it lets the EE err by 9.9 mm
+    # (0.63 mm with 100). README "Gains".
     k_vphi: np.ndarray = field(default_factory=lambda: _arr(100, 200, 100, 100, 100, 100, 100))
     # Update gains per group, each times the squared bound half-width of every parameter
     # (arm.make_arm_params; docs/decisions.md "Adaptation gains"). rho_e = 0: no contact in
@@ -88,6 +88,8 @@ class PlatformGains:
         lambda_x: task-space position feedback Lambda (eq. 23).
         damping: damped-least-squares factor of J^+ (eq. 35).
         lambda_posture: null-space pull of the arm towards its start posture (task modes) [1/s].
+        lambda_limit: null-space push of a joint away from its limit (task modes), the rate
+            at the limit [rad/s] (vdc_core.task.LIMIT_MARGIN).
         lp_cutoff_hz: Butterworth cutoff of the filtered derivatives.
     """
 
@@ -102,6 +104,7 @@ class PlatformGains:
     lambda_x: float = 5.0
     damping: float = 1e-3
     lambda_posture: float = 1.0
+    lambda_limit: float = 10.0
     lp_cutoff_hz: float = 3.0
 
 

@@ -23,6 +23,20 @@ from __future__ import annotations
 RAMP_S = 1.0  # [s] the paper's references move ~0.1 m/s: 1 s to full rate keeps the start gentle
 
 
+def ramp_from_rest(tau: float, ramp_s: float) -> tuple[float, float, float]:
+    """The quintic ramp, tau [s] after it began: (elapsed reference time, sigma, dsigma/dt).
+
+    After the ramp the reference time runs at rate 1, ramp_s / 2 behind tau."""
+    if ramp_s <= 0.0:
+        return tau, 1.0, 0.0
+    x = tau / ramp_s
+    if x >= 1.0:
+        return tau - 0.5 * ramp_s, 1.0, 0.0
+    x = max(x, 0.0)
+    sigma = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+    return ramp_s * x**4 * (2.5 - 3.0 * x + x * x), sigma, 30.0 * x * x * (1.0 - x) ** 2 / ramp_s
+
+
 class ReferenceClock:
     """s(t), its rate sigma and dsigma/dt; `hold` / `release` take effect at the next `at`.
 
@@ -58,11 +72,7 @@ class ReferenceClock:
     def _s_running(self, t: float) -> float:
         if self._t_r is None:
             return t
-        x = (t - self._t_r) / self.ramp_s
-        if x >= 1.0:
-            return self._s_r + 0.5 * self.ramp_s + (t - self._t_r - self.ramp_s)
-        x = max(x, 0.0)
-        return self._s_r + self.ramp_s * x**4 * (2.5 - 3.0 * x + x * x)
+        return self._s_r + ramp_from_rest(t - self._t_r, self.ramp_s)[0]
 
     def at(self, t: float) -> tuple[float, float, float]:
         """(s, sigma, dsigma/dt) at sim time t [s]."""
@@ -77,10 +87,5 @@ class ReferenceClock:
             return self.s_hold, 0.0, 0.0
         if self._t_r is None:
             return t, 1.0, 0.0
-        x = (t - self._t_r) / self.ramp_s
-        if x >= 1.0:
-            return self._s_running(t), 1.0, 0.0
-        x = max(x, 0.0)
-        sigma = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
-        dsigma = 30.0 * x * x * (1.0 - x) ** 2 / self.ramp_s
-        return self._s_running(t), sigma, dsigma
+        ds, sigma, dsigma = ramp_from_rest(t - self._t_r, self.ramp_s)
+        return self._s_r + ds, sigma, dsigma

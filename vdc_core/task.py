@@ -7,6 +7,8 @@
   damped least-squares inverse through the 6x6 system (DESIGN 4: several times cheaper
   than pinv); dual tracking v_r = J^+ x_ee + N1 (J2 N1)^+ (x_mp - J2 J^+ x_ee) (V-D).
 * v = [wheel rates (4), arm joint rates (7)] (eq. 7); J = [J_p Psi, J_m].
+* Lowest priority, in the null space of every task: a pull towards the start posture and
+  a push away from the joint limits (decision 11).
 
 Positions are world coordinates; EE positions of the paper are in the paper frame
 (world minus `PAPER_FRAME_OFFSET`, ROBOT_FACTS 3), which only shifts z.
@@ -23,8 +25,13 @@ import pinocchio as pin
 from vdc_core.jit import dls as jit_dls
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import WmmModel, build_wmm_model
-from vdc_core.reference_clock import ReferenceClock
+from vdc_core.reference_clock import RAMP_S, ReferenceClock, ramp_from_rest
 from vdc_core.robot_params import Q_PAPER0, ROBOT, RobotParams
+
+# Fraction of a joint's range beyond which the null space pushes it back (decision 11).
+LIMIT_MARGIN = 0.7
+# Largest damping of the platform task near a singularity of J2 N1 (TaskLevel._secondary_damping).
+SECONDARY_DAMPING = 0.1
 
 
 def smooth_step(t: float, T: float) -> tuple[float, float, float]:
@@ -100,11 +107,13 @@ class EeParams:
     Attributes:
         T: half period of the y motion [s]; amplitude_y, amplitude_z: [m]
         (amplitude_z None: amplitude_y / 2, the paper's ratio).
+        start_ramp: entry from rest [s] (Reference.desired; 0: the paper's velocity step).
     """
 
     T: float = 15.0
     amplitude_y: float = 0.2
     amplitude_z: float | None = None
+    start_ramp: float = RAMP_S
 
 
 @dataclass(frozen=True)
@@ -114,11 +123,13 @@ class DualParams:
 
     Attributes:
         T: [s]; R_ee, R_mp: [m] (R_mp None: +0.2 for dual1, -0.2 for dual2).
+        start_ramp: entry from rest [s] (Reference.desired; 0: the paper's velocity step).
     """
 
     T: float = 10.0
     R_ee: float = 0.2
     R_mp: float | None = None
+    start_ramp: float = RAMP_S
 
 
 @dataclass(frozen=True)
@@ -165,6 +176,10 @@ def parse_trajectory_params(name: str, raw: dict | None):
     for k, v in raw.items():
         if k == "T":
             kw[k] = _number(name, k, v, positive=True)
+        elif k == "start_ramp":
+            kw[k] = _number(name, k, v)
+            if kw[k] < 0.0:
+                raise ValueError(f"trajectory {name!r}: start_ramp = {v} must be >= 0 (0: no ramp)")
         elif k == "platform_x":
             kw[k] = _numbers(name, k, v, 2)
         elif k == "joints":
@@ -214,6 +229,23 @@ class Reference:
                                                 np.array(p.q_end, dtype=float) - q_start))
 
     def desired(self, t: float) -> Desired:
+        """The desired motion at time t [s].
+
+        The task-space references of Sections V-C and V-D start at full velocity (0.06 m/s
+        for the EE and the platform in V-D); the robot starts at rest. They are entered
+        from rest: evaluated at s(t), whose rate ramps 0 -> 1 over `start_ramp` seconds
+        (the quintic of vdc_core.reference_clock), so afterwards they run start_ramp / 2
+        behind t. With the step, the platform's wheel admittance (M_mp / (D_mp + k_A) =
+        72 ms) lags it by 2.3 mm in dual scenario 1 (decision 33).
+        """
+        p = self.params
+        ramp = getattr(p, "start_ramp", 0.0)
+        if ramp > 0.0 and t < ramp:
+            s, sigma, dsigma = ramp_from_rest(t, ramp)
+            return time_scaled(self._desired(s), sigma, dsigma)
+        return self._desired(t - 0.5 * ramp)
+
+    def _desired(self, t: float) -> Desired:
         p = self.params
         if isinstance(p, HoldParams):
             return Desired("joint", q_p=self.pose0.copy(), q=self.q0.copy())
@@ -283,6 +315,8 @@ class TaskLevel:
         lambda_q, lambda_x: position feedback gains (joint / task space) [1/s].
         damping: DLS damping.
         lambda_posture: null-space pull towards the start posture (task modes) [1/s].
+        lambda_limit: null-space push away from a joint limit (task modes): the rate at the
+            limit [rad/s], growing quadratically from LIMIT_MARGIN of the range.
         clock: the reference's time (held while the robot is held; vdc_core.reference_clock).
     """
 
@@ -291,6 +325,7 @@ class TaskLevel:
     lambda_x: float = 5.0
     damping: float = 1e-3
     lambda_posture: float = 1.0
+    lambda_limit: float = 10.0
     robot: RobotParams = ROBOT
     clock: ReferenceClock = field(default_factory=ReferenceClock)
 
@@ -300,6 +335,12 @@ class TaskLevel:
         self.F = forward_matrix(self.robot.platform)  # xi = F omega
         self.K = inverse_matrix(self.robot.platform)  # omega = K xi
         self.R0 = ee_pose(self.wmm, self.ref.pose0, self.ref.q0)[1]
+        limits = np.array([j.q_limit for j in self.robot.arm_joints])
+        self._inv_limit = np.where(np.isfinite(limits), 1.0 / limits, 0.0)  # 0: continuous joint
+        # Where J2 N1 is well conditioned its smallest singular value is that of J2 itself
+        # (a wheel-rate to platform-velocity scale). Below 90 % of it a singularity is near;
+        # dual scenario 1 stays above 98 %, scenario 2 falls to 5 %.
+        self._sigma_floor = 0.9 * float(np.linalg.svd(self.F[:2], compute_uv=False).min())
 
     def jacobian(self, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """EE position, rotation and J (6, 11) w.r.t. v = [wheel rates, dq] (eq. 7), world axes."""
@@ -333,8 +374,15 @@ class TaskLevel:
             dq_p_r = d.dq_p + self.lambda_q * e_p
             return Rz.T @ dq_p_r, d.dq + self.lambda_q * (d.q - q), d, None
         x, R, J = self.jacobian(pose, q)
-        err_rot = pin.log3(self.R0 @ R.T)  # hold the initial orientation
-        dx_r = np.concatenate([d.dx_ee + self.lambda_x * (d.x_ee - x), self.lambda_x * err_rot])  # eq. (23)
+        dx_r = d.dx_ee + self.lambda_x * (d.x_ee - x)  # eq. (23)
+        if d.mode == "dual":
+            # Section V-D defines x_ee,r as a position only: the EE orientation is left to the
+            # null space. Holding it too left the arm two redundant DoF, and with the tool
+            # pointing forward the EE cannot come 0.4 m closer to the arm base at t = 10 s
+            # without joint 4 passing its limit (decision 11).
+            J = J[:3]
+        else:  # Section V-C: hold the initial orientation as well
+            dx_r = np.concatenate([dx_r, self.lambda_x * pin.log3(self.R0 @ R.T)])
         Jp = dls(J, self.damping)
         v_r = Jp @ dx_r  # eq. (35)
         J_all = J
@@ -344,14 +392,42 @@ class TaskLevel:
             N1 = np.eye(11) - Jp @ J
             dx_mp = d.dq_p[:2] + self.lambda_x * (d.q_p[:2] - pose[:2])
             J2N1 = J2 @ N1
-            v_r = v_r + N1 @ dls(J2N1, self.damping) @ (dx_mp - J2 @ v_r)
+            d2 = max(self.damping, self._secondary_damping(J2N1))
+            v_r = v_r + N1 @ dls(J2N1, d2) @ (dx_mp - J2 @ v_r)
             J_all = np.vstack([J, J2])
-        if self.lambda_posture > 0.0:
-            # Lowest priority: pull the arm back towards its start posture in the null space
-            # of every task above. Without it the redundant joints drift (the DLS solution is
-            # only locally minimal) and, in the dual references, drive joint 4 into its limit.
-            z = np.zeros(11)
-            z[4:] = self.lambda_posture * (self.ref.q0 - q)
-            z = z - dls(J_all, self.damping) @ (J_all @ z)
-            v_r = v_r + z
+        z = self._null_space_motion(q)
+        if z is not None:
+            # Lowest priority, in the null space of every task above (J N = 0).
+            v_r = v_r + z - dls(J_all, self.damping) @ (J_all @ z)
         return self.F @ v_r[:4], v_r[4:], d, x
+
+    def _secondary_damping(self, A: np.ndarray) -> float:
+        """Damping for the platform task inside the EE task's null space (2 x 11).
+
+        Where the platform cannot follow its task without moving the EE (dual scenario 2:
+        the arm stretched out, J2 N1 near rank 1), an undamped inverse sends the joints
+        spinning (hundreds of rad/s) and loses the EE task it must respect. Damping rises
+        smoothly from 0 at sigma_floor to SECONDARY_DAMPING at sigma_min = 0 (numerical
+        filtering by the smallest singular value, as Chiaverini 1997, IEEE TRA 13(3)).
+        """
+        (a, b), (_, c) = A @ A.T  # the Gram matrix; sigma_min^2 is its smaller eigenvalue
+        sigma2 = max(0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b), 0.0)
+        ratio2 = sigma2 / self._sigma_floor**2
+        return SECONDARY_DAMPING * math.sqrt(1.0 - ratio2) if ratio2 < 1.0 else 0.0
+
+    def _null_space_motion(self, q: np.ndarray) -> np.ndarray | None:
+        """The lowest-priority joint rates, before projection (decision 11): a pull towards
+        the start posture (without it the redundant joints drift; the DLS solution is only
+        locally minimal) and a push away from each joint limit, zero below LIMIT_MARGIN of
+        the range and lambda_limit at the limit."""
+        if self.lambda_posture <= 0.0 and self.lambda_limit <= 0.0:
+            return None
+        z = np.zeros(11)
+        z[4:] = self.lambda_posture * (self.ref.q0 - q)
+        if self.lambda_limit > 0.0:
+            u = q * self._inv_limit  # q / q_limit
+            depth = np.abs(u) - LIMIT_MARGIN
+            if depth.max() > 0.0:
+                depth = np.maximum(depth, 0.0) / (1.0 - LIMIT_MARGIN)
+                z[4:] -= self.lambda_limit * np.sign(u) * depth**2
+        return z

@@ -71,7 +71,7 @@ def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
     assert not any(n.controller.held for n in ctrls)
     before = slice(K_LATCH - 1000, K_LATCH - 1)
     after = slice(K_RESET - 1, K_END - 1)
-    for sig in ("wheel", "ee"):  # measured: wheel 0.0031 vs 0.0022 rad/s per tick; EE 0.055 vs 0.065 mm
+    for sig in ("wheel", "ee"):  # measured: wheel 0.0030 vs 0.0027 rad/s per tick; EE 0.060 vs 0.068 mm
         assert steps[sig][after].max() <= 2 * steps[sig][before].max(), (sig, steps[sig][after].max(),
                                                                          steps[sig][before].max())
     assert np.abs(w[K_RESET:]).max() <= 2 * np.abs(w[:K_LATCH]).max()  # no catching up
@@ -81,22 +81,22 @@ def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
     s, sigma, _ = platform.task.clock.at(K_END * DT)
     assert sigma == 1.0 and abs((K_END * DT - s) - ((K_RESET - K_LATCH) * DT + 0.5)) < 2e-3
     e_mp = np.abs(platform.reference.desired(s).q_p[:2] - plant.truth_states[-1].pose[:2]).max()
-    assert e_mp < 1e-3, e_mp  # measured 0.27 mm (Table IV, e_M of MP x: 1.89 mm)
+    assert e_mp < 1e-3, e_mp  # measured 0.26 mm (Table IV, e_M of MP x: 1.89 mm)
 
 
 def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
     _, _, held, steps, w, frozen = _run(False, k_end=K_RESET + 300)
     assert not any(held.values()) and not any(frozen.values())  # the estimates learnt the hold
     before = steps["wheel"][K_LATCH - 1000:K_LATCH - 1].max()
-    assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 2.3 vs 0.0022 rad/s per tick
+    assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 1.8 vs 0.0027 rad/s per tick
 
 
 def test_a_baseline_holds_through_a_safe_stop_and_resumes_without_a_jump():
     """The pid baseline in the arm and platform roles: references held (the same task-level
     clock), integral state frozen while held, and no step after the reset larger than twice
-    the tracking's own (or than 0.05 mm / 0.01 rad/s per tick; measured 0.10 mm against 0.074
-    before, 0.004 rad/s against 0.004); without telling it, the same stop winds the integrals
-    up and ends in a lunge (3.6 rad/s per tick)."""
+    the tracking's own (or than 0.05 mm / 0.01 rad/s per tick; measured 0.066 mm against 0.071
+    before, 0.0035 rad/s against 0.0029); without telling it, the same stop winds the
+    integrals up and ends in a lunge (3.0 rad/s per tick)."""
     _, ctrls, held, steps, w, frozen = _run(True, controller="pid")
     assert held == {"platform": True, "arm": True, "admittance": True}
     assert frozen == {"platform": True, "arm": True}
@@ -135,7 +135,7 @@ def test_a_controller_restarted_while_held_holds_too_and_the_reset_resumes_all()
         assert wait_until(lambda: not any(rig.status(n).get("held") for n in CONTROLLERS), 10.0)
         assert rig.wait_tick(k_reset + 1500, timeout=60.0)
         after = [s for s in list(rig.states) if k_reset - 5 <= s[0] <= k_reset + 1500]
-        # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.22 and 2.3)
+        # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.23 and 1.8)
         for i, name, floor in ((2, "ee", 5e-5), (3, "wheel", 0.05)):
             typical, resumed = _max_step(before, i), _max_step(after, i)
             assert resumed <= max(2 * typical, floor), (name, resumed, typical, k_latch, k_reset)

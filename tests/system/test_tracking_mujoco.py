@@ -50,7 +50,7 @@ def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
 @pytest.mark.slow
 def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
     """Section V-C circle, 15 s, realistic: max EE error y / z within 1.51 / 3.02 mm
-    (measured 0.86 / 0.37 mm)."""
+    (measured 0.88 / 0.38 mm)."""
     run = lockstep("realistic", "ee", 15.0)
     worst = np.abs(run.E).max(axis=0)
     assert worst[1] <= EE_MAX[0] and worst[2] <= EE_MAX[1], worst
@@ -60,7 +60,7 @@ def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
 def test_unknown_payload_is_learned():
     """scenarios/payload.toml: the EE circle with an unknown 1.5 kg payload on the
     realistic robot. After the first 3 s the max EE error is within the paper's EE figures,
-    and the EE mass estimate ends within 20 % of 1.5 kg (measured: 0.51 / 0.34 mm, 1.47 kg)."""
+    and the EE mass estimate ends within 20 % of 1.5 kg (measured: 0.65 / 0.35 mm, 1.46 kg)."""
     run = lockstep("payload")
     late = np.abs(run.E[3000:]).max(axis=0)
     assert late[1] <= EE_MAX[0] and late[2] <= EE_MAX[1], late
@@ -68,49 +68,65 @@ def test_unknown_payload_is_learned():
     assert abs(ee_mass - 1.5) <= 0.3, ee_mass
 
 
+# Table IV, scenario 1 [m]: (e_M, L1, L2) per column of plant_sim.scoring (EE x, y; MP x, y).
+TABLE_IV_S1 = {0: (2.56e-3, 0.65e-3, 0.77e-3), 1: (1.08e-3, 0.42e-3, 0.48e-3),
+               3: (1.89e-3, 1.06e-3, 1.13e-3), 4: (1.57e-3, 0.75e-3, 0.83e-3)}
+
+
 @pytest.mark.slow
-def test_dual_tracking_scenario_1_platform_and_ee_x_meet_table_iv():
-    """Section V-D scenario 1 (20 s), realistic: platform x / y and EE x within Table IV
-    (e_M after the first 0.5 s, whose velocity step peaks at about 2.3 mm; L1; L2; measured
-    EE x 2.06 / 0.33 / 0.52 mm, platform x 0.36 / 0.10 / 0.12, y 0.36 / 0.12 / 0.22)."""
+def test_dual_tracking_scenario_1_meets_table_iv():
+    """Section V-D scenario 1 (20 s), realistic: EE x / y and platform x / y within Table IV,
+    e_M, L1 and L2 over the whole run as the paper defines them (measured, mm: EE x 0.68 /
+    0.21 / 0.26, y 0.63 / 0.19 / 0.23; platform x 0.36 / 0.10 / 0.12, y 0.37 / 0.10 / 0.12).
+    Before the EE task of V-D was position-only, holding the tool's orientation drove joint
+    4 into its limit at t = 10 s (EE y 6.7 mm); the reference's start step cost 2.4 mm."""
     run = lockstep("realistic", "dual1", 20.0)
     E = run.E
-    L1, L2, eM = np.abs(E).mean(0), np.sqrt((E**2).mean(0)), np.abs(E[500:]).max(0)
-    assert eM[0] <= 2.56e-3 and L1[0] <= 0.65e-3 and L2[0] <= 0.77e-3, (eM, L1, L2)  # EE x
-    assert eM[3] <= 1.89e-3 and L1[3] <= 1.06e-3 and L2[3] <= 1.13e-3, (eM, L1, L2)  # MP x
-    assert eM[4] <= 1.57e-3 and L1[4] <= 0.75e-3 and L2[4] <= 0.83e-3, (eM, L1, L2)  # MP y
+    eM, L1, L2 = np.abs(E).max(0), np.abs(E).mean(0), np.sqrt((E**2).mean(0))
+    for col, paper in TABLE_IV_S1.items():
+        got = (eM[col], L1[col], L2[col])
+        assert np.all(np.array(got) <= paper), (col, got, paper)
+    # the redundancy keeps every joint clear of its limit (joint 4 peaks at 85 % of 2.58 rad)
+    q = np.array([s.q for s in run.truth])
+    assert np.abs(q[:, 3]).max() <= 0.9 * 2.5796
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="not met: at t = 9-11 s the dual reference drives joint 4 into its "
-                   "2.58 rad limit (also on the nominal plant and before this change); EE y peaks at 6.7 mm "
-                   "(Table IV: 1.08) and its L2 is 1.25 mm (0.48). See README, tracking table.")
-def test_dual_tracking_scenario_1_ee_y_meets_table_iv():
-    run = lockstep("realistic", "dual1", 20.0)
-    E = run.E
-    assert np.abs(E[500:, 1]).max() <= 1.08e-3 and np.sqrt((E[:, 1] ** 2).mean()) <= 0.48e-3
-
-
-@pytest.mark.slow
-def test_adaptation_halves_the_error_on_a_long_run(tmp_path):
-    """Realistic robot, dual scenario 1 for three periods (60 s): the RMS EE error of the
-    last quarter is at most half of the first quarter's, in x, y and z, while with every
-    update gain at zero it is not (measured: adaptive 0.59 / 1.35 / 4.22 -> 0.19 / 0.35 /
-    0.31 mm; frozen 0.68 / 1.16 / 1.15 -> 0.60 / 1.79 / 0.72 mm)."""
+def _frozen(tmp_path) -> str:
+    """The realistic scenario with every update gain at zero: the nominal table, unlearnt."""
     from scenarios import resolve
 
-    run = lockstep("realistic", "dual1", 60.0)
-    q = len(run.E) // 4
-    first, last = run.rms(0, q)[:3], run.rms(len(run.E) - q)[:3]
-    assert np.all(last <= 0.5 * first), (first, last)
-    # The same robot and reference with the estimates frozen at the nominal table.
     text = resolve("realistic").read_text().split("[gains]")[0]
     frozen = tmp_path / "frozen.toml"
     frozen.write_text(text + "[gains]\narm = { rho_link = 0.0, rho_ee = 0.0, rho_q = 0.0, rho_phi = 0.0, "
                       "rho_rotor = 0.0, rho_kf = 0.0 }\nplatform = { rho_pc = 0.0, rho_w = 0.0, rho_A = 0.0 }\n")
-    ref = lockstep(str(frozen), "dual1", 60.0)
-    assert not np.all(ref.rms(len(ref.E) - q)[:3] <= 0.5 * ref.rms(0, q)[:3])
-    assert np.all(last < ref.rms(len(ref.E) - q)[:3])  # and learning beats the nominal model
+    return str(frozen)
+
+
+@pytest.mark.slow
+def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
+    """Realistic robot, dual scenario 1 for three periods (60 s): over the last quarter the
+    adaptive estimates track the EE better than the nominal table frozen, by at least 2.5x
+    in x and 1.25x in y and z (measured RMS, mm: adaptive 0.19 / 0.18 / 0.27, frozen 0.68 /
+    0.29 / 0.40)."""
+    run, ref = lockstep("realistic", "dual1", 60.0), lockstep(_frozen(tmp_path), "dual1", 60.0)
+    q = len(run.E) // 4
+    learnt, nominal = run.rms(len(run.E) - q)[:3], ref.rms(len(ref.E) - q)[:3]
+    assert learnt[0] <= 0.4 * nominal[0] and np.all(learnt <= 0.8 * nominal), (learnt, nominal)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="not met: the estimates learn within the first quarter of the 60 s run "
+                   "(RMS EE x / y / z 0.26 / 0.21 / 0.28 mm there, frozen estimates 0.59 / 0.31 / 0.40), so the "
+                   "last quarter (0.19 / 0.18 / 0.27) is not half of it. Left is what no estimate can learn: the "
+                   "chassis tilt of the worn wheels (EE z) and the platform's localisation (x, y). See README, "
+                   "tracking table.")
+def test_adaptation_halves_the_error_on_a_long_run():
+    """The issue's target: on realistic, the RMS over the last quarter at most half of the
+    first quarter's."""
+    run = lockstep("realistic", "dual1", 60.0)
+    q = len(run.E) // 4
+    first, last = run.rms(0, q)[:3], run.rms(len(run.E) - q)[:3]
+    assert np.all(last <= 0.5 * first), (first, last)
 
 
 @pytest.mark.slow

@@ -60,12 +60,81 @@ def test_dls_inverse_and_task_priority():
     np.testing.assert_allclose(J @ dls(J, 1e-4), np.eye(6), atol=1e-6)
     d2 = 0.05
     np.testing.assert_allclose(dls(J, d2), J.T @ np.linalg.inv(J @ J.T + d2**2 * np.eye(6)), atol=1e-10)
-    # dual tracking: the platform task lives in the EE task's null space
+    # dual tracking: the platform task lives in the null space of the EE position task (V-D)
     xi_r, dq_r, d, _ = task.required(2.0, np.zeros(3), np.array(Q_PAPER0))
     v_r = np.concatenate([np.linalg.pinv(forward_matrix()) @ xi_r, dq_r])  # wheel rates back from xi_r
     x, R, _ = task.jacobian(np.zeros(3), np.array(Q_PAPER0))
-    dx_r = np.concatenate([d.dx_ee + task.lambda_x * (d.x_ee - x), task.lambda_x * pin.log3(task.R0 @ R.T)])
+    dx_r = d.dx_ee + task.lambda_x * (d.x_ee - x)
+    np.testing.assert_allclose(J[:3] @ v_r, dx_r, atol=1e-3 * (1 + np.abs(dx_r).max()))
+    # the EE task of the circle (V-C) also holds the start orientation
+    task_ee = TaskLevel(make_reference("ee"))
+    xi_r, dq_r, d, _ = task_ee.required(2.0, np.zeros(3), np.array(Q_PAPER0))
+    v_r = np.concatenate([np.linalg.pinv(forward_matrix()) @ xi_r, dq_r])
+    dx_r = np.concatenate([d.dx_ee + task_ee.lambda_x * (d.x_ee - x), task_ee.lambda_x * pin.log3(task_ee.R0 @ R.T)])
     np.testing.assert_allclose(J @ v_r, dx_r, atol=1e-3 * (1 + np.abs(dx_r).max()))
+
+
+def _follow(name: str, duration: float = 20.0, dt: float = 2e-3):
+    """Integrate the required velocities exactly (a perfect robot): per step the EE and
+    platform position errors, the arm joints and their rates."""
+    task = TaskLevel(make_reference(name))
+    pose, q = task.ref.pose0.copy(), task.ref.q0.copy()
+    e_ee, e_mp, qs, dqs = [], [], [], []
+    for k in range(int(duration / dt)):
+        xi, dq, d, x = task.required(k * dt, pose, q)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        pose = pose + dt * np.array([c * xi[0] - s * xi[1], s * xi[0] + c * xi[1], xi[2]])
+        q = q + dt * dq
+        e_ee.append(d.x_ee - x), e_mp.append(d.q_p[:2] - pose[:2]), qs.append(q), dqs.append(dq)
+    return np.abs(e_ee), np.abs(e_mp), np.abs(qs), np.abs(dqs)
+
+
+def test_dual_scenario_1_redundancy_keeps_the_joints_clear_of_their_limits():
+    """V-D scenario 1 on a perfect robot: both tasks are met and the null-space push keeps
+    joint 4 below 90 % of its 2.58 rad limit. Holding the EE orientation as well (the
+    previous task) drove it into the limit at t = 10 s; without the push it peaks at 99.7 %."""
+    from vdc_core.robot_params import ARM_JOINTS
+
+    e_ee, e_mp, q, _ = _follow("dual1")
+    assert e_ee.max() < 1e-4 and e_mp.max() < 2e-4, (e_ee.max(), e_mp.max())
+    assert q[:, 3].max() <= 0.9 * ARM_JOINTS[3].q_limit, q[:, 3].max()
+
+
+def test_dual_scenario_2_keeps_the_ee_priority_at_the_reach_limit():
+    """V-D scenario 2: the platform moves away from the EE, the arm stretches out and the
+    platform task becomes singular in the EE task's null space. The EE stays on its
+    trajectory, the platform falls behind (Table IV: 257 mm in x) and the joint rates stay
+    within the Gen3's limits; an undamped secondary inverse spun joints at ~500 rad/s and lost
+    the EE by 276 mm."""
+    from vdc_core.robot_params import ARM_JOINTS
+
+    e_ee, e_mp, _, dq = _follow("dual2")
+    assert e_ee.max() < 1e-3, e_ee.max(0)
+    assert e_mp[:, 0].max() > 0.2, e_mp.max(0)  # the platform cannot follow: the EE has priority
+    assert np.all(dq.max(0) <= [j.dq_limit for j in ARM_JOINTS]), dq.max(0)
+
+
+def test_task_references_enter_from_rest():
+    """The V-C and V-D references start at rest and ramp to the paper's trajectory: their
+    velocities are the central differences of their positions across the ramp, and after it
+    they are the paper's formula start_ramp / 2 later; start_ramp = 0 gives the paper's step."""
+    dt = 1e-4
+    for name in ("ee", "dual1"):
+        ref = make_reference(name)
+        ramp = ref.params.start_ramp
+        ts = np.arange(0.0, ramp + 0.5, dt)
+        ds = [ref.desired(float(t)) for t in ts]
+        pos = np.array([np.concatenate([d.x_ee, d.q_p]) for d in ds])
+        vel = np.array([np.concatenate([d.dx_ee, d.dq_p]) for d in ds])
+        assert np.abs(vel[0]).max() == 0.0
+        np.testing.assert_allclose((pos[2:] - pos[:-2]) / (2 * dt), vel[1:-1], atol=1e-8)
+        step = make_reference(name, {"start_ramp": 0.0})
+        late, paper = ref.desired(ramp + 0.3), step.desired(ramp + 0.3 - ramp / 2)
+        np.testing.assert_allclose(late.x_ee, paper.x_ee, atol=1e-15)
+        np.testing.assert_allclose(late.dx_ee, paper.dx_ee, atol=1e-15)
+        assert np.abs(step.desired(0.0).dx_ee).max() > 0.04  # the paper's start: a velocity step
+    with pytest.raises(ValueError, match="start_ramp"):
+        make_reference("dual1", {"start_ramp": -1.0})
 
 
 def test_gain_overrides_are_validated():
