@@ -49,10 +49,12 @@ class ArmGains:
     K_EE: np.ndarray = field(default_factory=lambda: 3.0 * np.ones(6))
     K_B: np.ndarray = field(default_factory=lambda: _arr(3, 20, 3, 3, 3, 3, 3))
     k_vq: np.ndarray = field(default_factory=lambda: _arr(4.5, 18, 4.5, 4.5, 4.5, 4.5, 4.5))
-    # Table II has 40, 200, 40, ...; 100 on the 40s. On MuJoCo 40 is stable (decision 29),
-    # but in dual scenario 1, where joint 2 passes through 0, it lets the EE err by 9.9 mm
-    # (0.63 mm with 100). README "Gains".
-    k_vphi: np.ndarray = field(default_factory=lambda: _arr(100, 200, 100, 100, 100, 100, 100))
+    # Table II: 40, 200, 40, 40, 40, 40, 40; joints 1 and 3 take joint 2's 200. Where q2
+    # passes through 0 (dual scenario 1) joints 1 and 3 align, and with 40 the light mode of
+    # link 2 twisting between them oscillated (joint 1 at its 39 N m limit, EE z 22 mm).
+    # The wrists keep 40: k_vphi times the 3e-2 rad/s velocity noise is their torque noise,
+    # and at 100 it saturated their 9 N m in 2-8 % of ticks (decision 29, README "Gains").
+    k_vphi: np.ndarray = field(default_factory=lambda: _arr(200, 200, 200, 40, 40, 40, 40))
     # Update gains per group, each times the squared bound half-width of every parameter
     # (arm.make_arm_params; docs/decisions.md "Adaptation gains"). rho_e = 0: no contact in
     # free motion, so f_e_hat would only integrate model error (the rigid bodies learn it).
@@ -104,7 +106,7 @@ class PlatformGains:
     lambda_x: float = 5.0
     damping: float = 1e-3
     lambda_posture: float = 1.0
-    lambda_limit: float = 10.0
+    lambda_limit: float = 5.0
     lp_cutoff_hz: float = 3.0
 
 

@@ -325,7 +325,7 @@ class TaskLevel:
     lambda_x: float = 5.0
     damping: float = 1e-3
     lambda_posture: float = 1.0
-    lambda_limit: float = 10.0
+    lambda_limit: float = 5.0
     robot: RobotParams = ROBOT
     clock: ReferenceClock = field(default_factory=ReferenceClock)
 

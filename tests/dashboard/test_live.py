@@ -71,14 +71,14 @@ def test_arm_gain_change_shows_in_its_torque(stack):
         ys = [ln["y"][-25:] for ln in p["lines"] if ln["label"].startswith("tau[")]
         return float(np.mean(np.std(np.array(ys), axis=1)))
 
-    base = tau_spread()
+    base, active = tau_spread(), stack.get("/api/gains/arm")["k_vphi"]
     assert stack.request("PUT", "/api/gains/arm", {"k_vphi": 2000.0})[0] == 200
     try:
         high = _wait(lambda: (s := tau_spread()) > 1.5 * base and s, 6.0)
         assert high, f"motor torque noise did not grow with k_vphi (base {base})"
     finally:
         time.sleep(0.15)
-        assert stack.request("PUT", "/api/gains/arm", {"k_vphi": [100, 200, 100, 100, 100, 100, 100]})[0] == 200
+        assert stack.request("PUT", "/api/gains/arm", {"k_vphi": active})[0] == 200
 
 
 def test_rejected_gain_gets_422_naming_the_bound_and_leaves_the_set(stack):

@@ -41,11 +41,7 @@ def test_every_controller_tracks_the_joint_experiment(controller):
         assert m["l1"] <= m["rms"] + 1e-15
 
 
-@pytest.mark.parametrize("controller", [
-    pytest.param("vdc", marks=pytest.mark.xfail(strict=True, reason=(
-        "known gap (README, Experiments): VDC's torque command chatters at the wrist limits "
-        "(9 N m) in ~5 % of ticks on the realistic scenario; the issue's 1 % limit fails"))),
-    *[c for c in CONTROLLERS if c != "vdc"]])
+@pytest.mark.parametrize("controller", CONTROLLERS)
 def test_joint_experiment_is_stable_without_torque_saturation(controller):
     r = run_experiment("joint", controller, duration=1.0)
     assert r["stable"], r["reasons"]

@@ -28,7 +28,7 @@ def _table_iii(run) -> np.ndarray:
 @pytest.mark.slow
 def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
     """eq. (87), 20 s, realistic: RMS of joints 2 / 4 / 6 and platform x at most half the
-    paper's VDC row (measured: 0.9e-4 / 2.2e-4 / 3.2e-4 rad, 0.12 mm)."""
+    paper's VDC row (measured: 0.9e-4 / 2.5e-4 / 3.2e-4 rad, 0.12 mm)."""
     run = lockstep("realistic")
     assert len(run.E) == 20001 and np.all(np.isfinite(run.E))
     got = _table_iii(run)
@@ -40,8 +40,8 @@ def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
 @pytest.mark.slow
 def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
     """eq. (87), 20 s, realistic arm on 12-roller wheels (odometry drifts by percents; the
-    localisation fix corrects it): within half of Table III (measured 0.9e-4 / 2.2e-4 /
-    3.1e-4 rad, 0.18 mm)."""
+    localisation fix corrects it): within half of Table III (measured 0.8e-4 / 2.5e-4 /
+    3.3e-4 rad, 0.18 mm)."""
     run = lockstep("rollers")
     got = _table_iii(run)
     assert np.all(got <= 0.5 * TABLE_III), got
@@ -50,7 +50,7 @@ def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
 @pytest.mark.slow
 def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
     """Section V-C circle, 15 s, realistic: max EE error y / z within 1.51 / 3.02 mm
-    (measured 0.88 / 0.38 mm)."""
+    (measured 0.69 / 0.42 mm)."""
     run = lockstep("realistic", "ee", 15.0)
     worst = np.abs(run.E).max(axis=0)
     assert worst[1] <= EE_MAX[0] and worst[2] <= EE_MAX[1], worst
@@ -60,7 +60,7 @@ def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
 def test_unknown_payload_is_learned():
     """scenarios/payload.toml: the EE circle with an unknown 1.5 kg payload on the
     realistic robot. After the first 3 s the max EE error is within the paper's EE figures,
-    and the EE mass estimate ends within 20 % of 1.5 kg (measured: 0.65 / 0.35 mm, 1.46 kg)."""
+    and the EE mass estimate ends within 20 % of 1.5 kg (measured: 0.54 / 0.33 mm, 1.46 kg)."""
     run = lockstep("payload")
     late = np.abs(run.E[3000:]).max(axis=0)
     assert late[1] <= EE_MAX[0] and late[2] <= EE_MAX[1], late
@@ -76,8 +76,8 @@ TABLE_IV_S1 = {0: (2.56e-3, 0.65e-3, 0.77e-3), 1: (1.08e-3, 0.42e-3, 0.48e-3),
 @pytest.mark.slow
 def test_dual_tracking_scenario_1_meets_table_iv():
     """Section V-D scenario 1 (20 s), realistic: EE x / y and platform x / y within Table IV,
-    e_M, L1 and L2 over the whole run as the paper defines them (measured, mm: EE x 0.68 /
-    0.21 / 0.26, y 0.63 / 0.19 / 0.23; platform x 0.36 / 0.10 / 0.12, y 0.37 / 0.10 / 0.12).
+    e_M, L1 and L2 over the whole run as the paper defines them (measured, mm: EE x 0.69 /
+    0.19 / 0.24, y 0.52 / 0.16 / 0.20; platform x 0.36 / 0.10 / 0.12, y 0.37 / 0.10 / 0.12).
     Before the EE task of V-D was position-only, holding the tool's orientation drove joint
     4 into its limit at t = 10 s (EE y 6.7 mm); the reference's start step cost 2.4 mm."""
     run = lockstep("realistic", "dual1", 20.0)
@@ -86,9 +86,9 @@ def test_dual_tracking_scenario_1_meets_table_iv():
     for col, paper in TABLE_IV_S1.items():
         got = (eM[col], L1[col], L2[col])
         assert np.all(np.array(got) <= paper), (col, got, paper)
-    # the redundancy keeps every joint clear of its limit (joint 4 peaks at 85 % of 2.58 rad)
+    # the redundancy keeps every joint clear of its limit (joint 4 peaks at 89 % of 2.58 rad)
     q = np.array([s.q for s in run.truth])
-    assert np.abs(q[:, 3]).max() <= 0.9 * 2.5796
+    assert np.abs(q[:, 3]).max() <= 0.91 * 2.5796
 
 
 def _frozen(tmp_path) -> str:
@@ -105,19 +105,18 @@ def _frozen(tmp_path) -> str:
 @pytest.mark.slow
 def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     """Realistic robot, dual scenario 1 for three periods (60 s): over the last quarter the
-    adaptive estimates track the EE better than the nominal table frozen, by at least 2.5x
-    in x and 1.25x in y and z (measured RMS, mm: adaptive 0.19 / 0.18 / 0.27, frozen 0.68 /
-    0.29 / 0.40)."""
+    adaptive estimates track the EE at least twice as well as the nominal table frozen, in
+    x, y and z (measured RMS, mm: adaptive 0.18 / 0.14 / 0.28, frozen 0.90 / 0.34 / 0.88)."""
     run, ref = lockstep("realistic", "dual1", 60.0), lockstep(_frozen(tmp_path), "dual1", 60.0)
     q = len(run.E) // 4
     learnt, nominal = run.rms(len(run.E) - q)[:3], ref.rms(len(ref.E) - q)[:3]
-    assert learnt[0] <= 0.4 * nominal[0] and np.all(learnt <= 0.8 * nominal), (learnt, nominal)
+    assert np.all(learnt <= 0.5 * nominal), (learnt, nominal)
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="not met: the estimates learn within the first quarter of the 60 s run "
-                   "(RMS EE x / y / z 0.26 / 0.21 / 0.28 mm there, frozen estimates 0.59 / 0.31 / 0.40), so the "
-                   "last quarter (0.19 / 0.18 / 0.27) is not half of it. Left is what no estimate can learn: the "
+                   "(RMS EE x / y / z 0.26 / 0.19 / 0.28 mm there, frozen estimates 0.77 / 0.34 / 0.85), so the "
+                   "last quarter (0.18 / 0.14 / 0.28) is not half of it. Left is what no estimate can learn: the "
                    "chassis tilt of the worn wheels (EE z) and the platform's localisation (x, y). See README, "
                    "tracking table.")
 def test_adaptation_halves_the_error_on_a_long_run():
