@@ -71,7 +71,7 @@ def test_controllers_hold_through_a_safe_stop_and_resume_without_a_jump():
     assert not any(n.controller.held for n in ctrls)
     before = slice(K_LATCH - 1000, K_LATCH - 1)
     after = slice(K_RESET - 1, K_END - 1)
-    for sig in ("wheel", "ee"):  # measured: wheel 0.0030 vs 0.0027 rad/s per tick; EE 0.060 vs 0.068 mm
+    for sig in ("wheel", "ee"):  # measured: wheel 0.0033 vs 0.0028 rad/s per tick; EE 0.060 vs 0.066 mm
         assert steps[sig][after].max() <= 2 * steps[sig][before].max(), (sig, steps[sig][after].max(),
                                                                          steps[sig][before].max())
     assert np.abs(w[K_RESET:]).max() <= 2 * np.abs(w[:K_LATCH]).max()  # no catching up
@@ -88,7 +88,7 @@ def test_without_telling_the_controllers_the_same_stop_ends_in_a_lunge():
     _, _, held, steps, w, frozen = _run(False, k_end=K_RESET + 300)
     assert not any(held.values()) and not any(frozen.values())  # the estimates learnt the hold
     before = steps["wheel"][K_LATCH - 1000:K_LATCH - 1].max()
-    assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 1.8 vs 0.0027 rad/s per tick
+    assert steps["wheel"][K_RESET - 1:].max() > 20 * before  # measured: 1.7 vs 0.0028 rad/s per tick
 
 
 def test_a_baseline_holds_through_a_safe_stop_and_resumes_without_a_jump():
@@ -135,7 +135,7 @@ def test_a_controller_restarted_while_held_holds_too_and_the_reset_resumes_all()
         assert wait_until(lambda: not any(rig.status(n).get("held") for n in CONTROLLERS), 10.0)
         assert rig.wait_tick(k_reset + 1500, timeout=60.0)
         after = [s for s in list(rig.states) if k_reset - 5 <= s[0] <= k_reset + 1500]
-        # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.23 and 1.8)
+        # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.24 and 1.7)
         for i, name, floor in ((2, "ee", 5e-5), (3, "wheel", 0.05)):
             typical, resumed = _max_step(before, i), _max_step(after, i)
             assert resumed <= max(2 * typical, floor), (name, resumed, typical, k_latch, k_reset)
