@@ -407,8 +407,9 @@ class TaskLevel:
         Where the platform cannot follow its task without moving the EE (dual scenario 2:
         the arm stretched out, J2 N1 near rank 1), an undamped inverse sends the joints
         spinning (hundreds of rad/s) and loses the EE task it must respect. Damping rises
-        smoothly from 0 at sigma_floor to SECONDARY_DAMPING at sigma_min = 0 (numerical
-        filtering by the smallest singular value, as Chiaverini 1997, IEEE TRA 13(3)).
+        smoothly from 0 at sigma_floor to SECONDARY_DAMPING at sigma_min = 0. This is the
+        algorithmic singularity of task priority (Chiaverini 1997, IEEE TRA 13(3)), damped by
+        the smallest singular value (numerical filtering, Maciejewski and Klein 1988).
         """
         (a, b), (_, c) = A @ A.T  # the Gram matrix; sigma_min^2 is its smaller eigenvalue
         sigma2 = max(0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b), 0.0)
