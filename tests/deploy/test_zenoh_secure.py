@@ -7,12 +7,13 @@ paths to keys and dictionary replaced by the tmp dir's."""
 from __future__ import annotations
 
 import json
-import socket
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
+
+from services.ports import free_port_base
 
 from .certs import make_ca, make_cert
 
@@ -21,9 +22,7 @@ IDS = ("plant", "platform", "arm", "admittance", "controllers", "dashboard", "op
 
 
 def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port_base(1)  # below the ephemeral range, which outgoing connections use
 
 
 @pytest.fixture(scope="module")
