@@ -27,7 +27,7 @@ chromium:
 test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow"
-	$(PY) -m pytest -q -m "slow and cpu" -n 2 || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "slow and cpu" -n 2 --dist loadgroup || [ $$? -eq 5 ]
 	$(PY) -m pytest -q -m "slow and not cpu" || [ $$? -eq 5 ]
 
 lint: $(STAMP)

@@ -8,6 +8,8 @@ state (sim/truth), never on the measurements. Full-length runs are marked slow (
 them); the fast suite runs short versions.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -102,18 +104,27 @@ def _frozen(tmp_path) -> str:
     return str(frozen)
 
 
+@functools.cache
+def _adaptive_60s():
+    """Dual scenario 1 for 60 s on realistic, shared by the two adaptation tests (one xdist
+    group, so one worker runs both and the run once)."""
+    return lockstep("realistic", "dual1", 60.0)
+
+
 @pytest.mark.slow
+@pytest.mark.xdist_group("adaptation")
 def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     """Realistic robot, dual scenario 1 for three periods (60 s): over the last quarter the
     adaptive estimates track the EE at least twice as well as the nominal table frozen, in
     x, y and z (measured RMS, mm: adaptive 0.18 / 0.14 / 0.28, frozen 0.90 / 0.34 / 0.88)."""
-    run, ref = lockstep("realistic", "dual1", 60.0), lockstep(_frozen(tmp_path), "dual1", 60.0)
+    run, ref = _adaptive_60s(), lockstep(_frozen(tmp_path), "dual1", 60.0)
     q = len(run.E) // 4
     learnt, nominal = run.rms(len(run.E) - q)[:3], ref.rms(len(ref.E) - q)[:3]
     assert np.all(learnt <= 0.5 * nominal), (learnt, nominal)
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("adaptation")
 @pytest.mark.xfail(strict=True, reason="not met: the estimates learn within the first quarter of the 60 s run "
                    "(RMS EE x / y / z 0.26 / 0.19 / 0.28 mm there, frozen estimates 0.77 / 0.34 / 0.85), so the "
                    "last quarter (0.18 / 0.14 / 0.28) is not half of it. Left is what no estimate can learn: the "
