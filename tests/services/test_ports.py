@@ -1,5 +1,6 @@
 """Free port ranges for the process tests: free, and out of the kernel's ephemeral range."""
 
+import contextlib
 import socket
 
 import pytest
@@ -14,15 +15,9 @@ def test_port_ranges_are_free_and_below_the_ephemeral_range():
     for n in (1, 4, 8):
         base = free_port_base(n)
         assert 20000 <= base and base + n <= low, (base, n, low)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                s.bind(("127.0.0.1", base + i))
-                socks.append(s)
-        finally:
-            for s in socks:
-                s.close()
+        with contextlib.ExitStack() as stack:  # every port of the range takes a listener
+            for p in range(base, base + n):
+                stack.enter_context(socket.create_server(("127.0.0.1", p)))
 
 
 def test_no_room_is_a_clear_error():
