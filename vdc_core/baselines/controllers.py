@@ -231,6 +231,7 @@ class BaselinePlatformController:
         self.gains = gains or DEFAULT_GAINS[kind]
         self.reference = make_reference(trajectory, trajectory_params, q0=q0, pose0=pose0)
         self.task = TaskLevel(self.reference, self.gains.lambda_q, self.gains.lambda_x)
+        self._joint_mode = self.reference.desired(0.0).mode == "joint"  # fixed for a run
         self.F, self.K = forward_matrix(robot.platform), inverse_matrix(robot.platform)
         self.M, self.D = robot.admittance.inertia, robot.admittance.damping
         self.odometry = Odometry(self.reference.pose0, dt, robot)
@@ -273,10 +274,10 @@ class BaselinePlatformController:
 
     def references(self, meas: PlatformMeasurement):
         """(pose_r, dpose_r, ddpose_r) world (3,) and (q_r, dq_r, ddq_r) (7,) at this tick."""
-        d = self.task.desired(meas.t)  # held with the robot (vdc_core.reference_clock)
-        if d.mode == "joint":
+        if self._joint_mode:
+            d = self.task.desired(meas.t)  # held with the robot (vdc_core.reference_clock)
             return (d.q_p, d.dq_p, d.ddq_p), (d.q, d.dq, d.ddq)
-        xi_r, dq_r, _, _ = self.task.required(meas.t, meas.pose, meas.q)
+        xi_r, dq_r, _, _ = self.task.required(meas.t, meas.pose, meas.q)  # evaluates the reference once
         c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
         dpose_r = np.array([c * xi_r[0] - s * xi_r[1], s * xi_r[0] + c * xi_r[1], xi_r[2]])
         if self._r is None:
