@@ -35,6 +35,7 @@ def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
     assert len(run.E) == 20001 and np.all(np.isfinite(run.E))
     got = _table_iii(run)
     assert np.all(got <= 0.5 * TABLE_III), got
+    assert np.all(got <= [2e-4, 5e-4, 6.5e-4, 0.25e-3]), got  # and what this code achieves, with 2x
     # The measured-state error is not the true one: the sensors' noise sits on top.
     assert not np.allclose(run.E_meas[:, :7], run.E[:, :7])
 
@@ -56,6 +57,7 @@ def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
     run = lockstep("realistic", "ee", 15.0)
     worst = np.abs(run.E).max(axis=0)
     assert worst[1] <= EE_MAX[0] and worst[2] <= EE_MAX[1], worst
+    assert worst[2] <= 1e-3, worst  # z: the paper's 3.02 mm sits 7x above what this code achieves
 
 
 @pytest.mark.slow
@@ -66,6 +68,7 @@ def test_unknown_payload_is_learned():
     run = lockstep("payload")
     late = np.abs(run.E[3000:]).max(axis=0)
     assert late[1] <= EE_MAX[0] and late[2] <= EE_MAX[1], late
+    assert late[2] <= 1e-3, late  # z: the paper's 3.02 mm sits 9x above what this code achieves
     ee_mass = run.arm.state.theta[run.arm.params.slices["body"]].reshape(-1, 10)[-1, 0]
     assert abs(ee_mass - 1.5) <= 0.3, ee_mass
 
@@ -88,6 +91,8 @@ def test_dual_tracking_scenario_1_meets_table_iv():
     for col, paper in TABLE_IV_S1.items():
         got = (eM[col], L1[col], L2[col])
         assert np.all(np.array(got) <= paper), (col, got, paper)
+    # the platform's Table IV figures sit up to 10x above ours: its own bound, 2x what it achieves
+    assert np.all(eM[3:5] <= 0.75e-3) and np.all(L2[3:5] <= 0.25e-3), (eM[3:5], L2[3:5])
     # the redundancy keeps every joint clear of its limit (joint 4 peaks at 89 % of 2.58 rad)
     q = np.array([s.q for s in run.truth])
     assert np.abs(q[:, 3]).max() <= 0.91 * 2.5796

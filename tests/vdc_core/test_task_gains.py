@@ -96,7 +96,7 @@ def test_dual_scenario_1_redundancy_keeps_the_joints_clear_of_their_limits():
     from vdc_core.robot_params import ARM_JOINTS
 
     e_ee, e_mp, q, _ = _follow("dual1")
-    assert e_ee.max() < 1e-4 and e_mp.max() < 2e-4, (e_ee.max(), e_mp.max())
+    assert e_ee.max() < 4e-5 and e_mp.max() < 2.5e-4, (e_ee.max(), e_mp.max())  # measured 2.0e-5, 1.2e-4
     assert q[:, 3].max() <= 0.91 * ARM_JOINTS[3].q_limit, q[:, 3].max()
 
 
@@ -109,9 +109,9 @@ def test_dual_scenario_2_keeps_the_ee_priority_at_the_reach_limit():
     from vdc_core.robot_params import ARM_JOINTS
 
     e_ee, e_mp, _, dq = _follow("dual2")
-    assert e_ee.max() < 1e-3, e_ee.max(0)
+    assert e_ee.max() < 2e-4, e_ee.max(0)  # measured 8.9e-5 m
     assert e_mp[:, 0].max() > 0.2, e_mp.max(0)  # the platform cannot follow: the EE has priority
-    assert np.all(dq.max(0) <= [j.dq_limit for j in ARM_JOINTS]), dq.max(0)
+    assert np.all(dq.max(0) <= [j.dq_limit for j in ARM_JOINTS]), dq.max(0)  # joint 4 at 79 %
 
 
 def test_task_references_enter_from_rest():
