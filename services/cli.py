@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "faults": ("services.commands.faults:main", "fault-injection suite (kills, drops, delays, fuzz, gains, churn)"),
     "experiment": ("services.commands.experiment:main", "Section V experiments: vdc | pid | asmc | nnsmc | ctc"),
     "report": ("services.commands.experiment:report_main", "every experiment with every controller -> one report"),
+    "tune-baselines": ("services.commands.experiment:tune_main", "the baselines' bandwidth scan (docs/baselines.md)"),
     "router": ("services.commands.router:main", "zenoh router from a JSON5 config (nodes connect as clients)"),
     "replay-bridge": ("services.bridges.replay:main", "lockstep clock master replaying a recorded run"),
     "netem": ("services.bridges.netem:main", "relay adding delay, jitter and loss between two key prefixes"),

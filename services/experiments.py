@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -293,27 +293,86 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         lim = DIVERGED["mp" if s.startswith("mp") else ("joint" if s.startswith("joint") else "ee")]
         if np.any(np.abs(np.nan_to_num(E[s], nan=np.inf)) > lim):
             reasons.append(f"{s} diverged (|e| > {lim})")
-    sat = 0.0
+    sat, diagnosis = 0.0, []
+    lim = np.asarray(run["tau_limit"] if run["tau_limit"] is not None else [j.tau_limit for j in ROBOT.arm_joints])
     if run["tau"]:
         T = np.array(run["tau"])
-        lim = np.asarray(run["tau_limit"] if run["tau_limit"] is not None else [j.tau_limit for j in ROBOT.arm_joints])
         sat = float(np.mean(np.any(np.abs(T) >= lim - 1e-9, axis=1)))
+        diagnosis = saturation_diagnosis(T, lim)
         if sat > SATURATION_LIMIT:
             reasons.append(f"torque saturated in {sat:.1%} of ticks (limit {SATURATION_LIMIT:.0%})")
     m = {s: metrics(E[s]) for s in exp.signals}
     return {"experiment": name, "controller": controller, "scenario": str(scenarios.resolve(scenario).stem),
             "duration_s": float(cfg.duration), "stable": not reasons, "errors": run["errors"], "metrics": m,
-            "saturated_fraction": sat, "wall_s": run["wall_s"], "reasons": reasons,
+            "saturated_fraction": sat, "saturation": diagnosis, "wall_s": run["wall_s"], "reasons": reasons,
+            "misses": target_misses(name, controller, m),
             "series": {"t": t, "q": q, "pose": pose, "ee": ee, "E": {s: E[s] for s in exp.signals},
                        "desired_q": E["desired_q"], "desired_pose": E["desired_pose"],
                        "desired_ee": E["desired_ee"], "telemetry": run["telemetry"],
-                       "tau": np.array(run["tau"]) if run["tau"] else np.zeros((0, 7))}}
+                       "tau": np.array(run["tau"]) if run["tau"] else np.zeros((0, 7)), "tau_limit": lim}}
 
 
 def summary(res: dict[str, Any]) -> dict[str, Any]:
     """The JSON object of `wmm experiment --json` (no time series)."""
     return {k: res[k] for k in ("experiment", "controller", "scenario", "duration_s", "stable", "metrics", "errors",
-                                "saturated_fraction", "reasons", "wall_s")}
+                                "saturated_fraction", "saturation", "misses", "reasons", "wall_s")}
+
+
+def saturation_diagnosis(tau: np.ndarray, lim: np.ndarray, dt: float = 1e-3, slow_s: float = 0.1) -> list[dict]:
+    """What drove each joint that reached its torque limit, measured from the command.
+
+    The command splits into a slow part (its `slow_s` moving mean: load, gravity, the
+    trajectory's torque) and a ripple (the rest). Per saturating joint (1-based): the
+    fraction of ticks at the limit, the first such time [s], the slow part's |mean| over
+    the saturated ticks as a share of the limit, the ripple's RMS there [N m], and the
+    ripple's dominant frequency [Hz] over the second before the first saturation (where an
+    oscillation that grows into the limit shows).
+    """
+    tau = np.asarray(tau, dtype=float)
+    n = max(1, int(round(slow_s / dt)))
+    kernel = np.ones(n) / n
+    out = []
+    for j in range(tau.shape[1]):
+        at = np.abs(tau[:, j]) >= lim[j] - 1e-9
+        if not at.any():
+            continue
+        slow = np.convolve(tau[:, j], kernel, mode="same")
+        ripple = tau[:, j] - slow
+        k0 = int(np.argmax(at))
+        win = ripple[max(0, k0 - int(round(1.0 / dt))):k0]
+        hz = None
+        if len(win) >= 64:
+            spec = np.abs(np.fft.rfft(win - win.mean()))
+            f = np.fft.rfftfreq(len(win), dt)
+            keep = f >= 2.0  # below that is the slow part's leakage
+            hz = float(f[keep][np.argmax(spec[keep])])
+        out.append({"joint": j + 1, "fraction": round(float(at.mean()), 4), "first_s": round(k0 * dt, 3),
+                    "slow_share": round(float(np.mean(np.abs(slow[at])) / lim[j]), 3),
+                    "ripple_rms": round(float(np.sqrt(np.mean(ripple[at] ** 2))), 3),
+                    "ripple_hz": None if hz is None else round(hz, 1)})
+    return out
+
+
+def describe_saturation(diagnosis: list[dict], lim: Sequence[float]) -> str:
+    """One line per saturating joint, for the report."""
+    parts = []
+    for d in diagnosis:
+        parts.append(f"joint {d['joint']}: {d['fraction']:.1%} of ticks from t = {d['first_s']:.2f} s; slow part "
+                     f"{d['slow_share']:.0%} of its {lim[d['joint'] - 1]:g} N m, ripple {d['ripple_rms']:.1f} N m RMS"
+                     + (f" at {d['ripple_hz']:.0f} Hz" if d["ripple_hz"] is not None else ""))
+    return "; ".join(parts)
+
+
+def target_misses(name: str, controller: str, m: dict[str, dict[str, float]]) -> list[dict]:
+    """Where this run is above the paper's own figure for this controller: signal, metric,
+    ours, the paper's, and by how much (ours / paper - 1)."""
+    out = []
+    for s, row in PAPER.get(name, {}).get(controller, {}).items():
+        for k, ref in row.items():
+            got = m.get(s, {}).get(k)
+            if got is not None and got > ref:
+                out.append({"signal": s, "metric": k, "ours": got, "paper": ref, "over": round(got / ref - 1, 3)})
+    return out
 
 
 def _fmt(v: float | None, unit: str) -> str:
@@ -434,10 +493,13 @@ def plot(res: dict[str, Any], out: Path) -> list[Path]:
         else:
             pairs = [("est_k_hat", "est_k_hat_upper"), ("est_b_hat", "est_b_hat_upper"),
                      ("est_w_max_abs", "est_w_bound"), ("est_i_term", "est_i_limit")]
-            for a, b in pairs:
-                if a in rows[0][1]:
-                    v = np.array([r[1][a] for r in rows]) / rows[0][1][b]
-                    ax.plot(tt, v, lw=0.8, label=a[4:])
+            shown = [(a, b) for a, b in pairs if a in rows[0][1]]
+            for a, b in shown:
+                v = np.array([r[1][a] for r in rows]) / rows[0][1][b]
+                ax.plot(tt, v, lw=0.8, label=a[4:])
+            if not shown:  # a role without estimates (the baselines' platform PD)
+                ax.text(0.5, 0.5, "no adaptive estimates", ha="center", transform=ax.transAxes)
+                continue
             ax.legend(fontsize=7)
         ax.axhline(1.0, color="r", lw=0.8)
         ax.axhline(0.0 if "theta_hat" in rows[0][1] else -1.0, color="r", lw=0.8)

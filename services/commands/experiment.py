@@ -7,7 +7,15 @@ import json
 import sys
 from pathlib import Path
 
-from services.experiments import EXPERIMENTS, TOPOLOGIES, run_experiment, summary, table_md, write_outputs
+from services.experiments import (
+    EXPERIMENTS,
+    TOPOLOGIES,
+    describe_saturation,
+    run_experiment,
+    summary,
+    table_md,
+    write_outputs,
+)
 from services.nodes import SCHEDULES
 from services.nodes.baseline import CONTROLLERS
 
@@ -52,6 +60,16 @@ def main(argv: list[str]) -> int:
     return 0 if res["stable"] else 1
 
 
+def _value(signal: str, v: float) -> str:
+    return f"{v:.2e} rad" if signal.startswith("joint") else f"{v * 1e3:.2f} mm"
+
+
+def tune_main(argv: list[str]) -> int:
+    from services.baseline_tuning import main as tune
+
+    return tune(argv)
+
+
 def report_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmm report", description="every experiment with every controller: one "
                                 "Markdown report with tables and plots")
@@ -94,7 +112,13 @@ def report_main(argv: list[str]) -> int:
         lines += [f"## {n}: {EXPERIMENTS[n].section}", "", table_md(results), ""]
         for r in results:
             if not r["stable"]:
-                lines.append(f"- **{r['controller']} not stable**: {'; '.join(r['reasons'])}")
+                why = describe_saturation(r["saturation"], r["series"]["tau_limit"])
+                lines.append(f"- **{r['controller']} not stable**: {'; '.join(r['reasons'])}"
+                             + (f". Measured: {why}" if why else ""))
+            if r["misses"]:
+                lines.append(f"- **{r['controller']} above the paper's figure**: " + "; ".join(
+                    f"{x['signal']} {x['metric']} {_value(x['signal'], x['ours'])} against "
+                    f"{_value(x['signal'], x['paper'])} (+{x['over']:.0%})" for x in r["misses"]))
         lines += ["", f"![{n} errors, vdc]({n}/{ctrls[0]}/errors.png) ![{n} paths]({n}/{ctrls[0]}/paths.png)", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     (out / "results.json").write_text(json.dumps(everything, indent=2) + "\n")

@@ -68,6 +68,20 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
     assert made == [] and "rt_probe" not in res
 
 
+def test_resume_steps_are_per_tick_across_missed_states():
+    """A state the rig's subscriber missed must not read as a jump: 0.1 mm per tick over a
+    5-tick gap is 0.1 mm per tick, and the order of arrival does not matter."""
+    import numpy as np
+
+    from services.faults import _max_step_per_tick
+
+    st = [(k, 0.0, np.array([1e-4 * k, 0.0, 0.0]), np.zeros(4)) for k in (0, 1, 2, 7, 8)]
+    assert _max_step_per_tick(st[::-1], 2) == pytest.approx(1e-4)
+    st.append((9, 0.0, np.array([1e-4 * 8 + 3e-4, 0.0, 0.0]), np.zeros(4)))  # a real jump
+    assert _max_step_per_tick(st, 2) == pytest.approx(3e-4)
+    assert np.isnan(_max_step_per_tick(st[:1], 3))
+
+
 def test_drop_probability_is_what_was_asked():
     got: list[bytes] = []
     put = FaultyPut(Faults(drop={keys.ARM_TORQUE: 0.2}, seed=3), keys.ARM_TORQUE, got.append)

@@ -60,7 +60,7 @@ class BaselineGains:
         lambda_q, lambda_x: task-level feedback of the references [1/s] (VDC's values).
     """
 
-    w_arm: float = 12.0
+    w_arm: float = 8.0  # `wmm tune-baselines`: 10 saturates asmc, nnsmc, ctc at joint 1 on the tuning run
     w_mp: float = 8.0
     zeta: float = 1.0
     ki_ratio: float = 0.2
@@ -72,7 +72,7 @@ class BaselineGains:
     extra: dict = field(default_factory=dict)
 
 
-# Gains per controller: the result of the tuning procedure of docs/baselines.md.
+# Gains per controller: the result of the tuning scan of docs/baselines.md (services/baseline_tuning.py).
 DEFAULT_GAINS: dict[str, BaselineGains] = {
     "pid": BaselineGains(),
     "asmc": BaselineGains(),

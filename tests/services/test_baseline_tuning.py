@@ -1,0 +1,72 @@
+"""The baselines' tuning scan (services.baseline_tuning) and the saturation diagnosis the
+report states when a run is not stable (services.experiments)."""
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from scenarios import resolve
+from services.baseline_tuning import BASELINES, LADDER, TUNING_SCENARIO, choose, run_rung
+from services.experiments import saturation_diagnosis, target_misses
+from vdc_core.baselines.controllers import DEFAULT_GAINS
+
+
+def test_the_tuning_scenario_is_the_realistic_robot_on_its_own_trajectory():
+    tune = tomllib.loads(TUNING_SCENARIO.read_text())
+    real = tomllib.loads(resolve("realistic").read_text())
+    own = {"name", "duration", "seed", "trajectory"}
+    assert {k: v for k, v in tune.items() if k not in own} == {k: v for k, v in real.items() if k not in own}
+    # none of the experiments' trajectories: every joint moves, joint 1 too
+    assert tune["trajectory"]["name"] == "joint" and tune["trajectory"]["params"]["joints"] == [1, 2, 3, 4, 5, 6, 7]
+
+
+def _row(c, w, ok):
+    return {"controller": c, "w_arm": w, "stable": ok}
+
+
+def test_choose_takes_the_highest_rung_every_baseline_holds():
+    rows = [_row("a", 4, False), _row("a", 6, True), _row("a", 8, True), _row("a", 10, False),
+            _row("b", 4, True), _row("b", 6, True), _row("b", 8, False)]
+    assert choose(rows) == 6  # 4: a sags; 8: b fails
+    assert choose([_row("a", 4, False), _row("b", 4, True)]) is None
+
+
+def test_the_diagnosis_separates_an_oscillation_from_the_load():
+    """A 35 Hz ripple growing into a 39 N m limit on a 10 N m load: the joint, the start, a
+    slow part near 10/39 of the limit (the clipped peaks pull it down), and the ripple's frequency."""
+    t = np.arange(0, 4.0, 1e-3)
+    lim = np.array([39.0, 9.0])
+    grow = np.minimum(1.0, np.exp((t - 3.0) * 3.0))
+    tau = np.stack([np.clip(10.0 + 32.0 * grow * np.sin(2 * np.pi * 35.0 * t), -39, 39), 1.0 + 0 * t], axis=1)
+    (d,) = saturation_diagnosis(tau, lim)
+    assert d["joint"] == 1 and abs(d["ripple_hz"] - 35.0) <= 1.0
+    assert 2.0 < d["first_s"] < 3.5 and 0.15 < d["slow_share"] < 0.28
+    # a static load at the limit: slow share ~1, no ripple to speak of
+    (d,) = saturation_diagnosis(np.stack([39.0 + 0 * t, 0 * t], 1), lim)
+    assert d["slow_share"] == pytest.approx(1.0, abs=0.06) and d["ripple_rms"] < 3.0
+
+
+def test_target_misses_say_by_how_much():
+    m = {"ee_y": {"e_max": 1.6e-3, "l1": 0.3e-3, "rms": 0.4e-3}, "ee_x": {"e_max": 1e-3, "l1": 0.1e-3, "rms": 0.1e-3},
+         "mp_x": {"e_max": 0.1, "l1": 0.05, "rms": 0.06}, "mp_y": {"e_max": 0.01, "l1": 0.005, "rms": 0.006}}
+    miss = target_misses("dual2", "vdc", m)
+    assert [(x["signal"], x["metric"]) for x in miss] == [("ee_y", "e_max"), ("ee_y", "rms")]
+    assert miss[0]["over"] == pytest.approx(1.6 / 0.95 - 1, abs=1e-3)
+    assert target_misses("dual2", "pid", m) == []  # the paper has no pid row there
+
+
+@pytest.mark.slow
+@pytest.mark.cpu
+def test_the_shipped_bandwidth_is_the_scans_choice():
+    """The shipped w_arm holds on the tuning run for every baseline, and the next rung up
+    does not for at least one of them (the scan: 8 rad/s; at 10 asmc, nnsmc and ctc
+    saturate joint 1 in a third to a half of the ticks)."""
+    w = DEFAULT_GAINS["pid"].w_arm
+    assert all(DEFAULT_GAINS[c].w_arm == w for c in BASELINES)
+    above = min(x for x in LADDER if x > w)
+    at = [run_rung(c, w) for c in BASELINES]
+    assert all(r["stable"] for r in at), [(r["controller"], r["reasons"]) for r in at]
+    up = run_rung("asmc", above)
+    assert not up["stable"] and up["saturation"][0]["joint"] == 1, up["saturation"]
+    assert choose([*at, up]) == w
