@@ -27,8 +27,8 @@ BASELINES = ("pid", "asmc", "nnsmc", "ctc")
 
 def run_rung(controller: str, w_arm: float, duration: float | None = None,
              scenario: str | None = None) -> dict[str, Any]:
-    """One tuning run: `controller` with w_arm on the tuning scenario; the experiment's scores
-    plus the per-joint saturated fraction."""
+    """One tuning run: `controller` with w_arm on the tuning scenario; the experiment's
+    verdict, RMS errors and per-joint saturation diagnosis."""
     from services.experiments import run_experiment
     from vdc_core.baselines import controllers as C
 
