@@ -21,19 +21,22 @@ from typing import Any
 from scenarios import SCENARIO_DIR
 
 TUNING_SCENARIO = SCENARIO_DIR / "tuning.toml"
-LADDER = (4.0, 6.0, 8.0, 10.0, 12.0)  # [rad/s]
+# [rad/s]; the top is the highest the actuator interface's linear margin analysis covers
+# (tests/vdc_core/test_baseline_spring_mode.py; at 16 its worst corner is unstable)
+LADDER = (4.0, 6.0, 8.0, 10.0, 12.0)
 BASELINES = ("pid", "asmc", "nnsmc", "ctc")
 
 
 def run_rung(controller: str, w_arm: float, duration: float | None = None,
-             scenario: str | None = None) -> dict[str, Any]:
-    """One tuning run: `controller` with w_arm on the tuning scenario; the experiment's
-    verdict, RMS errors and per-joint saturation diagnosis."""
+             scenario: str | None = None, **gains: float) -> dict[str, Any]:
+    """One tuning run: `controller` with w_arm (and any other BaselineGains field in
+    `gains`) on the tuning scenario; the experiment's verdict, RMS errors and per-joint
+    saturation diagnosis."""
     from services.experiments import run_experiment
     from vdc_core.baselines import controllers as C
 
     saved = C.DEFAULT_GAINS[controller]
-    C.DEFAULT_GAINS[controller] = dataclasses.replace(saved, w_arm=float(w_arm))
+    C.DEFAULT_GAINS[controller] = dataclasses.replace(saved, w_arm=float(w_arm), **gains)
     try:
         r = run_experiment("joint", controller, scenario=str(scenario or TUNING_SCENARIO), duration=duration)
     finally:
@@ -45,7 +48,7 @@ def run_rung(controller: str, w_arm: float, duration: float | None = None,
 
 def choose(rows: Iterable[dict[str, Any]]) -> float | None:
     """The highest rung at which every baseline is stable (None: no such rung). Too low a
-    bandwidth fails too: the PID's integral then lets joint 2 sag under gravity."""
+    bandwidth fails too: at 4 rad/s the PID's joints 2 and 6 lag the move by > 0.25 rad."""
     rows = list(rows)
     good = [w for w in {r["w_arm"] for r in rows} if all(r["stable"] for r in rows if r["w_arm"] == w)]
     return max(good) if good else None

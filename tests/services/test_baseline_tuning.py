@@ -28,7 +28,7 @@ def _row(c, w, ok):
 def test_choose_takes_the_highest_rung_every_baseline_holds():
     rows = [_row("a", 4, False), _row("a", 6, True), _row("a", 8, True), _row("a", 10, False),
             _row("b", 4, True), _row("b", 6, True), _row("b", 8, False)]
-    assert choose(rows) == 6  # 4: a sags; 8: b fails
+    assert choose(rows) == 6  # 4: a lags; 8: b fails
     assert choose([_row("a", 4, False), _row("b", 4, True)]) is None
 
 
@@ -58,15 +58,15 @@ def test_target_misses_say_by_how_much():
 
 @pytest.mark.slow
 @pytest.mark.cpu
-def test_the_shipped_bandwidth_is_the_scans_choice():
-    """The shipped w_arm holds on the tuning run for every baseline, and the next rung up
-    does not for at least one of them (the scan: 8 rad/s; at 10 asmc, nnsmc and ctc
-    saturate joint 1 in a third to a half of the ticks)."""
+def test_the_shipped_bandwidth_holds_and_needs_the_actuator_damping():
+    """6 s of the tuning run (the 4 s move and 2 s of hold): the shipped w_arm, the top of
+    the ladder, holds for every baseline; without the actuator interface's spring damping
+    the same w saturates joint 1 (the spring mode; measured 50-64 % at 10-12 rad/s)."""
     w = DEFAULT_GAINS["pid"].w_arm
-    assert all(DEFAULT_GAINS[c].w_arm == w for c in BASELINES)
-    above = min(x for x in LADDER if x > w)
-    at = [run_rung(c, w) for c in BASELINES]
+    assert all(DEFAULT_GAINS[c].w_arm == w for c in BASELINES) and w == max(LADDER)
+    at = [run_rung(c, w, duration=6.0) for c in BASELINES]
     assert all(r["stable"] for r in at), [(r["controller"], r["reasons"]) for r in at]
-    up = run_rung("asmc", above)
-    assert not up["stable"] and up["saturation"][0]["joint"] == 1, up["saturation"]
-    assert choose([*at, up]) == w
+    assert choose(at) == w
+    bare = run_rung("asmc", w, duration=6.0, d_torque=0.0)
+    assert not bare["stable"] and bare["saturation"][0]["joint"] == 1, bare["saturation"]
+    assert 30.0 <= bare["saturation"][0]["ripple_hz"] <= 45.0

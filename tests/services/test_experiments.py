@@ -1,5 +1,5 @@
 """`wmm experiment` / `wmm report`: metrics, the JSON contract, every controller on short
-runs through the service nodes, and (slow) the full VDC runs against the paper."""
+runs through the service nodes, and (slow) full-length task-space runs of every controller."""
 
 import json
 
@@ -111,3 +111,19 @@ def test_record_writes_every_cut_stream_and_the_states_of_the_run(tmp_path, caps
     assert np.allclose(np.diff(times), 1e6)  # the simulated 1 ms clock: replays at sim speed
     with pytest.raises(ValueError, match="--record needs --topology inprocess"):
         run_experiment("joint", "vdc", duration=0.1, topology="separate", record=str(out))
+
+
+@pytest.mark.slow
+@pytest.mark.cpu
+@pytest.mark.parametrize("name", ["ee", "dual1"])
+def test_full_task_space_runs_are_stable_for_every_controller_and_vdc_leads(name):
+    """The full-length circle (15 s) and dual scenario 1 (20 s), every controller: each is
+    stable (the baselines through the actuator interface that damps the joints' spring
+    mode; without it they saturated in 50-82 % of the ticks), and VDC's max error is the
+    lowest in every scored signal."""
+    runs = {c: run_experiment(name, c) for c in CONTROLLERS}
+    assert all(r["stable"] for r in runs.values()), {c: (r["reasons"], r["saturation"]) for c, r in runs.items()}
+    for s in EXPERIMENTS[name].signals:
+        ours = runs["vdc"]["metrics"][s]["e_max"]
+        best = min(r["metrics"][s]["e_max"] for c, r in runs.items() if c != "vdc")
+        assert ours < best, (s, ours, best)

@@ -138,7 +138,7 @@ def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
 def test_adaptation_halves_the_error_on_a_long_run():
     """The issue's target: on realistic, the RMS over the last quarter at most half of the
     first quarter's."""
-    run = lockstep("realistic", "dual1", 60.0)
+    run = _adaptive_60s()
     q = len(run.E) // 4
     first, last = run.rms(0, q)[:3], run.rms(len(run.E) - q)[:3]
     assert np.all(last <= 0.5 * first), (first, last)

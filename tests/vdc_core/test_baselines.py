@@ -93,3 +93,30 @@ def test_ctc_is_the_nominal_inverse_dynamics():
     e = rng.normal(size=7) * 1e-2
     tau_e = ctc_arm_torque(c.pin_model, data, c.rotor_inertia, p, q, dq, e, np.zeros(7), ddr)
     assert np.allclose(tau_e - tau, (M + np.diag(c.rotor_inertia)) @ (100 * e))
+
+
+def test_the_actuator_interface_damps_the_spring_torque_rate():
+    """Two ticks at the same state and reference that differ only in the torque sensors: the
+    command differs by -d_torque * d(tau_t)/dt, for every baseline (ctc has no law state, so
+    the rest of its command repeats exactly; the others' integral / adaptive state moves
+    by a tick, which the same pair without a torque change measures)."""
+    from vdc_core.baselines.controllers import BaselineArmController
+    from vdc_core.robot_params import Q_PAPER0
+    from vdc_core.signals import ArmSensors, VelocityElement
+
+    q = np.array(Q_PAPER0, dtype=float)
+    vel = VelocityElement(np.zeros(6), np.zeros(6), np.zeros(6), q + 1e-3, np.zeros(7), np.zeros(7))
+    step_tau = np.linspace(-2.0, 2.0, 7) * 1e-3  # N m in one tick: 2 N m/s at most
+
+    def two_ticks(kind, dtau):
+        c = BaselineArmController(kind)
+        tau0 = np.full(7, 5.0)
+        a = c.step(ArmSensors(q, np.zeros(7), tau0), vel, telemetry=False).tau
+        b = c.step(ArmSensors(q, np.zeros(7), tau0 + dtau), vel, telemetry=False).tau
+        return b - a, c.gains.d_torque
+
+    for kind in ("pid", "asmc", "nnsmc", "ctc"):
+        moved, d = two_ticks(kind, step_tau)
+        still, _ = two_ticks(kind, np.zeros(7))
+        assert d > 0
+        np.testing.assert_allclose(moved - still, -d * step_tau / 1e-3, atol=1e-9)

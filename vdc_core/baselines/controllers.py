@@ -58,9 +58,12 @@ class BaselineGains:
         k_switch: switching gain bound (ASMC k_max, NNSMC eta) as a fraction of tau_limit.
         gamma_b: bias adaptation rate (ASMC) [N m / rad]; gamma_nn: RBF weight rate (NNSMC).
         lambda_q, lambda_x: task-level feedback of the references [1/s] (VDC's values).
+        d_torque: the actuator interface's damping of the joints' spring mode [s]: every
+            baseline's torque is sent as tau - d_torque d(tau_t)/dt, tau_t the joint torque
+            sensor (docs/baselines.md, "The actuator interface").
     """
 
-    w_arm: float = 8.0  # `wmm tune-baselines`: 10 saturates asmc, nnsmc, ctc at joint 1 on the tuning run
+    w_arm: float = 12.0  # `wmm tune-baselines` (docs/baselines.md, "Tuning")
     w_mp: float = 8.0
     zeta: float = 1.0
     ki_ratio: float = 0.2
@@ -69,6 +72,7 @@ class BaselineGains:
     gamma_nn: float = 20.0
     lambda_q: float = 5.0
     lambda_x: float = 5.0
+    d_torque: float = 1e-3
     extra: dict = field(default_factory=dict)
 
 
@@ -181,6 +185,8 @@ class BaselineArmController:
         self.started = False
         self.last_tau = np.zeros(7)
         self.held = False  # the plant's safe stop holds the arm: the law's state does not move
+        self.k_f = np.asarray(self.chain.k_f, dtype=float)
+        self.prev_tau_t: np.ndarray | None = None
 
     def get_gains(self) -> dict:
         return {k: v for k, v in self.gains.__dict__.items() if k != "extra"}
@@ -213,13 +219,25 @@ class BaselineArmController:
                                  e, de, vel.ddq_r)
         else:
             tau = self.law.step(e, de, vel.ddq_r, np.concatenate([q, vel.dq_r]), self.dt, learn=not self.held)
-        tau = np.clip(tau, -self.tau_limit, self.tau_limit)
+        damping = self.gains.d_torque * self._spring_torque_rate(meas)
+        tau = np.clip(tau - damping, -self.tau_limit, self.tau_limit)
         self.last_tau = tau
         tel = {}
         if telemetry:
-            tel = {"tau": tau, "e_q_r": e, "saturated": (np.abs(tau) >= self.tau_limit).astype(float)}
+            tel = {"tau": tau, "e_q_r": e, "saturated": (np.abs(tau) >= self.tau_limit).astype(float),
+                   "tau_spring_damping": damping}
             tel.update({f"est_{k}": np.asarray(v, dtype=float) for k, v in self.law.estimates().items()})
         return ArmOutput(tau=tau, F_r_Pp=np.zeros(6), telemetry=tel)
+
+
+    def _spring_torque_rate(self, meas: ArmMeasurement | ArmSensors) -> np.ndarray:
+        """d(tau_t)/dt of the spring torque, the one-tick difference of the torque sensors
+        (of k_f (phi - q) when the measurement gives phi instead); zero on the first tick."""
+        tau_t = getattr(meas, "tau_t", None)
+        now = (np.asarray(tau_t, dtype=float) if tau_t is not None
+               else self.k_f * (np.asarray(meas.phi, dtype=float) - np.asarray(meas.q, dtype=float)))
+        prev, self.prev_tau_t = self.prev_tau_t, now
+        return np.zeros_like(now) if prev is None else (now - prev) / self.dt
 
 
 class BaselinePlatformController:
