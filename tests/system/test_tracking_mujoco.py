@@ -121,9 +121,12 @@ def _adaptive_60s():
 def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     """Realistic robot, dual scenario 1 for three periods (60 s): over the last quarter the
     adaptive estimates track the EE at least twice as well as the nominal table frozen, in
-    x, y and z (measured RMS, mm: adaptive 0.18 / 0.14 / 0.28, frozen 0.90 / 0.34 / 0.88)."""
-    run, ref = _adaptive_60s(), lockstep(_frozen(tmp_path), "dual1", 60.0)
+    x, y and z. The frozen run learns nothing, so one period (20 s) of it is enough: its
+    last 15 s are the same phase of the reference as the adaptive run's last quarter
+    (measured RMS, mm: adaptive 0.18 / 0.14 / 0.28, frozen 0.87 / 0.34 / 0.88)."""
+    run, ref = _adaptive_60s(), lockstep(_frozen(tmp_path), "dual1", 20.0)
     q = len(run.E) // 4
+    assert len(ref.E) - q == 5001  # t = 5 s: the same phase as t = 45 s, period 20 s
     learnt, nominal = run.rms(len(run.E) - q)[:3], ref.rms(len(ref.E) - q)[:3]
     assert np.all(learnt <= 0.5 * nominal), (learnt, nominal)
 

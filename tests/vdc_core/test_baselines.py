@@ -120,3 +120,22 @@ def test_the_actuator_interface_damps_the_spring_torque_rate():
         still, _ = two_ticks(kind, np.zeros(7))
         assert d > 0
         np.testing.assert_allclose(moved - still, -d * step_tau / 1e-3, atol=1e-9)
+
+
+def test_a_non_finite_torque_reading_does_not_reach_the_command():
+    """A NaN from one torque sensor: that joint's damping term is zero for the tick, the
+    command stays finite, and the next finite reading differences against the last good one."""
+    from vdc_core.baselines.controllers import BaselineArmController
+    from vdc_core.robot_params import Q_PAPER0
+    from vdc_core.signals import ArmSensors, VelocityElement
+
+    q = np.array(Q_PAPER0, dtype=float)
+    vel = VelocityElement(np.zeros(6), np.zeros(6), np.zeros(6), q, np.zeros(7), np.zeros(7))
+    c = BaselineArmController("ctc")
+    good = np.full(7, 5.0)
+    c.step(ArmSensors(q, np.zeros(7), good), vel)
+    bad = good.copy()
+    bad[2] = np.nan
+    out = c.step(ArmSensors(q, np.zeros(7), bad), vel)
+    assert np.all(np.isfinite(out.tau)) and out.telemetry["tau_spring_damping"][2] == 0.0
+    assert c._spring_torque_rate(ArmSensors(q, np.zeros(7), good))[2] == 0.0  # against the last good 5.0

@@ -229,15 +229,18 @@ class BaselineArmController:
             tel.update({f"est_{k}": np.asarray(v, dtype=float) for k, v in self.law.estimates().items()})
         return ArmOutput(tau=tau, F_r_Pp=np.zeros(6), telemetry=tel)
 
-
     def _spring_torque_rate(self, meas: ArmMeasurement | ArmSensors) -> np.ndarray:
         """d(tau_t)/dt of the spring torque, the one-tick difference of the torque sensors
-        (of k_f (phi - q) when the measurement gives phi instead); zero on the first tick."""
+        (of k_f (phi - q) when the measurement gives phi instead); zero on the first tick and
+        for a joint whose reading is not finite (its last finite reading is kept)."""
         tau_t = getattr(meas, "tau_t", None)
         now = (np.asarray(tau_t, dtype=float) if tau_t is not None
                else self.k_f * (np.asarray(meas.phi, dtype=float) - np.asarray(meas.q, dtype=float)))
-        prev, self.prev_tau_t = self.prev_tau_t, now
-        return np.zeros_like(now) if prev is None else (now - prev) / self.dt
+        prev = self.prev_tau_t
+        ok = np.isfinite(now) if prev is None else np.isfinite(now) & np.isfinite(prev)
+        rate = np.zeros_like(now) if prev is None else np.where(ok, now - prev, 0.0) / self.dt
+        self.prev_tau_t = np.where(np.isfinite(now), now, 0.0 if prev is None else prev)
+        return rate
 
 
 class BaselinePlatformController:
