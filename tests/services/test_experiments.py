@@ -1,5 +1,5 @@
 """`wmm experiment` / `wmm report`: metrics, the JSON contract, every controller on short
-runs through the service nodes, and (slow) full-length task-space runs of every controller."""
+runs through the service nodes, and (slow) the baselines' full-length task-space runs."""
 
 import json
 
