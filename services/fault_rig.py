@@ -38,6 +38,16 @@ CONTROLLERS = ("platform", "arm", "admittance")
 RT_CPUS = "plant:0,admittance:0,arm:1,platform:1"
 
 
+def max_step_per_tick(states: list, field: int) -> float:
+    """The largest change of states[i][field] between consecutive plant ticks (field: an
+    index into the rig's (tick, wall, ee, wheel_rate) records). A tick seen twice counts
+    once, arrival order does not matter, and a pair across ticks the subscriber missed is
+    skipped rather than read as one jump (NaN: no consecutive pair)."""
+    by_tick = {s[0]: np.asarray(s[field], dtype=float) for s in states}
+    steps = [float(np.abs(by_tick[k + 1] - by_tick[k]).max()) for k in by_tick if k + 1 in by_tick]
+    return max(steps) if steps else math.nan
+
+
 @dataclass
 class Case:
     """One case's outcome: passed, and the figures that decided it."""

@@ -42,7 +42,7 @@ import numpy as np
 import zenoh
 
 from services import keys
-from services.fault_rig import CONTROLLERS, SAFE_STOP_TICKS, Case, Rig, rig_rt, tracking
+from services.fault_rig import CONTROLLERS, SAFE_STOP_TICKS, Case, Rig, max_step_per_tick, rig_rt, tracking
 from services.launch import endpoint
 from services.messages import (
     GainsAck,
@@ -61,17 +61,6 @@ RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5
 # ---------------------------------------------------------------------------- cases
 
 
-def _max_step_per_tick(states: list, field: int) -> float:
-    """The largest change of states[i][field] per plant tick, ordered by tick: a state the
-    subscriber missed (a gap of n ticks) counts as n steps, not one (NaN: under two states)."""
-    by_tick = sorted({s[0]: s for s in states}.values(), key=lambda s: s[0])
-    if len(by_tick) < 2:
-        return math.nan
-    k = np.array([s[0] for s in by_tick], dtype=float)
-    x = np.array([s[field] for s in by_tick], dtype=float)
-    return float((np.abs(np.diff(x, axis=0)).max(axis=1) / np.diff(k)).max())
-
-
 def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
     rig = rig_rt(pace=pace)
     try:
@@ -82,7 +71,7 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
                                          f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}"})
         plant_rate = getattr(rig.node_status("plant"), "rate_hz", math.nan)
         before = list(rig.states)[-500:]
-        typical_ee, typical_wheel = _max_step_per_tick(before, 2), _max_step_per_tick(before, 3)
+        typical_ee, typical_wheel = max_step_per_tick(before, 2), max_step_per_tick(before, 3)
         k_kill, t_kill = rig.tick(), time.monotonic()
         os.kill(rig.child(node)["pid"], signal.SIGKILL)
         latched_tick, deadline = None, time.monotonic() + 5.0
@@ -97,7 +86,7 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
         resumed = rig.restart_and_reset(node, resume_ticks=600)
         k_reset = resumed.pop("k_reset")
         after = [s for s in list(rig.states) if s[0] >= k_reset - 5]
-        ee_step, wheel_step = _max_step_per_tick(after, 2), _max_step_per_tick(after, 3)
+        ee_step, wheel_step = max_step_per_tick(after, 2), max_step_per_tick(after, 3)
         to_stop = (latched_tick - k_kill) if latched_tick is not None else None
         figures = {
             "plant_rate_hz": round(plant_rate, 1), "ticks_to_safe_stop": to_stop,

@@ -69,17 +69,17 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
 
 
 def test_resume_steps_are_per_tick_across_missed_states():
-    """A state the rig's subscriber missed must not read as a jump: 0.1 mm per tick over a
+    """A state the rig's subscriber missed must not read as a jump: 0.1 mm per tick with a
     5-tick gap is 0.1 mm per tick, and the order of arrival does not matter."""
     import numpy as np
 
-    from services.faults import _max_step_per_tick
+    from services.fault_rig import max_step_per_tick
 
     st = [(k, 0.0, np.array([1e-4 * k, 0.0, 0.0]), np.zeros(4)) for k in (0, 1, 2, 7, 8)]
-    assert _max_step_per_tick(st[::-1], 2) == pytest.approx(1e-4)
+    assert max_step_per_tick(st[::-1], 2) == pytest.approx(1e-4)
     st.append((9, 0.0, np.array([1e-4 * 8 + 3e-4, 0.0, 0.0]), np.zeros(4)))  # a real jump
-    assert _max_step_per_tick(st, 2) == pytest.approx(3e-4)
-    assert np.isnan(_max_step_per_tick(st[:1], 3))
+    assert max_step_per_tick(st, 2) == pytest.approx(3e-4)
+    assert np.isnan(max_step_per_tick(st[:1], 3))
 
 
 def test_drop_probability_is_what_was_asked():

@@ -15,7 +15,7 @@ import signal
 import numpy as np
 import pytest
 
-from services.fault_rig import CONTROLLERS, Rig
+from services.fault_rig import CONTROLLERS, Rig, max_step_per_tick
 from services.inprocess import InProcessBus
 from services.launch import respawn
 from services.nodes import NODE_NAMES, NodeConfig
@@ -137,17 +137,9 @@ def test_a_controller_restarted_while_held_holds_too_and_the_reset_resumes_all()
         after = [s for s in list(rig.states) if k_reset - 5 <= s[0] <= k_reset + 1500]
         # floors: 0.05 mm and 0.05 rad/s per tick (the lunge without the hold: 0.24 and 1.7)
         for i, name, floor in ((2, "ee", 5e-5), (3, "wheel", 0.05)):
-            typical, resumed = _max_step(before, i), _max_step(after, i)
+            typical, resumed = max_step_per_tick(before, i), max_step_per_tick(after, i)
             assert resumed <= max(2 * typical, floor), (name, resumed, typical, k_latch, k_reset)
     finally:
         rig.close()
 
-
-def _max_step(states: list, i: int) -> float:
-    """Largest tick-to-tick change of field i over consecutive ticks (the stalled lockstep
-    master re-sends its last states: the observer sees some ticks twice, out of order)."""
-    by_tick = {s[0]: s[i] for s in states}
-    ticks = sorted(by_tick)
-    return max(float(np.abs(by_tick[b] - by_tick[a]).max()) for a, b in zip(ticks, ticks[1:], strict=False)
-               if b == a + 1)
 
