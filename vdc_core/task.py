@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from vdc_core.gains import PlatformGains
 from vdc_core.jit import dls as jit_dls
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import WmmModel, build_wmm_model
@@ -321,11 +322,11 @@ class TaskLevel:
     """
 
     ref: Reference
-    lambda_q: float = 5.0
-    lambda_x: float = 5.0
-    damping: float = 1e-3
-    lambda_posture: float = 1.0
-    lambda_limit: float = 5.0
+    lambda_q: float = PlatformGains.lambda_q  # the platform node's defaults (vdc_core.gains)
+    lambda_x: float = PlatformGains.lambda_x
+    damping: float = PlatformGains.damping
+    lambda_posture: float = PlatformGains.lambda_posture
+    lambda_limit: float = PlatformGains.lambda_limit
     robot: RobotParams = ROBOT
     clock: ReferenceClock = field(default_factory=ReferenceClock)
 

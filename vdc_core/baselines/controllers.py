@@ -31,6 +31,7 @@ from vdc_core.baselines.ctc import CtcParams, ctc_arm_torque, ctc_pd
 from vdc_core.baselines.nnsmc import NnsmcParams, NnsmcState, nnsmc_step
 from vdc_core.baselines.pid import PidParams, PidState, pid_step
 from vdc_core.estimation import Odometry
+from vdc_core.gains import PlatformGains
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import gen3_chain
 from vdc_core.platform import planar_twist
@@ -70,8 +71,8 @@ class BaselineGains:
     k_switch: float = 0.05
     gamma_b: float = 20.0
     gamma_nn: float = 20.0
-    lambda_q: float = 5.0
-    lambda_x: float = 5.0
+    lambda_q: float = PlatformGains.lambda_q
+    lambda_x: float = PlatformGains.lambda_x
     d_torque: float = 1e-3
     extra: dict = field(default_factory=dict)
 
