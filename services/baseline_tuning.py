@@ -33,14 +33,11 @@ def run_rung(controller: str, w_arm: float, duration: float | None = None,
     `gains`) on the tuning scenario; the experiment's verdict, RMS errors and per-joint
     saturation diagnosis."""
     from services.experiments import run_experiment
-    from vdc_core.baselines import controllers as C
+    from vdc_core.baselines.controllers import DEFAULT_GAINS
 
-    saved = C.DEFAULT_GAINS[controller]
-    C.DEFAULT_GAINS[controller] = dataclasses.replace(saved, w_arm=float(w_arm), **gains)
-    try:
-        r = run_experiment("joint", controller, scenario=str(scenario or TUNING_SCENARIO), duration=duration)
-    finally:
-        C.DEFAULT_GAINS[controller] = saved
+    g = dataclasses.replace(DEFAULT_GAINS[controller], w_arm=float(w_arm), **gains)
+    r = run_experiment("joint", controller, scenario=str(scenario or TUNING_SCENARIO), duration=duration,
+                       baseline_gains=g)
     return {"controller": controller, "w_arm": float(w_arm), "stable": bool(r["stable"]),
             "saturated_fraction": round(float(r["saturated_fraction"]), 4), "saturation": r["saturation"],
             "rms": {s: float(m["rms"]) for s, m in r["metrics"].items()}, "reasons": r["reasons"]}

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -35,6 +35,7 @@ import scenarios
 from services import keys
 from services.nodes import NodeConfig
 from services.nodes.baseline import CONTROLLERS, make_controller_node, node_factory
+from vdc_core.baselines.controllers import BaselineGains
 from vdc_core.robot_params import ROBOT
 from vdc_core.run_config import load_run_config
 from vdc_core.task import Reference, make_reference
@@ -170,12 +171,14 @@ class Progress:
 
 
 def _run_inprocess(cfg: NodeConfig, controller: str, ref: Reference, exp: Experiment,
-                   progress: Progress | None, record: str | None = None) -> dict[str, Any]:
+                   progress: Progress | None, record: str | None = None,
+                   baseline_gains: BaselineGains | None = None) -> dict[str, Any]:
     from services.inprocess import InProcessBus
     from services.messages import encode
     from services.record import McapFile
 
-    nodes = [make_controller_node(controller, n, cfg, **({"record": True} if n == "plant" else {}))
+    nodes = [make_controller_node(controller, n, cfg, gains=baseline_gains,
+                                  **({"record": True} if n == "plant" else {}))
              for n in ("plant", "platform", "arm", "admittance")]
     plant = nodes[0]
     tel: dict[str, list] = {"t": [], "arm": [], "platform": []}
@@ -249,11 +252,13 @@ def _run_separate(cfg: NodeConfig, controller: str, topology: str, schedule: str
 
 def run_experiment(name: str, controller: str = "vdc", scenario: str | None = None, duration: float | None = None,
                    topology: str = "inprocess", schedule: str = "delayed", progress: bool = False,
-                   stream=None, record: str | None = None) -> dict[str, Any]:
+                   stream=None, record: str | None = None, baseline_gains: BaselineGains | None = None
+                   ) -> dict[str, Any]:
     """Run one experiment with one controller; the result the JSON and the plots come from.
 
     `record`: an MCAP file that gets every message that crossed a cut (services.record's
     layout, keys under wmm/default/, log time = the simulated clock); in-process runs only.
+    `baseline_gains`: replaces a baseline's shipped gains (in-process runs; the tuning scan).
 
     Returns:
         {"experiment", "controller", "scenario", "duration_s", "stable", "errors" ("true" |
@@ -267,13 +272,15 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
     if topology not in TOPOLOGIES and "+" not in topology and "," not in topology:
         raise ValueError(f"unknown topology {topology!r}; valid: {', '.join(TOPOLOGIES)} or groups 'plant+arm,...'")
+    if baseline_gains is not None and topology != "inprocess":
+        raise ValueError("baseline_gains needs topology inprocess (a distributed baseline runs its shipped gains)")
     if record and topology != "inprocess":
         raise ValueError("--record needs --topology inprocess; for a distributed run, `wmm record` beside "
                          "`wmm up` records the mesh")
     cfg, ref = node_config(exp, scenario, duration, schedule_fields(schedule))
     bar = Progress(f"{name}/{controller}", float(cfg.duration), stream) if progress else None
     if topology == "inprocess":
-        run = _run_inprocess(cfg, controller, ref, exp, bar, record)
+        run = _run_inprocess(cfg, controller, ref, exp, bar, record, baseline_gains)
     else:
         run = _run_separate(replace(cfg), controller, topology, schedule)
     if bar is not None:
@@ -294,9 +301,9 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         if np.any(np.abs(np.nan_to_num(E[s], nan=np.inf)) > lim):
             reasons.append(f"{s} diverged (|e| > {lim})")
     sat, diagnosis = 0.0, []
-    lim = np.asarray(run["tau_limit"] if run["tau_limit"] is not None else [j.tau_limit for j in ROBOT.arm_joints])
     if run["tau"]:
         T = np.array(run["tau"])
+        lim = np.asarray(run["tau_limit"] if run["tau_limit"] is not None else [j.tau_limit for j in ROBOT.arm_joints])
         sat = float(np.mean(np.any(np.abs(T) >= lim - 1e-9, axis=1)))
         diagnosis = saturation_diagnosis(T, lim)
         if sat > SATURATION_LIMIT:
@@ -309,7 +316,7 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
             "series": {"t": t, "q": q, "pose": pose, "ee": ee, "E": {s: E[s] for s in exp.signals},
                        "desired_q": E["desired_q"], "desired_pose": E["desired_pose"],
                        "desired_ee": E["desired_ee"], "telemetry": run["telemetry"],
-                       "tau": np.array(run["tau"]) if run["tau"] else np.zeros((0, 7)), "tau_limit": lim}}
+                       "tau": np.array(run["tau"]) if run["tau"] else np.zeros((0, 7))}}
 
 
 def summary(res: dict[str, Any]) -> dict[str, Any]:
@@ -346,19 +353,20 @@ def saturation_diagnosis(tau: np.ndarray, lim: np.ndarray, dt: float = 1e-3, slo
             f = np.fft.rfftfreq(len(win), dt)
             keep = f >= 2.0  # below that is the slow part's leakage
             hz = float(f[keep][np.argmax(spec[keep])])
-        out.append({"joint": j + 1, "fraction": round(float(at.mean()), 4), "first_s": round(k0 * dt, 3),
+        out.append({"joint": j + 1, "limit": float(lim[j]), "fraction": round(float(at.mean()), 4),
+                    "first_s": round(k0 * dt, 3),
                     "slow_share": round(float(np.mean(np.abs(slow[at])) / lim[j]), 3),
                     "ripple_rms": round(float(np.sqrt(np.mean(ripple[at] ** 2))), 3),
                     "ripple_hz": None if hz is None else round(hz, 1)})
     return out
 
 
-def describe_saturation(diagnosis: list[dict], lim: Sequence[float]) -> str:
+def describe_saturation(diagnosis: list[dict]) -> str:
     """One line per saturating joint, for the report."""
     parts = []
     for d in diagnosis:
         parts.append(f"joint {d['joint']}: {d['fraction']:.1%} of ticks from t = {d['first_s']:.2f} s; slow part "
-                     f"{d['slow_share']:.0%} of its {lim[d['joint'] - 1]:g} N m, ripple {d['ripple_rms']:.1f} N m RMS"
+                     f"{d['slow_share']:.0%} of its {d['limit']:g} N m, ripple {d['ripple_rms']:.1f} N m RMS"
                      + (f" at {d['ripple_hz']:.0f} Hz" if d["ripple_hz"] is not None else ""))
     return "; ".join(parts)
 

@@ -112,7 +112,7 @@ def report_main(argv: list[str]) -> int:
         lines += [f"## {n}: {EXPERIMENTS[n].section}", "", table_md(results), ""]
         for r in results:
             if not r["stable"]:
-                why = describe_saturation(r["saturation"], r["series"]["tau_limit"])
+                why = describe_saturation(r["saturation"])
                 lines.append(f"- **{r['controller']} not stable**: {'; '.join(r['reasons'])}"
                              + (f". Measured: {why}" if why else ""))
             if r["misses"]:

@@ -19,7 +19,7 @@ from services.nodes.arm import ArmNode
 from services.nodes.base import DEFAULT_CONFIG, Node, NodeConfig
 from services.nodes.platform import PlatformNode
 from vdc_core.baselines import BASELINES
-from vdc_core.baselines.controllers import BaselineArmController, BaselinePlatformController
+from vdc_core.baselines.controllers import BaselineArmController, BaselineGains, BaselinePlatformController
 from vdc_core.run_config import load_run_config
 
 CONTROLLERS = ("vdc", *BASELINES)
@@ -28,8 +28,9 @@ CONTROLLERS = ("vdc", *BASELINES)
 class BaselineArmNode(ArmNode):
     """The arm role with a baseline law (same ports and outputs as ArmNode)."""
 
-    def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, kind: str = "pid", controller: Any = None) -> None:
-        super().__init__(cfg, controller=controller or BaselineArmController(kind))
+    def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, kind: str = "pid", controller: Any = None,
+                 gains: BaselineGains | None = None) -> None:
+        super().__init__(cfg, controller=controller or BaselineArmController(kind, gains))
         self.kind = kind
 
 
@@ -37,27 +38,30 @@ class BaselinePlatformNode(PlatformNode):
     """The platform role (task level + a baseline pose law; same ports and outputs as
     PlatformNode)."""
 
-    def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, kind: str = "pid", controller: Any = None) -> None:
+    def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, kind: str = "pid", controller: Any = None,
+                 gains: BaselineGains | None = None) -> None:
         if controller is None:
             run = load_run_config(scenarios.resolve(cfg.scenario))
             controller = BaselinePlatformController(
                 kind, trajectory=cfg.trajectory or run.trajectory,
-                trajectory_params=run.trajectory_params if not cfg.trajectory else None,
+                trajectory_params=run.trajectory_params if not cfg.trajectory else None, gains=gains,
                 q0=np.array(run.initial_q, dtype=float), pose0=np.array(run.initial_pose, dtype=float))
         super().__init__(cfg, controller=controller)
         self.kind = kind
 
 
-def make_controller_node(controller: str, name: str, cfg: NodeConfig = DEFAULT_CONFIG, **kwargs: Any) -> Node:
-    """Node `name` of a run whose arm and platform roles run `controller` (vdc or a baseline)."""
+def make_controller_node(controller: str, name: str, cfg: NodeConfig = DEFAULT_CONFIG,
+                         gains: BaselineGains | None = None, **kwargs: Any) -> Node:
+    """Node `name` of a run whose arm and platform roles run `controller` (vdc or a
+    baseline; `gains` replaces a baseline's DEFAULT_GAINS, e.g. for the tuning scan)."""
     from services.nodes import make_node
 
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
     if controller != "vdc" and name == "arm":
-        return BaselineArmNode(cfg, controller, **kwargs)
+        return BaselineArmNode(cfg, controller, gains=gains, **kwargs)
     if controller != "vdc" and name == "platform":
-        return BaselinePlatformNode(cfg, controller, **kwargs)
+        return BaselinePlatformNode(cfg, controller, gains=gains, **kwargs)
     return make_node(name, cfg, **kwargs)
 
 

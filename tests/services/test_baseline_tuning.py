@@ -40,7 +40,7 @@ def test_the_diagnosis_separates_an_oscillation_from_the_load():
     grow = np.minimum(1.0, np.exp((t - 3.0) * 3.0))
     tau = np.stack([np.clip(10.0 + 32.0 * grow * np.sin(2 * np.pi * 35.0 * t), -39, 39), 1.0 + 0 * t], axis=1)
     (d,) = saturation_diagnosis(tau, lim)
-    assert d["joint"] == 1 and abs(d["ripple_hz"] - 35.0) <= 1.0
+    assert d["joint"] == 1 and d["limit"] == 39.0 and abs(d["ripple_hz"] - 35.0) <= 1.0
     assert 2.0 < d["first_s"] < 3.5 and 0.15 < d["slow_share"] < 0.28
     # a static load at the limit: slow share ~1, no ripple to speak of
     (d,) = saturation_diagnosis(np.stack([39.0 + 0 * t, 0 * t], 1), lim)

@@ -129,3 +129,18 @@ def test_full_task_space_runs_of_the_baselines_are_stable_and_vdc_leads_the_circ
         for s in EXPERIMENTS[name].signals:
             best = min(r["metrics"][s]["e_max"] for r in runs.values())
             assert vdc["metrics"][s]["e_max"] < best, (s, vdc["metrics"][s]["e_max"], best)
+
+
+def test_baseline_gains_apply_in_process_only():
+    """A gain set handed to run_experiment reaches the baseline's controllers; a distributed
+    run, whose nodes start with their shipped gains, refuses it rather than ignore it."""
+    from dataclasses import replace
+
+    from vdc_core.baselines.controllers import DEFAULT_GAINS
+
+    soft = replace(DEFAULT_GAINS["pid"], w_arm=4.0)
+    a = run_experiment("joint", "pid", duration=0.3)
+    b = run_experiment("joint", "pid", duration=0.3, baseline_gains=soft)
+    assert b["metrics"]["joint2"]["e_max"] > a["metrics"]["joint2"]["e_max"]  # a softer loop lags more
+    with pytest.raises(ValueError, match="baseline_gains needs topology inprocess"):
+        run_experiment("joint", "pid", topology="separate", baseline_gains=soft)

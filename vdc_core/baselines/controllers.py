@@ -237,10 +237,12 @@ class BaselineArmController:
         tau_t = getattr(meas, "tau_t", None)
         now = (np.asarray(tau_t, dtype=float) if tau_t is not None
                else self.k_f * (np.asarray(meas.phi, dtype=float) - np.asarray(meas.q, dtype=float)))
-        prev = self.prev_tau_t
-        ok = np.isfinite(now) if prev is None else np.isfinite(now) & np.isfinite(prev)
-        rate = np.zeros_like(now) if prev is None else np.where(ok, now - prev, 0.0) / self.dt
-        self.prev_tau_t = np.where(np.isfinite(now), now, 0.0 if prev is None else prev)
+        good = np.isfinite(now)
+        if self.prev_tau_t is None:
+            self.prev_tau_t = np.where(good, now, 0.0)
+            return np.zeros_like(now)
+        rate = np.where(good, now - self.prev_tau_t, 0.0) / self.dt
+        self.prev_tau_t[good] = now[good]
         return rate
 
 
