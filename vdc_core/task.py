@@ -92,6 +92,8 @@ class JointParams:
         joints: 1-based numbers of the moving joints.
         q_start: their start angles [rad] (None: the start posture's).
         q_end: their end angles [rad].
+        moves: how many moves of T each: the odd ones go start -> end, the even ones back
+            (1, the paper's: one move, then hold; more: a persistently exciting run).
     """
 
     T: float = 20.0
@@ -99,6 +101,7 @@ class JointParams:
     joints: tuple[int, ...] = (2, 4, 6)
     q_start: tuple[float, ...] | None = None
     q_end: tuple[float, ...] = (0.0, math.pi / 6, math.pi / 3)
+    moves: int = 1
 
 
 @dataclass(frozen=True)
@@ -190,6 +193,10 @@ def parse_trajectory_params(name: str, raw: dict | None):
             if len(set(v)) != len(v):
                 raise ValueError(f"trajectory {name!r}: joints has a repeated joint: {v!r}")
             kw[k] = tuple(int(j) for j in v)
+        elif k == "moves":
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"trajectory {name!r}: moves must be an integer >= 1, got {v!r}")
+            kw[k] = v
         elif k in ("q_start", "q_end"):
             kw[k] = _numbers(name, k, v)
         else:
@@ -252,7 +259,10 @@ class Reference:
             return Desired("joint", q_p=self.pose0.copy(), q=self.q0.copy())
         if isinstance(p, JointParams):  # eq. (87): MP x and joints 2, 4, 6 (Section V-B)
             x0, xf, joints, q_start, delta = self._joint  # type: ignore[attr-defined]
-            sm, ds, dds = smooth_step(t, p.T)
+            k = min(int(t // p.T), p.moves - 1) if t > 0.0 else 0  # the current move
+            sm, ds, dds = smooth_step(t - k * p.T, p.T)
+            if k % 2:  # the way back
+                sm, ds, dds = 1.0 - sm, -ds, -dds
             q_p, dq_p, ddq_p = self.pose0.copy(), np.zeros(3), np.zeros(3)
             q_p[0], dq_p[0], ddq_p[0] = x0 + (xf - x0) * sm, (xf - x0) * ds, (xf - x0) * dds
             q, dq, ddq = self.q0.copy(), np.zeros(7), np.zeros(7)

@@ -27,6 +27,30 @@ def test_eq_87_endpoints_and_smoothness():
     assert abs(dds - (smooth_step(7.3 + h, 20)[1] - smooth_step(7.3 - h, 20)[1]) / (2 * h)) < 1e-6
 
 
+def test_eq_87_back_and_forth_returns_and_its_derivatives_match_finite_differences():
+    """moves = 4 of T = 5 s: out, back, out, back, then hold at the start; position,
+    velocity and acceleration are consistent across the turns (central differences)."""
+    ref = make_reference("joint", {"T": 5.0, "moves": 4})
+    one = make_reference("joint", {"T": 5.0})
+    np.testing.assert_allclose(ref.desired(5.0).q, one.desired(5.0).q, atol=1e-12)  # the first move is eq. (87)'s
+    np.testing.assert_allclose(ref.desired(10.0).q, Q_PAPER0, atol=1e-12)
+    np.testing.assert_allclose(ref.desired(12.5).q, ref.desired(2.5).q, atol=1e-12)  # the third move is the first
+    for t in (2.5, 7.5, 12.5, 17.5):  # mid-move: out at 2.5, 12.5; back at 7.5, 17.5
+        sign = 1.0 if t % 10 < 5 else -1.0
+        np.testing.assert_allclose(ref.desired(t).dq, sign * one.desired(2.5).dq, atol=1e-12)
+    np.testing.assert_allclose(ref.desired(30.0).q, Q_PAPER0, atol=1e-12)  # held after the last move
+    assert np.abs(ref.desired(30.0).dq).max() == 0.0
+    h = 1e-5
+    for t in np.linspace(0.1, 19.9, 37):
+        d, lo, hi = ref.desired(t), ref.desired(t - h), ref.desired(t + h)
+        np.testing.assert_allclose(d.dq, (hi.q - lo.q) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(d.ddq, (hi.dq - lo.dq) / (2 * h), atol=1e-5)
+        assert abs(d.dq_p[0] - (hi.q_p[0] - lo.q_p[0]) / (2 * h)) < 1e-7
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="moves must be an integer >= 1"):
+            make_reference("joint", {"moves": bad})
+
+
 def test_paper_ee_start_point():
     x, _ = ee_pose(WmmModel(*_wmm()), np.zeros(3), np.array(Q_PAPER0))
     np.testing.assert_allclose(x - np.array([0, 0, 0.306]), [0.8435, -0.0246, 0.4921], atol=5e-4)  # Section V-C
