@@ -22,11 +22,12 @@ chromium:
 	  echo "chromium missing (not root): the dashboard browser tests will fail"
 
 # The whole suite: the layering contracts (import-linter, pyproject.toml), then the fast
-# tests, then the slow system tests: the in-process CPU-bound ones (marker cpu) two at a
-# time (pytest-xdist, one per core), then those with processes and clocks one at a time.
+# tests two at a time (pytest-xdist, one per core), then the slow system tests: the
+# in-process CPU-bound ones (marker cpu) two at a time, then those with processes and
+# clocks one at a time.
 test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" -n 2
 	$(PY) -m pytest -q -m "slow and cpu" -n 2 --dist loadgroup || [ $$? -eq 5 ]
 	$(PY) -m pytest -q -m "slow and not cpu" || [ $$? -eq 5 ]
 

@@ -94,6 +94,7 @@ class RealtimePlantClock:
                  startup_stale_ticks: int = 500,
                  resume_ticks: int = 50) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
+        self.stepping = False  # a step is under way or about to start (RealtimeMaster; status "paused")
         node.resume_ticks = max(1, int(resume_ticks))  # type: ignore[attr-defined]
         self.answers = answers
         self.stale_ticks = stale_ticks
@@ -310,7 +311,14 @@ class RealtimeMaster:
             woke = time.monotonic_ns()
             self.wake_late_us.append((woke - due) / 1e3)
             with host.lock:
-                host.emit(clock.step())
+                clock.stepping = True  # before the pause check, as LockstepScheduler._run
+                try:
+                    if host.paused:  # paused while this slot was waited for: it is not stepped
+                        k -= 1
+                        continue
+                    host.emit(clock.step())
+                finally:
+                    clock.stepping = False
             if woke / 1e9 >= next_rate:
                 next_rate = woke / 1e9 + 0.5
                 host.sample_rates()

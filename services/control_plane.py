@@ -255,7 +255,8 @@ class ControlPlane:
             "received": int(sum(h.received.values())),
             "sent": int(sum(h.sent.values())),
             "tick": int(tick),
-            "paused": int(h.paused and node is h.plant),
+            # paused once no step is under way: from then on the tick stays put
+            "paused": int(h.paused and node is h.plant and not getattr(h.consumers[node.name], "stepping", False)),
             "wrong_source": int(h.wrong_source),
             "peers_lost": int(h.peers_lost),
             "overflow": int(h.overflow),

@@ -432,13 +432,13 @@ class ServiceHost:
             self._paused_at = now
         elif self.started_ns:
             self.started_ns += now - self._paused_at  # pacing restarts from here, no catch-up
-        self.paused = paused
         c = self.consumers[self.plant.name]
         if isinstance(c, LockstepScheduler):
             if paused:
-                c.paused = True
+                c.paused = True  # before self.paused: status reports a pause only the loop has seen
             else:
                 self.resume_pending = True
+        self.paused = paused
         log.info("run paused" if paused else "run resumed", extra={"fields": {"from": src, "tick": self.plant.tick}})
 
     def next_tick(self, node: Node) -> int:

@@ -57,6 +57,9 @@ class LockstepScheduler:
         self.too_late = 0  # ticks already consumed: dropped
         self.too_early = 0  # ticks beyond LOCKSTEP_WINDOW ahead: dropped
         self.paused = False
+        # True from just before the loop checks whether it may step until that step is
+        # done: paused and not stepping means no step is under way or can start (status).
+        self.stepping = False
         self.joining: int | None = None  # joining a running set near this tick (`join`)
 
     @property
@@ -126,18 +129,24 @@ class LockstepScheduler:
 
     def _run(self) -> list[tuple[str, Message]]:
         out: list[tuple[str, Message]] = []
-        while not self.node.done and not self.paused and self._ready():
+        while True:
+            self.stepping = True  # before the pause check: a pause set from here on is seen
+            if self.node.done or self.paused or not self._ready():
+                self.stepping = False
+                return out
             k = self.next_k
             inputs: dict[str, Message | None] = {}
             for s, p in self.ports.items():
                 tick = k - p.lag
                 inputs[s] = None if tick < p.first else self.buf[s].pop(tick)
-            o = self.node.run(k, inputs)
-            self.sent[k] = o
-            self.sent.pop(k - RESEND_DEPTH, None)
-            out += o
-            self.next_k += 1
-        return out
+            try:
+                o = self.node.run(k, inputs)
+                self.sent[k] = o
+                self.sent.pop(k - RESEND_DEPTH, None)
+                out += o
+                self.next_k += 1
+            finally:
+                self.stepping = False  # after next_k moved: a status read sees the step done
 
     def recent(self, stream: str) -> list[Message]:
         """The messages of `stream` among the kept outputs, oldest first (what a stalled
