@@ -300,7 +300,7 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         lim = DIVERGED["mp" if s.startswith("mp") else ("joint" if s.startswith("joint") else "ee")]
         if np.any(np.abs(np.nan_to_num(E[s], nan=np.inf)) > lim):
             reasons.append(f"{s} diverged (|e| > {lim})")
-    sat, diagnosis = 0.0, []
+    sat, diagnosis, T, lim = 0.0, [], np.zeros((0, 7)), None
     if run["tau"]:
         T = np.array(run["tau"])
         lim = np.asarray(run["tau_limit"] if run["tau_limit"] is not None else [j.tau_limit for j in ROBOT.arm_joints])
@@ -312,7 +312,7 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
     return {"experiment": name, "controller": controller, "scenario": str(scenarios.resolve(scenario).stem),
             "duration_s": float(cfg.duration), "stable": not reasons, "errors": run["errors"], "metrics": m,
             "saturated_fraction": sat, "saturation": diagnosis, "wall_s": run["wall_s"], "reasons": reasons,
-            "misses": target_misses(name, controller, m),
+            "misses": [_with_peak(x, E, t, T, lim) for x in target_misses(name, controller, m)],
             "series": {"t": t, "q": q, "pose": pose, "ee": ee, "E": {s: E[s] for s in exp.signals},
                        "desired_q": E["desired_q"], "desired_pose": E["desired_pose"],
                        "desired_ee": E["desired_ee"], "telemetry": run["telemetry"],
@@ -361,6 +361,36 @@ def saturation_diagnosis(tau: np.ndarray, lim: np.ndarray, dt: float = 1e-3, slo
     return out
 
 
+def peak_context(e: np.ndarray, t: np.ndarray, tau: np.ndarray, lim: np.ndarray, before_s: float = 0.2,
+                 after_s: float = 0.5) -> dict:
+    """Where an error peaks, against the torque limits: the time of |e|'s maximum [s], per
+    saturating joint the share of the `before_s` before it spent at the limit, and the
+    maximum of |e| over the ticks at least `after_s` past every saturated tick (None when
+    none is): whether the peak is the saturation's."""
+    e = np.abs(np.nan_to_num(np.asarray(e, dtype=float), nan=np.inf))
+    k = int(np.argmax(e))
+    out = {"at_s": round(float(t[k]), 3), "saturated_before": [], "e_max_unsaturated": None}
+    if len(tau) == 0:
+        return out
+    at = np.abs(tau) >= lim - 1e-9
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1e-3
+    n = min(len(e), len(at))
+    lo, hi = max(0, k - int(round(before_s / dt))), min(k, len(at))
+    if hi > lo:
+        share = at[lo:hi].mean(axis=0)
+        out["saturated_before"] = [{"joint": int(j) + 1, "share": round(float(share[j]), 3)}
+                                   for j in np.flatnonzero(share)]
+    hit = np.flatnonzero(at[:n].any(axis=1))
+    if len(hit):
+        near = np.zeros(n, dtype=bool)
+        span = int(round(after_s / dt))
+        for i in hit:  # a saturated tick shadows the `after_s` that follow it
+            near[i:i + span] = True
+        clear = e[:n][~near]
+        out["e_max_unsaturated"] = float(clear.max()) if len(clear) else None
+    return out
+
+
 def describe_saturation(diagnosis: list[dict]) -> str:
     """One line per saturating joint, for the report."""
     parts = []
@@ -381,6 +411,28 @@ def target_misses(name: str, controller: str, m: dict[str, dict[str, float]]) ->
             if got is not None and got > ref:
                 out.append({"signal": s, "metric": k, "ours": got, "paper": ref, "over": round(got / ref - 1, 3)})
     return out
+
+
+def _with_peak(miss: dict, E: dict, t: np.ndarray, tau: np.ndarray, lim: np.ndarray | None) -> dict:
+    """An e_max miss with its peak_context (the others are whole-run averages)."""
+    if miss["metric"] != "e_max":
+        return miss
+    return {**miss, **peak_context(E[miss["signal"]], t, tau, np.zeros(7) if lim is None else lim)}
+
+
+def describe_miss(x: dict, value) -> str:
+    """One miss for the report: by how much, and for a peak, when and beside which saturation."""
+    text = f"{x['signal']} {x['metric']} {value(x['signal'], x['ours'])} against {value(x['signal'], x['paper'])} " \
+           f"(+{x['over']:.0%})"
+    if "at_s" in x:
+        text += f" at t = {x['at_s']:.2f} s"
+        sat = x["saturated_before"]
+        if sat:
+            text += ", " + ", ".join(f"joint {d['joint']} at its limit in {d['share']:.0%}" for d in sat) + \
+                " of the 0.2 s before"
+        if x["e_max_unsaturated"] is not None:
+            text += f"; {value(x['signal'], x['e_max_unsaturated'])} at most away from saturation (0.5 s after it)"
+    return text
 
 
 def _fmt(v: float | None, unit: str) -> str:

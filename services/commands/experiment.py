@@ -10,6 +10,7 @@ from pathlib import Path
 from services.experiments import (
     EXPERIMENTS,
     TOPOLOGIES,
+    describe_miss,
     describe_saturation,
     run_experiment,
     summary,
@@ -116,9 +117,8 @@ def report_main(argv: list[str]) -> int:
                 lines.append(f"- **{r['controller']} not stable**: {'; '.join(r['reasons'])}"
                              + (f". Measured: {why}" if why else ""))
             if r["misses"]:
-                lines.append(f"- **{r['controller']} above the paper's figure**: " + "; ".join(
-                    f"{x['signal']} {x['metric']} {_value(x['signal'], x['ours'])} against "
-                    f"{_value(x['signal'], x['paper'])} (+{x['over']:.0%})" for x in r["misses"]))
+                lines.append(f"- **{r['controller']} above the paper's figure**: "
+                             + "; ".join(describe_miss(x, _value) for x in r["misses"]))
         lines += ["", f"![{n} errors, vdc]({n}/{ctrls[0]}/errors.png) ![{n} paths]({n}/{ctrls[0]}/paths.png)", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     (out / "results.json").write_text(json.dumps(everything, indent=2) + "\n")

@@ -8,7 +8,7 @@ import pytest
 
 from scenarios import resolve
 from services.baseline_tuning import BASELINES, LADDER, TUNING_SCENARIO, choose, run_rung
-from services.experiments import saturation_diagnosis, target_misses
+from services.experiments import describe_miss, peak_context, saturation_diagnosis, target_misses
 from vdc_core.baselines.controllers import DEFAULT_GAINS
 
 
@@ -54,6 +54,25 @@ def test_target_misses_say_by_how_much():
     assert [(x["signal"], x["metric"]) for x in miss] == [("ee_y", "e_max"), ("ee_y", "rms")]
     assert miss[0]["over"] == pytest.approx(1.6 / 0.95 - 1, abs=1e-3)
     assert target_misses("dual2", "pid", m) == []  # the paper has no pid row there
+
+
+def test_a_peak_is_placed_against_the_saturation_before_it():
+    """An error of 0.1 mm with one 1 mm spike at t = 3 s; joint 2 at its limit over the
+    0.1 s before the spike: the context names joint 2 for half the 0.2 s window, and the
+    error away from the saturation is the 0.1 mm floor."""
+    t = np.arange(0, 5.0, 1e-3)
+    e = 1e-4 * np.sin(7 * t)
+    e[3000] = 1e-3
+    tau = np.zeros((len(t), 7))
+    tau[2900:3000, 1] = 39.0
+    lim = np.array([39.0] * 4 + [9.0] * 3)
+    c = peak_context(e, t, tau, lim)
+    assert c["at_s"] == 3.0 and c["saturated_before"] == [{"joint": 2, "share": 0.5}]
+    assert c["e_max_unsaturated"] == pytest.approx(1e-4, abs=1e-6)
+    text = describe_miss({"signal": "ee_y", "metric": "e_max", "ours": 1e-3, "paper": 0.5e-3, "over": 1.0, **c},
+                         lambda s, v: f"{v * 1e3:.2f} mm")
+    assert "t = 3.00 s, joint 2 at its limit in 50% of the 0.2 s before" in text and "0.10 mm at most away" in text
+    assert peak_context(e, t, np.zeros((0, 7)), lim) == {"at_s": 3.0, "saturated_before": [], "e_max_unsaturated": None}
 
 
 @pytest.mark.slow

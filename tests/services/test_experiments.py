@@ -1,6 +1,7 @@
 """`wmm experiment` / `wmm report`: metrics, the JSON contract, every controller on short
-runs through the service nodes, and (slow) the baselines' full-length task-space runs."""
+runs through the service nodes, and (slow) every controller's full-length runs."""
 
+import functools
 import json
 
 import numpy as np
@@ -129,6 +130,83 @@ def test_full_task_space_runs_of_the_baselines_are_stable_and_vdc_leads_the_circ
         for s in EXPERIMENTS[name].signals:
             best = min(r["metrics"][s]["e_max"] for r in runs.values())
             assert vdc["metrics"][s]["e_max"] < best, (s, vdc["metrics"][s]["e_max"], best)
+
+
+@pytest.mark.slow
+@pytest.mark.cpu
+def test_full_joint_runs_are_stable_and_vdc_has_the_lowest_rms_in_every_column():
+    """eq. (87), 20 s, every controller: each stable, and VDC's RMS the lowest in every
+    column, the issue's target (measured, VDC against the best baseline: joints 2 / 4 / 6
+    0.085 / 0.245 / 0.324 against 1.63 / 1.83 / 1.69 mrad; platform x 0.117 against ctc's
+    0.119 mm, a thin margin: every controller drives the platform through the same
+    admittance and localisation)."""
+    runs = {c: run_experiment("joint", c) for c in CONTROLLERS}
+    assert all(r["stable"] for r in runs.values()), {c: r["reasons"] for c, r in runs.items()}
+    for s in EXPERIMENTS["joint"].signals:
+        best = min(r["metrics"][s]["rms"] for c, r in runs.items() if c != "vdc")
+        assert runs["vdc"]["metrics"][s]["rms"] < best, (s, runs["vdc"]["metrics"][s]["rms"], best)
+
+
+# Table IV, scenario 2, VDC [m]: e_M, L1, L2 of EE x and y.
+TABLE_IV_S2 = {"ee_x": (4.74e-3, 0.64e-3, 0.99e-3), "ee_y": (0.95e-3, 0.32e-3, 0.39e-3)}
+
+
+@functools.cache
+def _dual2():
+    """Dual scenario 2 (20 s), every controller, shared by the two tests below (one xdist
+    group: one worker runs both, the runs once)."""
+    return {c: run_experiment("dual2", c) for c in CONTROLLERS}
+
+
+@pytest.mark.slow
+@pytest.mark.cpu
+@pytest.mark.xdist_group("dual2")
+def test_full_dual2_runs_keep_the_ee_while_the_platform_gives_way_and_say_why_they_saturate():
+    """V-D scenario 2, 20 s, every controller. The platform gives way (about 256 mm in x,
+    as in the paper's 257) and the EE keeps its accuracy: VDC's EE x within Table IV,
+    EE y on average too, and VDC's peaks the lowest. No run diverges, but none is stable:
+    what the report states is measured here. Every baseline saturates joint 6 alone and
+    by its load (slow part >= 90 % of its 9 N m: the task asks the wrist for up to 0.63
+    rad/s, against the realistic robot's friction; the nominal robot saturates 0.02 %).
+    VDC also saturates joint 2, and its one EE y miss (1.60 mm against 0.95) is there: it
+    peaks with joint 2 at its limit in 16 % of the 0.2 s before, and away from the
+    saturation the EE y error stays at 0.38 mm. Measured, VDC: EE x 0.84 / 0.20 / 0.26
+    mm, y 1.60 / 0.26 / 0.33 mm; the best baseline's peaks 5.38 / 3.81 mm."""
+    runs = _dual2()
+    for c, r in runs.items():
+        assert all("saturated" in x for x in r["reasons"]), (c, r["reasons"])  # nothing diverged
+    vdc = runs["vdc"]["metrics"]
+    assert all(r["metrics"]["mp_x"]["e_max"] >= 0.2 for r in runs.values())  # the platform gives way
+    x, y = vdc["ee_x"], vdc["ee_y"]
+    # EE x: within Table IV (4.74 / 0.64 / 0.99 mm) and within 1.5x of what this code achieves
+    assert np.all(np.array([x["e_max"], x["l1"], x["rms"]]) <= [1.3e-3, 0.3e-3, 0.4e-3]), x
+    assert y["l1"] <= TABLE_IV_S2["ee_y"][1] and y["rms"] <= TABLE_IV_S2["ee_y"][2], y
+    for s in ("ee_x", "ee_y"):
+        best = min(r["metrics"][s]["e_max"] for c, r in runs.items() if c != "vdc")
+        assert vdc[s]["e_max"] < 0.5 * best, (s, vdc[s]["e_max"], best)
+    for c, r in runs.items():
+        if c != "vdc":
+            assert [d["joint"] for d in r["saturation"]] == [6], (c, r["saturation"])
+            assert r["saturation"][0]["slow_share"] >= 0.9, (c, r["saturation"])
+    assert [d["joint"] for d in runs["vdc"]["saturation"]] == [2, 6], runs["vdc"]["saturation"]
+    (miss,) = [m for m in runs["vdc"]["misses"] if m["signal"] == "ee_y" and m["metric"] == "e_max"]
+    top = max(miss["saturated_before"], key=lambda d: d["share"])
+    assert top["joint"] == 2 and top["share"] >= 0.1, miss  # measured 16 % (joint 6: 4 %)
+    assert miss["e_max_unsaturated"] <= 0.6e-3, miss  # Table IV's 0.95 mm, away from the saturation
+
+
+@pytest.mark.slow
+@pytest.mark.cpu
+@pytest.mark.xdist_group("dual2")
+@pytest.mark.xfail(strict=True, reason="not met: every controller saturates on dual2 (VDC 4.4 % of ticks, the "
+                   "baselines 2.5-2.8 %; joint 6's load, and VDC's joint 2), and VDC's EE y peaks at 1.60 mm "
+                   "against Table IV's 0.95 where joint 2 saturates (see the test above and the README)")
+def test_every_full_dual2_run_is_stable_and_within_table_iv():
+    runs = _dual2()
+    assert all(r["stable"] for r in runs.values()), {c: r["reasons"] for c, r in runs.items()}
+    for s, paper in TABLE_IV_S2.items():
+        m = runs["vdc"]["metrics"][s]
+        assert np.all(np.array([m["e_max"], m["l1"], m["rms"]]) <= paper), (s, m)
 
 
 def test_baseline_gains_apply_in_process_only():
