@@ -8,6 +8,8 @@ state (sim/truth), never on the measurements. Full-length runs are marked slow (
 them); the fast suite runs short versions.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -48,12 +50,25 @@ def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
     assert np.all(got <= 0.5 * TABLE_III), got
 
 
+# A run is the same tick for tick whatever its duration (the reference and the noise depend
+# on t only), so a test of the first T seconds reads them off a longer run the group shares
+# (one xdist group: one worker runs the group, the run once).
+@functools.cache
+def _ee_30s():
+    return lockstep("realistic", "ee", 30.0, every=500)
+
+
+@functools.cache
+def _dual1_60s():
+    return lockstep("realistic", "dual1", 60.0)
+
+
 @pytest.mark.slow
+@pytest.mark.xdist_group("ee_30s")
 def test_ee_circle_on_the_realistic_robot_meets_section_v_c():
-    """Section V-C circle, 15 s, realistic: max EE error y / z within 1.51 / 3.02 mm
-    (measured 0.69 / 0.42 mm)."""
-    run = lockstep("realistic", "ee", 15.0)
-    worst = np.abs(run.E).max(axis=0)
+    """Section V-C circle, 15 s (the first 15 s of the shared 30 s run), realistic: max EE
+    error y / z within 1.51 / 3.02 mm (measured 0.69 / 0.42 mm)."""
+    worst = np.abs(_ee_30s().E[:15001]).max(axis=0)
     assert worst[1] <= EE_MAX[0] and worst[2] <= EE_MAX[1], worst
     assert worst[2] <= 1e-3, worst  # z: the paper's 3.02 mm sits 7x above what this code achieves
 
@@ -77,14 +92,16 @@ TABLE_IV_S1 = {0: (2.56e-3, 0.65e-3, 0.77e-3), 1: (1.08e-3, 0.42e-3, 0.48e-3),
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("dual1_60s")
 def test_dual_tracking_scenario_1_meets_table_iv():
-    """Section V-D scenario 1 (20 s), realistic: EE x / y and platform x / y within Table IV,
-    e_M, L1 and L2 over the whole run as the paper defines them (measured, mm: EE x 0.69 /
+    """Section V-D scenario 1 (20 s: the first 20 s of the shared 60 s run), realistic: EE
+    x / y and platform x / y within Table IV, e_M, L1 and L2 over the whole 20 s as the
+    paper defines them (measured, mm: EE x 0.69 /
     0.19 / 0.24, y 0.52 / 0.16 / 0.20; platform x 0.36 / 0.10 / 0.12, y 0.37 / 0.10 / 0.12).
     Before the EE task of V-D was position-only, holding the tool's orientation drove joint
     4 into its limit at t = 10 s (EE y 6.7 mm); the reference's start step cost 2.4 mm."""
-    run = lockstep("realistic", "dual1", 20.0)
-    E = run.E
+    run = _dual1_60s()
+    E = run.E[:20001]
     eM, L1, L2 = np.abs(E).max(0), np.abs(E).mean(0), np.sqrt((E**2).mean(0))
     for col, paper in TABLE_IV_S1.items():
         got = (eM[col], L1[col], L2[col])
@@ -92,7 +109,7 @@ def test_dual_tracking_scenario_1_meets_table_iv():
     # the platform's Table IV figures sit up to 10x above ours: its own bound, 2x what it achieves
     assert np.all(eM[3:5] <= 0.75e-3) and np.all(L2[3:5] <= 0.25e-3), (eM[3:5], L2[3:5])
     # the redundancy keeps every joint clear of its limit (joint 4 peaks at 89 % of 2.58 rad)
-    q = np.array([s.q for s in run.truth])
+    q = np.array([s.q for s in run.truth[:20001]])
     assert np.abs(q[:, 3]).max() <= 0.91 * 2.5796
 
 
@@ -146,6 +163,7 @@ def test_adaptation_halves_the_joint_error_on_a_persistently_exciting_run(tmp_pa
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("dual1_60s")
 def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     """Realistic robot, dual scenario 1 for three periods (60 s): over the last quarter the
     adaptive estimates track the EE at least twice as well as the nominal table frozen, in
@@ -155,7 +173,7 @@ def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     error does not halve from the first quarter to the last (0.26 / 0.19 / 0.28 there):
     the estimates learn within it, and what is left no estimate can learn, the chassis
     tilt of the worn wheels (z) and the platform's localisation (x, y)."""
-    run, ref = lockstep("realistic", "dual1", 60.0), lockstep(_frozen(tmp_path), "dual1", 20.0)
+    run, ref = _dual1_60s(), lockstep(_frozen(tmp_path), "dual1", 20.0)
     q = len(run.E) // 4
     assert len(ref.E) - q == 5001  # t = 5 s: the same phase as t = 45 s, period 20 s
     learnt, nominal = run.rms(len(run.E) - q)[:3], ref.rms(len(ref.E) - q)[:3]
@@ -163,6 +181,7 @@ def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ee_30s")
 def test_joint_estimates_move_towards_the_plants_true_values():
     """EE circle on the realistic robot (30 s): the joint friction estimates (link side
     f_vq, f_cq and motor side f_vphi, f_cphi, B), each normalised by its bound half-width,
@@ -173,7 +192,7 @@ def test_joint_estimates_move_towards_the_plants_true_values():
     from scenarios import resolve
     from vdc_core.robot_params import ARM_JOINTS
 
-    run = lockstep("realistic", "ee", 30.0, every=500)
+    run = _ee_30s()
     mm = load_scenario(resolve("realistic")).physics.mismatch
     col = lambda name, scale: np.array([getattr(j, name) for j in ARM_JOINTS]) * np.array(scale)  # noqa: E731
     true_q = np.stack([col("f_vq", mm.viscous_friction), col("f_cq", mm.coulomb_friction)], -1).ravel()
