@@ -93,7 +93,9 @@ def test_required_accelerations_are_derivatives_of_required_velocities():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="phi_r = q_r + tau_td / k_f uses tau_td unfiltered, dphi_r its filtered "
                    "derivative (docs/decisions.md 5): the required motor velocity is not d/dt of the required "
-                   "motor angle, even noise-free (the 3 Hz filter's lag). Owned by the 'honest tracking' work.")
+                   "motor angle, even noise-free (the 3 Hz filter's lag). Open: phi_r from the filtered tau_td "
+                   "too would make them consistent, at the cost of that lag in phi_r (a change of the law, not "
+                   "yet measured).")
 def test_required_motor_velocity_is_derivative_of_required_motor_angle():
     _, r = run("nominal", SHORT, trace=True, noise=False)
     x, y = np.array(r.required["phi_r"])[20:], np.array(r.required["dphi_r"])[20:]
