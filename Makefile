@@ -28,8 +28,8 @@ chromium:
 test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow" -n 2
-	$(PY) -m pytest -q -m "slow and cpu" -n 2 --dist loadgroup || [ $$? -eq 5 ]
-	$(PY) -m pytest -q -m "slow and not cpu" || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "slow and cpu" -n 2 --dist loadgroup --durations=10 || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "slow and not cpu" --durations=10 || [ $$? -eq 5 ]
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard benchmarks scenarios tests

@@ -62,6 +62,11 @@ class RobotScene:
         self._paths_drawn = -1  # tick of the last path redraw
         m = self.model
         server.scene.set_up_direction("+z")
+        # Plain lights, no environment map, no shadows: in software WebGL (headless Chromium,
+        # a VM, a remote desktop) the map's prefiltering and the shadow passes held the first
+        # frame for about 20 s (measured: the browser test's first screenshot 21 s -> 5.5 s).
+        server.scene.configure_environment_map(hdri=None)
+        server.scene.configure_default_lights(True, cast_shadow=False)
         server.initial_camera.position = (1.6, -2.4, 1.6)
         server.initial_camera.look_at = (0.5, 0.0, 0.6)
         server.scene.add_grid("/floor", width=6.0, height=6.0, cell_size=0.25)

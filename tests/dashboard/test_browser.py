@@ -8,6 +8,7 @@ the robot.
 
 from __future__ import annotations
 
+import base64
 import io
 import shutil
 import time
@@ -57,7 +58,8 @@ def test_page_has_canvases_and_the_scene_renders_and_follows_the_plant(stack, pa
     assert t_b > t_a, "the plant did not advance"
     if t_a < 19.0:  # eq. (87) still moves platform and arm
         assert np.mean(np.any(a != b, axis=2)) > 1e-4, "the scene did not move while the plant did"
-    plots = _pixels(page.locator("#panels canvas").first.screenshot())  # scrolled into view (the panels are long)
+    url = page.evaluate("document.querySelector('#panels canvas').toDataURL('image/png')")
+    plots = _pixels(base64.b64decode(url.split(",", 1)[1]))  # the plot canvas's own pixels, wherever it is
     assert len(np.unique(plots.reshape(-1, 3), axis=0)) > 3, "plot canvas is blank"
 
 

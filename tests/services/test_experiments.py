@@ -11,6 +11,18 @@ from services.commands.experiment import main as experiment_main
 from services.commands.experiment import report_main
 from services.experiments import EXPERIMENTS, metrics, run_experiment, summary
 from services.nodes.baseline import CONTROLLERS
+from tests.system.runs import shared
+
+BASELINES = [c for c in CONTROLLERS if c != "vdc"]
+
+
+def _vdc(name: str) -> dict[str, dict[str, float]]:
+    """VDC's full-length metrics off the run tests/system shares (identical to
+    run_experiment's: the same nodes in lockstep, the same truth; checked bit for bit)."""
+    run, cols = {"joint": (shared("realistic"), (1, 3, 5, 7)),
+                 "ee": (shared("realistic", "ee", 30.0, every=500), (0, 1, 2))}[name]
+    n = int(round(EXPERIMENTS[name].duration * 1000)) + 1
+    return {s: metrics(run.E[:n, c]) for s, c in zip(EXPERIMENTS[name].signals, cols, strict=True)}
 
 
 def test_metrics_are_the_papers_definitions():
@@ -116,35 +128,37 @@ def test_record_writes_every_cut_stream_and_the_states_of_the_run(tmp_path, caps
 
 @pytest.mark.slow
 @pytest.mark.cpu
-@pytest.mark.parametrize("name", ["ee", "dual1"])
+@pytest.mark.parametrize("name", [pytest.param("ee", marks=pytest.mark.xdist_group("ee_30s")), "dual1"])
 def test_full_task_space_runs_of_the_baselines_are_stable_and_vdc_leads_the_circle(name):
     """The full-length circle (15 s) and dual scenario 1 (20 s), every baseline: each is
     stable (through the actuator interface that damps the joints' spring mode; without it
     they saturated in 50-82 % of the ticks). On the circle VDC's max error is the lowest
     in every signal, the issue's target there (dual 1's is Table IV: tests/system)."""
-    baselines = [c for c in CONTROLLERS if c != "vdc"]
-    runs = {c: run_experiment(name, c) for c in baselines}
+    runs = {c: run_experiment(name, c) for c in BASELINES}
     assert all(r["stable"] for r in runs.values()), {c: (r["reasons"], r["saturation"]) for c, r in runs.items()}
     if name == "ee":
-        vdc = run_experiment(name, "vdc")
+        vdc = _vdc(name)
         for s in EXPERIMENTS[name].signals:
             best = min(r["metrics"][s]["e_max"] for r in runs.values())
-            assert vdc["metrics"][s]["e_max"] < best, (s, vdc["metrics"][s]["e_max"], best)
+            assert vdc[s]["e_max"] < best, (s, vdc[s]["e_max"], best)
 
 
 @pytest.mark.slow
 @pytest.mark.cpu
+@pytest.mark.xdist_group("joint_20s")
 def test_full_joint_runs_are_stable_and_vdc_has_the_lowest_rms_in_every_column():
     """eq. (87), 20 s, every controller: each stable, and VDC's RMS the lowest in every
     column, the issue's target (measured, VDC against the best baseline: joints 2 / 4 / 6
     0.085 / 0.245 / 0.324 against 1.63 / 1.83 / 1.69 mrad; platform x 0.117 against ctc's
     0.119 mm, a thin margin: every controller drives the platform through the same
     admittance and localisation)."""
-    runs = {c: run_experiment("joint", c) for c in CONTROLLERS}
+    runs = {c: run_experiment("joint", c) for c in BASELINES}
     assert all(r["stable"] for r in runs.values()), {c: r["reasons"] for c, r in runs.items()}
+    vdc = _vdc("joint")
+    assert shared("realistic").saturated <= 0.01 and all(np.isfinite(m["rms"]) for m in vdc.values())
     for s in EXPERIMENTS["joint"].signals:
-        best = min(r["metrics"][s]["rms"] for c, r in runs.items() if c != "vdc")
-        assert runs["vdc"]["metrics"][s]["rms"] < best, (s, runs["vdc"]["metrics"][s]["rms"], best)
+        best = min(r["metrics"][s]["rms"] for r in runs.values())
+        assert vdc[s]["rms"] < best, (s, vdc[s]["rms"], best)
 
 
 # Table IV, scenario 2, VDC [m]: e_M, L1, L2 of EE x and y.

@@ -30,8 +30,8 @@ def test_rss_of_a_live_and_of_a_missing_process():
 
 @pytest.mark.slow
 def test_short_soak_reports_memory_latency_and_rate():
-    """20 s in 4 s windows (the figures' plumbing; growth needs the long run)."""
-    case = case_soak(minutes=1 / 3, window_s=4.0)
+    """10 s in 2 s windows (the figures' plumbing; growth needs the long run)."""
+    case = case_soak(minutes=1 / 6, window_s=2.0)
     f = case.figures
     assert "error" not in f, f
     assert f["windows"] >= 5 and f["loop_never_stopped"]

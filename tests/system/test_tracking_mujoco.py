@@ -8,12 +8,10 @@ state (sim/truth), never on the measurements. Full-length runs are marked slow (
 them); the fast suite runs short versions.
 """
 
-import functools
-
 import numpy as np
 import pytest
 
-from tests.system.runs import lockstep
+from tests.system.runs import lockstep, shared
 
 pytestmark = pytest.mark.cpu  # in one process, no clocks: `make test` runs two at a time
 
@@ -28,10 +26,11 @@ def _table_iii(run) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("joint_20s")
 def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
     """eq. (87), 20 s, realistic: RMS of joints 2 / 4 / 6 and platform x at most half the
     paper's VDC row (measured: 0.9e-4 / 2.5e-4 / 3.2e-4 rad, 0.12 mm)."""
-    run = lockstep("realistic")
+    run = shared("realistic")  # also read by tests/services/test_experiments.py
     assert len(run.E) == 20001 and np.all(np.isfinite(run.E))
     got = _table_iii(run)
     assert np.all(got <= 0.5 * TABLE_III), got
@@ -50,17 +49,12 @@ def test_joint_trajectory_on_12_roller_wheels_meets_table_iii():
     assert np.all(got <= 0.5 * TABLE_III), got
 
 
-# A run is the same tick for tick whatever its duration (the reference and the noise depend
-# on t only), so a test of the first T seconds reads them off a longer run the group shares
-# (one xdist group: one worker runs the group, the run once).
-@functools.cache
 def _ee_30s():
-    return lockstep("realistic", "ee", 30.0, every=500)
+    return shared("realistic", "ee", 30.0, every=500)  # also read by tests/services/test_experiments.py
 
 
-@functools.cache
 def _dual1_60s():
-    return lockstep("realistic", "dual1", 60.0)
+    return shared("realistic", "dual1", 60.0)
 
 
 @pytest.mark.slow
