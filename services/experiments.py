@@ -431,7 +431,7 @@ def describe_miss(x: dict, value) -> str:
             text += ", " + ", ".join(f"joint {d['joint']} at its limit in {d['share']:.0%}" for d in sat) + \
                 " of the 0.2 s before"
         if x["e_max_unsaturated"] is not None:
-            text += f"; {value(x['signal'], x['e_max_unsaturated'])} at most away from saturation (0.5 s after it)"
+            text += f"; at most {value(x['signal'], x['e_max_unsaturated'])} from 0.5 s after any saturated tick on"
     return text
 
 
