@@ -94,21 +94,14 @@ def test_pause_and_resume_buttons_act_on_the_loop(stack, page):
     assert stack.tick() > t1 + 100
 
 
-def test_estop_button_is_accepted(stack, page):
+def test_estop_button_stops_the_robot_and_release_resets_it(stack, page, artifacts):
     page.locator("#estop").click()
     try:
         page.wait_for_function("document.getElementById('msg').textContent === 'sent estop'", timeout=5000)
-    finally:
-        page.get_by_role("button", name="Release e-stop").click()
-    page.wait_for_function("document.getElementById('msg').textContent === 'sent reset'", timeout=5000)
-
-
-def test_estop_button_stops_the_robot(stack, page, artifacts):
-    page.locator("#estop").click()
-    try:
         time.sleep(1.0)
         rates = np.abs(stack.get("/api/state")["wheel_rate"])
         page.screenshot(path=str(artifacts / "estop.png"))
         assert rates.max() < 1e-2 and stack.get("/api/status")["nodes"]["plant"]["counters"].get("estop_latched") == 1
     finally:
         page.get_by_role("button", name="Release e-stop").click()
+    page.wait_for_function("document.getElementById('msg').textContent === 'sent reset'", timeout=5000)
