@@ -380,12 +380,10 @@ def peak_context(e: np.ndarray, t: np.ndarray, tau: np.ndarray, lim: np.ndarray,
         share = at[lo:hi].mean(axis=0)
         out["saturated_before"] = [{"joint": int(j) + 1, "share": round(float(share[j]), 3)}
                                    for j in np.flatnonzero(share)]
-    hit = np.flatnonzero(at[:n].any(axis=1))
-    if len(hit):
-        near = np.zeros(n, dtype=bool)
-        span = int(round(after_s / dt))
-        for i in hit:  # a saturated tick shadows the `after_s` that follow it
-            near[i:i + span] = True
+    hit = at[:n].any(axis=1)
+    if hit.any():
+        # a saturated tick shadows itself and the `after_s` that follow it
+        near = np.convolve(hit, np.ones(max(1, int(round(after_s / dt)))))[:n] > 0
         clear = e[:n][~near]
         out["e_max_unsaturated"] = float(clear.max()) if len(clear) else None
     return out

@@ -183,13 +183,16 @@ class Rig:
             time.sleep(0.02)
         return self.tick() >= k
 
-    def node_status(self, node: str, timeout: float = 2.0) -> NodeStatus | None:
-        for r in self.session.get(keys.status(self.robot, node), timeout=timeout):
-            if r.ok is not None:
-                try:
-                    return decode(r.ok.payload.to_bytes(), NodeStatus)
-                except MessageError:
-                    pass
+    def node_status(self, node: str, timeout: float = 2.0, tries: int = 1) -> NodeStatus | None:
+        """The node's status, asking up to `tries` times (a busy host can leave one query
+        unanswered); None when none was answered."""
+        for _ in range(tries):
+            for r in self.session.get(keys.status(self.robot, node), timeout=timeout):
+                if r.ok is not None:
+                    try:
+                        return decode(r.ok.payload.to_bytes(), NodeStatus)
+                    except MessageError:
+                        pass
         return None
 
     def status(self, node: str, timeout: float = 2.0) -> dict:

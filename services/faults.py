@@ -231,15 +231,11 @@ def _refusals(counters: dict) -> int:
     return sum(int(counters.get(k, 0)) for k in ("bad_messages", "too_early", "too_late", "duplicates"))
 
 
-def _counters(rig: Rig, node: str, tries: int = 5) -> tuple[dict, int]:
-    """A node's status counters and the queries it took: right after a flood a busy host can
-    leave one 2 s query unanswered, which must not read as "counted nothing" ({} when none
-    of `tries` answered)."""
-    for i in range(1, tries + 1):
-        st = rig.node_status(node)
-        if st is not None:
-            return st.counters, i
-    return {}, tries
+def _counters(rig: Rig, node: str) -> dict:
+    """Status counters, {} when unanswered: right after the flood a busy host can leave one
+    2 s query unanswered, which must not read as "counted nothing" (seen once in CI)."""
+    st = rig.node_status(node, tries=5)
+    return st.counters if st is not None else {}
 
 
 def case_fuzz(per_key: int = 2000) -> Case:
@@ -248,8 +244,7 @@ def case_fuzz(per_key: int = 2000) -> Case:
         if (why := rig.started(300)) is not None:
             return Case(False, {"error": why})
         names = ("plant", *CONTROLLERS)
-        before_q = {n: _counters(rig, n) for n in names}
-        before_c = {n: c for n, (c, _) in before_q.items()}
+        before_c = {n: _counters(rig, n) for n in names}
         before = {n: _refusals(c) for n, c in before_c.items()}
         consumers = {"plant": (keys.ARM_TORQUE, keys.WHEEL_VELOCITY), "platform": (keys.STATE, keys.FORCE),
                      "arm": (keys.STATE, keys.VELOCITY), "admittance": (keys.WHEEL_TORQUE,)}
@@ -276,8 +271,7 @@ def case_fuzz(per_key: int = 2000) -> Case:
         k = rig.tick()
         advancing = rig.wait_tick(k + 500, timeout=30.0)
         time.sleep(1.0)  # the last payloads drain
-        after_q = {n: _counters(rig, n) for n in names}
-        after_c = {n: c for n, (c, _) in after_q.items()}
+        after_c = {n: _counters(rig, n) for n in names}
         after = {n: _refusals(c) for n, c in after_c.items()}
         # A flood that holds the loop past --stale makes the master re-send its last states;
         # each re-sent state reaches a node at most twice more (the state itself or the
@@ -291,7 +285,6 @@ def case_fuzz(per_key: int = 2000) -> Case:
             alive = rig.child(n)["proc"].poll() is None
             answered = bool(before_c[n]) and bool(after_c[n])
             per_node[n] = {"sent": expect, "refused": got, "alive": alive, "status_answered": answered,
-                           "status_queries": [before_q[n][1], after_q[n][1]],
                            "by_counter": {k: int(after_c[n].get(k, 0)) - int(before_c[n].get(k, 0))
                                           for k in ("bad_messages", "too_early", "too_late", "duplicates")}}
             ok = ok and alive and answered and expect <= got <= expect + 2 * resent

@@ -19,8 +19,10 @@ BASELINES = [c for c in CONTROLLERS if c != "vdc"]
 def _vdc(name: str) -> dict[str, dict[str, float]]:
     """VDC's full-length metrics off the run tests/system shares (identical to
     run_experiment's: the same nodes in lockstep, the same truth; checked bit for bit)."""
-    run, cols = {"joint": (shared("realistic"), (1, 3, 5, 7)),
-                 "ee": (shared("realistic", "ee", 30.0, every=500), (0, 1, 2))}[name]
+    if name == "joint":
+        run, cols = shared("realistic"), (1, 3, 5, 7)
+    else:
+        run, cols = shared("realistic", "ee", 30.0, every=500), (0, 1, 2)
     n = int(round(EXPERIMENTS[name].duration * 1000)) + 1
     return {s: metrics(run.E[:n, c]) for s, c in zip(EXPERIMENTS[name].signals, cols, strict=True)}
 

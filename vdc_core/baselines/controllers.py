@@ -237,12 +237,11 @@ class BaselineArmController:
         tau_t = getattr(meas, "tau_t", None)
         now = (np.asarray(tau_t, dtype=float) if tau_t is not None
                else self.k_f * (np.asarray(meas.phi, dtype=float) - np.asarray(meas.q, dtype=float)))
-        good = np.isfinite(now)
         if self.prev_tau_t is None:
-            self.prev_tau_t = np.where(good, now, 0.0)
-            return np.zeros_like(now)
-        rate = np.where(good, now - self.prev_tau_t, 0.0) / self.dt
-        self.prev_tau_t[good] = now[good]
+            self.prev_tau_t = np.where(np.isfinite(now), now, 0.0)
+        now = np.where(np.isfinite(now), now, self.prev_tau_t)  # a bad reading: no change
+        rate = (now - self.prev_tau_t) / self.dt
+        self.prev_tau_t = now
         return rate
 
 
