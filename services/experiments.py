@@ -366,10 +366,11 @@ def peak_context(e: np.ndarray, t: np.ndarray, tau: np.ndarray, lim: np.ndarray,
     """Where an error peaks, against the torque limits: the time of |e|'s maximum [s], per
     saturating joint the share of the `before_s` before it spent at the limit, and the
     maximum of |e| over the ticks at least `after_s` past every saturated tick (None when
-    none is): whether the peak is the saturation's."""
+    none is) with the share of the run those ticks are: whether the peak is the
+    saturation's, as far as the clear ticks cover the same motion."""
     e = np.abs(np.nan_to_num(np.asarray(e, dtype=float), nan=np.inf))
     k = int(np.argmax(e))
-    out = {"at_s": round(float(t[k]), 3), "saturated_before": [], "e_max_unsaturated": None}
+    out = {"at_s": round(float(t[k]), 3), "saturated_before": [], "e_max_unsaturated": None, "clear_share": 1.0}
     if len(tau) == 0:
         return out
     at = np.abs(tau) >= lim - 1e-9
@@ -386,6 +387,7 @@ def peak_context(e: np.ndarray, t: np.ndarray, tau: np.ndarray, lim: np.ndarray,
         near = np.convolve(hit, np.ones(max(1, int(round(after_s / dt)))))[:n] > 0
         clear = e[:n][~near]
         out["e_max_unsaturated"] = float(clear.max()) if len(clear) else None
+        out["clear_share"] = round(float(len(clear) / n), 3)
     return out
 
 
@@ -429,7 +431,8 @@ def describe_miss(x: dict, value) -> str:
             text += ", " + ", ".join(f"joint {d['joint']} at its limit in {d['share']:.0%}" for d in sat) + \
                 " of the 0.2 s before"
         if x["e_max_unsaturated"] is not None:
-            text += f"; at most {value(x['signal'], x['e_max_unsaturated'])} from 0.5 s after any saturated tick on"
+            text += (f"; at most {value(x['signal'], x['e_max_unsaturated'])} from 0.5 s after any saturated tick "
+                     f"on ({x['clear_share']:.0%} of the run)")
     return text
 
 

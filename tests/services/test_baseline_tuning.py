@@ -69,11 +69,13 @@ def test_a_peak_is_placed_against_the_saturation_before_it():
     c = peak_context(e, t, tau, lim)
     assert c["at_s"] == 3.0 and c["saturated_before"] == [{"joint": 2, "share": 0.5}]
     assert c["e_max_unsaturated"] == pytest.approx(1e-4, abs=1e-6)
+    assert c["clear_share"] == pytest.approx(1 - 0.6 / 5.0, abs=1e-3)  # 2.9 s to 3.5 s shadowed
     text = describe_miss({"signal": "ee_y", "metric": "e_max", "ours": 1e-3, "paper": 0.5e-3, "over": 1.0, **c},
                          lambda s, v: f"{v * 1e3:.2f} mm")
     assert "t = 3.00 s, joint 2 at its limit in 50% of the 0.2 s before" in text
-    assert "at most 0.10 mm from 0.5 s after any saturated tick on" in text
-    assert peak_context(e, t, np.zeros((0, 7)), lim) == {"at_s": 3.0, "saturated_before": [], "e_max_unsaturated": None}
+    assert "at most 0.10 mm from 0.5 s after any saturated tick on (88% of the run)" in text
+    assert peak_context(e, t, np.zeros((0, 7)), lim) == {"at_s": 3.0, "saturated_before": [], "e_max_unsaturated": None,
+                                                        "clear_share": 1.0}
 
 
 @pytest.mark.slow

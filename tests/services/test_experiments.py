@@ -184,9 +184,10 @@ def test_full_dual2_runs_keep_the_ee_while_the_platform_gives_way_and_say_why_th
     what the report states is measured here. Every baseline saturates joint 6 alone and
     by its load (slow part >= 90 % of its 9 N m: the task asks the wrist for up to 0.63
     rad/s, against the realistic robot's friction; the nominal robot saturates 0.02 %).
-    VDC also saturates joint 2, and its one EE y miss (1.60 mm against 0.95) is there: it
-    peaks with joint 2 at its limit in 16 % of the 0.2 s before, and away from the
-    saturation the EE y error stays at 0.38 mm. Measured, VDC: EE x 0.84 / 0.20 / 0.26
+    VDC also saturates joint 2, and its one EE y miss (1.60 mm against 0.95) peaks with
+    joint 2 at its limit in 16 % of the 0.2 s before; away from the saturation the EE y
+    error stays at 0.38 mm, over the 17 % of the run those ticks are (a pointer to joint
+    2, not a proof). Measured, VDC: EE x 0.84 / 0.20 / 0.26
     mm, y 1.60 / 0.26 / 0.33 mm; the best baseline's peaks 5.38 / 3.81 mm."""
     runs = _dual2()
     for c, r in runs.items():
