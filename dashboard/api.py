@@ -8,11 +8,11 @@ browser's same-origin policy applies.
 
 from __future__ import annotations
 
+import asyncio
 import gzip
 import hmac
 import json
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -24,13 +24,14 @@ from fastapi import Body, Depends, FastAPI, Header, HTTPException
 from fastapi.responses import FileResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
+from starlette.concurrency import run_in_threadpool
 
 from dashboard import gainfile
 from dashboard.series import cut_vpf, estimates, panels
-from dashboard.state import Hub
+from dashboard.state import CONTROL_NODES, Hub
 
 STATIC = Path(__file__).with_name("static")
-GAIN_NODES = ("platform", "arm", "admittance")
+GAIN_NODES = CONTROL_NODES
 TRAJECTORIES = ("hold", "joint", "ee", "dual1", "dual2")
 GainValue = float | list[float]
 PLOTS_MAX_AGE_S = 0.5  # /api/plots is rebuilt at most twice a second (the page polls at 2 Hz)
@@ -54,41 +55,83 @@ def _json_bytes(obj) -> bytes:
 
     Float arrays are written with 5 significant digits, and arrays under a key "t" (sample
     times [s]) with 0.1 ms resolution: a plot needs no more, and the payload every viewer
-    downloads and parses twice a second is ~3x smaller than with Python's 17 digits."""
-    out: list[str] = []
+    downloads and parses twice a second is ~3x smaller than with Python's 17 digits. The
+    arrays are rounded together in one numpy pass (`_rounded`) and the whole object is
+    printed by one call of json's C encoder (measured on ~200 lines of 110 samples: 13 ms
+    per build, against 15 ms with "%.5g" per element; the floats' repr is most of it)."""
+    arrays: list[tuple[list, np.ndarray, bool]] = []  # (list to fill, array, is a "t" array)
 
-    def put(v, key: str = "") -> None:
+    def plain(v, key: str = ""):
         if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.ndim == 1:
-            out.append(_float_array(v, "%.4f" if key == "t" else "%.5g"))
-        elif isinstance(v, np.ndarray):
-            put(v.tolist(), key)
-        elif isinstance(v, dict):
-            out.append("{")
-            for i, (k, x) in enumerate(v.items()):
-                out.append(("," if i else "") + json.dumps(str(k)) + ":")
-                put(x, str(k))
-            out.append("}")
-        elif isinstance(v, (list, tuple)):
-            out.append("[")
-            for i, x in enumerate(v):
-                if i:
-                    out.append(",")
-                put(x, key)
-            out.append("]")
-        elif isinstance(v, float) and not math.isfinite(v):
-            out.append("null")
-        else:
-            out.append(json.dumps(v.item() if isinstance(v, np.generic) else v, allow_nan=False))
+            slot: list = []
+            arrays.append((slot, v, key == "t"))
+            return slot
+        if isinstance(v, np.ndarray):
+            return plain(v.tolist(), key)
+        if isinstance(v, dict):
+            return {str(k): plain(x, str(k)) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x, key) for x in v]
+        if isinstance(v, np.generic):
+            v = v.item()
+        return None if isinstance(v, float) and not math.isfinite(v) else v
 
-    put(obj)
-    return "".join(out).encode()
+    tree = plain(obj)
+    if arrays:
+        items = _rounded(np.concatenate([a for _, a, _ in arrays]),
+                         np.repeat([t for _, _, t in arrays], [a.size for _, a, _ in arrays]))
+        start = 0
+        for slot, a, _ in arrays:
+            slot[:] = items[start:start + a.size]
+            start += a.size
+    return json.dumps(tree, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _float_array(a: np.ndarray, fmt: str) -> str:
-    items = [fmt % x for x in a.tolist()]
-    for i in np.flatnonzero(~np.isfinite(a)):
-        items[i] = "null"
-    return "[" + ",".join(items) + "]"
+def _rounded(a: np.ndarray, to_decimals: np.ndarray) -> list:
+    """`a` rounded to 5 significant digits, or to 4 decimals where `to_decimals`, as a list
+    with non-finite values as None.
+
+    x = k / 10^n (or k * 10^-n), k an integer, is the double nearest to that decimal, so
+    its shortest repr (what json prints) is the decimal itself: the same text as "%.5g"."""
+    finite = np.isfinite(a)
+    x = np.where(finite, a, 0.0)
+    with np.errstate(divide="ignore"):
+        e = np.floor(np.log10(np.abs(x)))
+    n = np.where(to_decimals, 4.0, np.where(np.isfinite(e), 4.0 - e, 0.0))  # places after the point
+    scale = 10.0 ** np.abs(n)
+    items = np.where(n >= 0, np.rint(x * scale) / scale, np.rint(x / scale) * scale).tolist()
+    for i in np.flatnonzero(~finite):
+        items[i] = None
+    return items
+
+
+class _Shared:
+    """A JSON response built at most every `max_age_s` and served to every viewer as the same
+    bytes (gzipped, ~5x smaller, for a client that accepts it, as browsers do).
+
+    Requests are answered on the event loop from the cached bytes; only a stale cache sends
+    one request to a worker thread to rebuild it (the others wait for that rebuild), so a
+    poll costs a few hundred microseconds instead of a thread hop and an encode each."""
+
+    def __init__(self, build: Callable[[], dict], max_age_s: float) -> None:
+        self.build, self.max_age_s = build, max_age_s
+        self.at, self.body, self.gzip = -math.inf, b"", b""
+        self.lock: asyncio.Lock | None = None  # made on the server's loop
+
+    def _rebuild(self) -> None:
+        body = _json_bytes(self.build())
+        self.body, self.gzip, self.at = body, gzip.compress(body, compresslevel=1), time.monotonic()
+
+    async def response(self, accept_encoding: str) -> Response:
+        if time.monotonic() - self.at > self.max_age_s:
+            self.lock = self.lock or asyncio.Lock()
+            async with self.lock:
+                if time.monotonic() - self.at > self.max_age_s:
+                    await run_in_threadpool(self._rebuild)
+        if "gzip" in accept_encoding:
+            return Response(self.gzip, media_type="application/json",
+                            headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
+        return Response(self.body, media_type="application/json", headers={"Vary": "Accept-Encoding"})
 
 
 def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Callable[[], dict]) -> FastAPI:
@@ -133,22 +176,20 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
         return {"robot": hub.robot, "viser_port": viser_port, "token_required": token is not None,
                 "trajectories": list(TRAJECTORIES), "gain_nodes": list(GAIN_NODES)}
 
-    status_cache: dict[str, object] = {"at": -1.0, "nodes": None}
-    status_lock = threading.Lock()
+    def build_status() -> dict:
+        hub.state()  # refresh the state stream's statistics
+        return {"robot": hub.robot, "nodes": hub.status(),
+                "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())}}
 
-    @app.get("/api/status")
-    def status() -> dict:
+    status_cache = _Shared(build_status, STATUS_MAX_AGE_S)
+
+    @app.get("/api/status", response_class=Response, responses={200: {"content": {"application/json": {}}}})
+    async def status(accept_encoding: str = Header("")) -> Response:
         """Every node's liveness, rate [Hz] and counters, and per-stream message statistics.
 
         The nodes are queried at most every STATUS_MAX_AGE_S, whatever the number of viewers:
         each query reaches every node's status queryable."""
-        hub.state()  # refresh the state stream's statistics
-        with status_lock:
-            if time.monotonic() - status_cache["at"] > STATUS_MAX_AGE_S:
-                status_cache["nodes"], status_cache["at"] = hub.status(), time.monotonic()
-            nodes = status_cache["nodes"]
-        return {"robot": hub.robot, "nodes": nodes,
-                "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())}}
+        return await status_cache.response(accept_encoding)
 
     @app.get("/api/state")
     def state() -> dict:
@@ -163,25 +204,13 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
         """What the 3-D scene shows: the tick it was posed from and world poses of bodies."""
         return scene_snapshot()
 
-    plots_cache: dict[str, object] = {"at": -1.0, "body": b"", "gzip": b""}
-    plots_lock = threading.Lock()
-
     @app.get("/api/plots", response_class=Response, responses={200: {"content": {"application/json": {}}}})
-    def plots(accept_encoding: str = Header("")) -> Response:
+    async def plots(accept_encoding: str = Header("")) -> Response:
         """Decimated plot panels per node, estimates against bounds, newest VPF per cut.
 
-        Built, encoded and gzipped at most every PLOTS_MAX_AGE_S and the same bytes served to
-        every viewer, so the cost does not grow with the number of viewers (FastAPI's generic
-        encoder would walk every sample again for each request). Gzipped (~5x smaller) for
-        a client that accepts it, as browsers do."""
-        with plots_lock:
-            if time.monotonic() - plots_cache["at"] > PLOTS_MAX_AGE_S:
-                body = _json_bytes(build_plots())
-                plots_cache.update(body=body, gzip=gzip.compress(body, compresslevel=1), at=time.monotonic())
-            if "gzip" in accept_encoding:
-                return Response(plots_cache["gzip"], media_type="application/json",
-                                headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
-            return Response(plots_cache["body"], media_type="application/json", headers={"Vary": "Accept-Encoding"})
+        Built at most every PLOTS_MAX_AGE_S and the same bytes served to every viewer (see
+        `_Shared`), so the cost does not grow with the number of viewers."""
+        return await plots_cache.response(accept_encoding)
 
     def build_plots() -> dict:
         hist = dict(hub.history)
@@ -192,6 +221,8 @@ def make_app(hub: Hub, token: str | None, viser_port: int, scene_snapshot: Calla
             "vpf": cut_vpf(hub.latest_telemetry()),
             "streams": {k: asdict(v) for k, v in sorted(hub.stats.items())},
         }
+
+    plots_cache = _Shared(build_plots, PLOTS_MAX_AGE_S)
 
     @app.get("/api/gains/log")
     def gains_log() -> list[dict]:

@@ -50,6 +50,7 @@ class DashboardCfg:
     viser_port: int
     token: str | None
     log_level: str
+    cpu_priority: str = "idle"
 
 
 def parser() -> argparse.ArgumentParser:
@@ -63,8 +64,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--token", default=None,
                    help="token for writes (env WMM_DASHBOARD_TOKEN); generated and printed when --host is "
                         "not loopback and none is given")
+    p.add_argument("--cpu-priority", type=cpu_priority, default=os.environ.get("WMM_DASHBOARD_PRIORITY", "idle"),
+                   help="idle (default: SCHED_IDLE, the dashboard runs only on CPU the control nodes leave), "
+                        "normal, or a niceness 1..19 (env WMM_DASHBOARD_PRIORITY)")
     p.add_argument("--log-level", default="INFO", help="default %(default)s")
     return p
+
+
+def cpu_priority(text: str) -> str:
+    """Validate a --cpu-priority value: idle, normal or a niceness 1..19."""
+    if text in ("idle", "normal") or (text.isdigit() and 1 <= int(text) <= 19):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: idle, normal or a niceness 1..19")
 
 
 def is_loopback(host: str) -> bool:
@@ -87,7 +98,7 @@ def parse(argv: list[str]) -> DashboardCfg:
     sc = session_config(a, [DEFAULT_LISTEN], [DEFAULT_CONNECT], connect_timeout_ms=3000,
                         gossip=False if len(connect) > 1 else None)  # several endpoints: wmm up's full mesh
     return DashboardCfg(robot=a.robot, session=sc, host=a.host, http_port=a.http_port, viser_port=a.viser_port,
-                        token=token, log_level=a.log_level)
+                        token=token, log_level=a.log_level, cpu_priority=a.cpu_priority)
 
 
 def _install_signals(stop: threading.Event) -> None:
@@ -139,9 +150,12 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
         print(f"dashboard: http://{cfg.host}:{cfg.http_port}/{query} (3-D scene: port {cfg.viser_port})", flush=True)
         if cfg.token:
             print(f"dashboard: writes need the token {cfg.token}", flush=True)
-    n, last_tick = 0, None
+    n, last_tick, due = 0, None, time.monotonic()
     while not stop.is_set():
-        t0 = time.monotonic()
+        # Paced by deadlines: a late wake-up (a busy host, the GIL) shortens the next wait, so
+        # the late wake-ups do not add up to a lower rate; more than one period behind, it
+        # starts afresh instead of bursting.
+        due = max(due + 1.0 / SCENE_HZ, time.monotonic() - 1.0 / SCENE_HZ)
         st = hub.scene_state()
         if st is not None and st.tick != last_tick:
             last_tick = st.tick
@@ -153,7 +167,7 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
                     scene.draw_paths()
             except Exception:  # a bad value never ends the dashboard
                 log.exception("scene update failed at tick %s", st.tick)
-        stop.wait(max(0.0, 1.0 / SCENE_HZ - (time.monotonic() - t0)))
+        stop.wait(max(0.0, due - time.monotonic()))
     http.should_exit = True
     http_thread.join(timeout=1.0)
     viser_server.stop()
@@ -161,24 +175,33 @@ def run(cfg: DashboardCfg, stop: threading.Event) -> int:
     return rc
 
 
-def yield_cpu(niceness: int | None = None) -> str:
-    """Lower this process's CPU priority by `niceness` (default: WMM_DASHBOARD_NICE, 0), so
-    that on a machine shared with the control nodes the dashboard gives way to the loop.
-    Off by default: measured with a local headless browser, a niced (10) or SCHED_IDLE
-    dashboard left the browser's 3-D scene unrendered for over 30 s."""
-    n = int(os.environ.get("WMM_DASHBOARD_NICE", 0)) if niceness is None else niceness
+def yield_cpu(priority: str) -> str:
+    """Give this process (and every thread it starts afterwards: call it first) the CPU
+    priority `priority` (see `cpu_priority`); returns what took effect.
+
+    idle is SCHED_IDLE: the kernel runs the dashboard only on CPU no control node wants and
+    preempts it the moment one wakes. Measured with `dashboard.bench_viewers` on 2 cores
+    (README "Load"): ten viewers cost the unpaced loop ~5 % of its rate at idle and 12 % at
+    normal, nothing at a pace the host holds. The price falls on the viewers of a saturated
+    host (their scene rate); normal gives the dashboard a node's share instead."""
     try:
-        os.nice(n)
-        return f"nice {n}"
-    except OSError:
-        return "normal"
+        if priority == "idle":
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return "idle (SCHED_IDLE)"
+        if priority != "normal":
+            os.nice(int(priority))
+            return f"nice {priority}"
+    except (OSError, AttributeError) as e:  # not Linux, or not permitted
+        log.warning("CPU priority %s refused (%s): running at normal priority", priority, e)
+        return f"normal ({priority} refused: {e})"
+    return "normal"
 
 
 def main(argv: list[str]) -> int:
     cfg = parse(argv)
     logging.basicConfig(level=cfg.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    logging.getLogger("wmm.dashboard").info("CPU priority: %s", yield_cpu())
+    logging.getLogger("wmm.dashboard").info("CPU priority: %s", yield_cpu(cfg.cpu_priority))
     stop = threading.Event()
     _install_signals(stop)
     return run(cfg, stop)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 
 import mujoco
@@ -60,6 +61,7 @@ class RobotScene:
         self.tick = -1
         self.paths = {k: deque(maxlen=PATH_POINTS) for k in ("ee", "ee_desired", "mp")}
         self._paths_drawn = -1  # tick of the last path redraw
+        self._pushed = deque(maxlen=65)  # monotonic times of the last scene pushes
         m = self.model
         server.scene.set_up_direction("+z")
         # Plain lights, no environment map, no shadows: in software WebGL (headless Chromium,
@@ -76,9 +78,11 @@ class RobotScene:
         self.bodies = {b: server.scene.add_frame(path, show_axes=False)
                        for b, path in self.body_path.items()}
         self.moving = [b for b in self.bodies if m.body_jntnum[b] > 0]
-        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        for b in self.bodies:  # fixed bodies (hubs, Pp) once, at their constant offsets
-            self._send_pose(b, force=True)
+        self._row = np.full(m.nbody, -1)  # body id -> row of the last sent poses
+        self._row[list(self.bodies)] = np.arange(len(self.bodies))
+        self._sent_pos: np.ndarray | None = None
+        self._sent_quat: np.ndarray | None = None
+        self._send_poses(list(self.bodies), force=True)  # fixed bodies (hubs, Pp) once, at their offsets
         self.geoms: list[tuple[int, object]] = []
         for g in range(m.ngeom):
             h = self._add_geom(g)
@@ -107,28 +111,48 @@ class RobotScene:
             paths[b] = f"{paths.get(parent, '/robot')}/{name}"
         return paths
 
-    def relative_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
-        """Pose of body `b` in its parent's frame (position [m], quaternion w-first)."""
-        d, p = self.data, int(self.model.body_parentid[b])
-        inv = np.empty(4)
-        mujoco.mju_negQuat(inv, d.xquat[p])
-        pos, quat = np.empty(3), np.empty(4)
-        mujoco.mju_rotVecQuat(pos, d.xpos[b] - d.xpos[p], inv)
-        mujoco.mju_mulQuat(quat, inv, d.xquat[b])
+    def relative_poses(self, bodies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Poses of `bodies` in their parents' frames: positions (n, 3) [m], quaternions
+        (n, 4) w-first. One numpy pass (per body, in Python, it was a fifth of an update)."""
+        d, parents = self.data, self.model.body_parentid[bodies]
+        qp, qb = d.xquat[parents], d.xquat[bodies]
+        w, v = qp[:, :1], qp[:, 1:]  # q_p^-1 = (w, -v) for a unit quaternion
+        r = d.xpos[bodies] - d.xpos[parents]
+        t = 2.0 * np.cross(-v, r)  # rotate r by q_p^-1: r + w t + (-v) x t
+        pos = r + w * t + np.cross(-v, t)
+        wb, vb = qb[:, :1], qb[:, 1:]  # q_p^-1 (x) q_b
+        quat = np.hstack((w * wb + np.sum(v * vb, axis=1, keepdims=True),
+                          w * vb - wb * v - np.cross(v, vb)))
         return pos, quat
 
-    def _send_pose(self, b: int, force: bool = False, tol: float = 1e-6) -> int:
-        """Set body `b`'s frame to its relative pose; only what moved by more than `tol` is
-        sent. Returns the number of properties sent."""
-        pos, quat = self.relative_pose(b)
-        h = self.bodies[b]
-        last_pos, last_quat = self._sent.get(b, (None, None))
+    def relative_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of body `b` in its parent's frame (position [m], quaternion w-first)."""
+        pos, quat = self.relative_poses(np.array([b]))
+        return pos[0], quat[0]
+
+    def _send_poses(self, bodies: list[int], force: bool = False, tol: float = 1e-6) -> int:
+        """Set the frames of `bodies` to their relative poses; only what moved by more than
+        `tol` is sent (a viser property write costs ~0.1 ms and one message per viewer).
+        Returns the number of properties sent."""
+        if not bodies:
+            return 0
+        ids = np.asarray(bodies)
+        pos, quat = self.relative_poses(ids)
+        if force or self._sent_pos is None:
+            moved_pos = moved_quat = np.ones(len(ids), bool)
+        else:
+            idx = self._row[ids]
+            moved_pos = np.abs(pos - self._sent_pos[idx]).max(axis=1) > tol
+            moved_quat = np.abs(quat - self._sent_quat[idx]).max(axis=1) > tol
+        if self._sent_pos is None:
+            self._sent_pos, self._sent_quat = np.zeros((len(self._row), 3)), np.zeros((len(self._row), 4))
         n = 0
-        if force or last_pos is None or np.abs(pos - last_pos).max() > tol:
-            h.position, last_pos, n = pos, pos, n + 1
-        if force or last_quat is None or np.abs(quat - last_quat).max() > tol:
-            h.wxyz, last_quat, n = quat, quat, n + 1
-        self._sent[b] = (last_pos, last_quat)
+        for k in np.flatnonzero(moved_pos):
+            self.bodies[bodies[k]].position = self._sent_pos[self._row[ids[k]]] = pos[k]
+            n += 1
+        for k in np.flatnonzero(moved_quat):
+            self.bodies[bodies[k]].wxyz = self._sent_quat[self._row[ids[k]]] = quat[k]
+            n += 1
         return n
 
     def _add_geom(self, g: int):
@@ -210,10 +234,10 @@ class RobotScene:
 
     def push(self, vpf: dict | None = None) -> int:
         """Send the moved body poses and the changed cut colours (caller holds the lock)."""
+        self._pushed.append(time.monotonic())
         n = 0
         with self.server.atomic():
-            for b in self.moving:
-                n += self._send_pose(b)
+            n += self._send_poses(self.moving)
             for name in self._cuts:
                 v = (vpf or {}).get(name)
                 colour = VPF_COLOURS[0 if v is None or v == 0 else int(math.copysign(1, v))]
@@ -247,4 +271,10 @@ class RobotScene:
             return {"tick": self.tick, "Pc": d.site_xpos[pc].tolist(),
                     "EE": d.site_xpos[self.index.ee_site].tolist(),
                     "geoms": len(self.geoms), "bodies": m.nbody,
-                    "paths": {k: len(v) for k, v in self.paths.items()}}
+                    "paths": {k: len(v) for k, v in self.paths.items()}, "push_hz": self.push_hz()}
+
+    def push_hz(self, over_s: float = 2.0) -> float:
+        """Scene updates sent to the viewers per second over the last `over_s` (0: none)."""
+        now = time.monotonic()
+        t = [x for x in self._pushed if now - x <= over_s]
+        return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 2 and t[-1] > t[0] else 0.0

@@ -1,9 +1,11 @@
 """The dashboard's zenoh side: latest-value and decimated subscriptions, queries, commands.
 
-`Hub` never does more per message than storing it: the 1 kHz ``plant/state`` callback
+`Hub` never does more per message than storing it: the ``plant/state`` callback
 keeps the newest payload and its arrival time; it is decoded only when someone reads
-it (the scene at 30 Hz, the API on request). Telemetry (~50 Hz per node) is decoded
-into per-node `History` buffers. Bad payloads are counted and logged, never raised.
+it (the scene at 32 Hz, the API on request). Telemetry (~50 Hz per node, every other
+sample kept) is decoded into per-node `History` buffers. The 1 kHz streams are thinned
+to STATE_HZ in zenoh (ingress downsampling), before any callback: the dashboard is an
+observer and needs no more. Bad payloads are counted and logged, never raised.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import logging
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import zenoh
@@ -35,6 +37,12 @@ from services.session import SessionConfig, live_nodes, open_session
 
 log = logging.getLogger("dashboard")
 
+CONTROL_NODES = ("platform", "arm", "admittance")  # the nodes with gains and telemetry
+# What reaches the dashboard at most [Hz]; zenoh's ingress downsampling drops the rest before
+# any callback runs. One rule per node: a rule's limit holds per link, and the nodes of one
+# process share a link, so a wildcard rule would split one rate among them.
+STATE_HZ = 100.0  # plant/state, plant/truth (1 kHz): the scene draws 32 Hz, the API the newest
+TELEMETRY_HZ = 30.0  # telemetry/<node> (~50 Hz): every other sample; the plots redraw at 2 Hz
 LATE_MS = 50.0  # a message older than this on arrival counts as late [ms]
 ACK_TIMEOUT_S = 2.0
 
@@ -88,7 +96,9 @@ class Hub:
 
     def __init__(self, robot: str, session_config: SessionConfig) -> None:
         self.robot = robot
-        self.session = open_session(session_config)
+        thin = [(keys.key(robot, keys.STATE), STATE_HZ), (keys.key(robot, keys.TRUTH), STATE_HZ)]
+        thin += [(keys.telemetry(robot, n), TELEMETRY_HZ) for n in CONTROL_NODES]
+        self.session = open_session(replace(session_config, ingress_hz=tuple(thin)))
         self._state = _Latest()
         self._truth = _Latest()  # the simulator's exact state (sim/truth), when there is one
         self.history: dict[str, History] = {}

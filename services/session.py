@@ -35,6 +35,10 @@ class SessionConfig:
             (on), which `wmm service` with default endpoints needs to complete the mesh.
             Off for `wmm up`'s explicit full mesh and for observers: a peer joining or leaving
             a gossiping mesh can deadlock zenoh 1.10.2 (zenoh issue 2581), docs/services.md.
+        ingress_hz: (key expression, rate [Hz]) pairs this session receives at most at that
+            rate: zenoh's ingress downsampling drops the rest before any callback runs. For
+            observers of the 1 kHz streams (the dashboard); never for a control node. It
+            replaces a `downsampling` section of the config file.
     """
 
     mode: str = "peer"
@@ -45,6 +49,7 @@ class SessionConfig:
     lowlatency: bool | None = None
     connect_timeout_ms: int | None = None
     gossip: bool | None = None
+    ingress_hz: tuple[tuple[str, float], ...] = ()
 
 
 def add_session_args(p: argparse.ArgumentParser) -> None:
@@ -91,6 +96,9 @@ def zenoh_config(sc: SessionConfig) -> zenoh.Config:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(sc.multicast)))
     if sc.gossip is not None:
         conf.insert_json5("scouting/gossip/enabled", json.dumps(bool(sc.gossip)))
+    if sc.ingress_hz:
+        rules = [{"key_expr": k, "freq": float(hz)} for k, hz in sc.ingress_hz]
+        conf.insert_json5("downsampling", json.dumps([{"flows": ["ingress"], "messages": ["put"], "rules": rules}]))
     low = sc.lowlatency if sc.lowlatency is not None else (sc.mode == "peer" and not sc.config_file)
     if low:
         # zenoh's low-latency unicast transport: no TX pipeline thread, no QoS lanes.

@@ -120,6 +120,32 @@ def test_scene_is_posed_from_the_newest_state(stack):
     assert _wait(lambda: stack.get("/api/scene")["tick"] > a["tick"], 2.0)
 
 
+def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_idle_priority(stack):
+    """`wmm up`'s dashboard runs at SCHED_IDLE (it gives way to every control node), and ten
+    of the bench's viewer clients (scene websocket and page polls) are served meanwhile."""
+    import json
+    import os
+
+    from dashboard.bench_viewers import Viewers
+
+    kids = json.load(open(f"/tmp/wmm-{stack.robot}.json"))["children"]
+    dash = next(c["pid"] for c in kids if "url" in c)
+    assert os.sched_getscheduler(dash) == os.SCHED_IDLE
+    viewers = Viewers(10, stack.viser_port - 1, "both")
+    try:
+        time.sleep(1.5)  # connected and receiving
+        c0, t0 = list(viewers.counts), time.monotonic()
+        time.sleep(3.0)
+        hz = [(c - b) / (time.monotonic() - t0) for c, b in zip(viewers.counts, c0, strict=True)]
+        push_hz = stack.get("/api/scene")["push_hz"]
+    finally:
+        viewers.close()
+    assert not viewers.errors, viewers.errors
+    # Measured at this stack's 0.5x pace on 2 cores: ~23 Hz pushed, 19-24 Hz per viewer.
+    assert push_hz >= 15, push_hz
+    assert min(hz) >= 10, hz
+
+
 def test_estop_latches_the_safe_stop_until_reset(stack):
     """The plant holds the robot until the reset, and every controller holds its reference
     and estimates as long (status counter `held`), so the reset resumes from rest."""

@@ -144,6 +144,66 @@ def _client(token=None):
     return hub, TestClient(make_app(hub, token, 9999, lambda: {"tick": 3}))
 
 
+def test_cpu_priority_defaults_to_idle_and_refuses_what_it_cannot_mean(monkeypatch):
+    monkeypatch.delenv("WMM_DASHBOARD_PRIORITY", raising=False)
+    assert parse([]).cpu_priority == "idle"
+    assert parse(["--cpu-priority", "normal"]).cpu_priority == "normal"
+    assert parse(["--cpu-priority", "19"]).cpu_priority == "19"
+    monkeypatch.setenv("WMM_DASHBOARD_PRIORITY", "7")
+    assert parse([]).cpu_priority == "7"
+    for bad in ("0", "20", "-5", "fast"):
+        with pytest.raises(SystemExit):
+            parse(["--cpu-priority", bad])
+
+
+def test_idle_priority_is_sched_idle_for_the_process_and_the_threads_it_starts():
+    import subprocess
+    import sys
+
+    code = ("import os, threading\n"
+            "from dashboard.app import yield_cpu\n"
+            "print(yield_cpu('idle'))\n"
+            "seen = []\n"
+            "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
+            "print(os.sched_getscheduler(0) == os.SCHED_IDLE, seen[0] == os.SCHED_IDLE)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.split("\n")[:2] == ["idle (SCHED_IDLE)", "True True"], out.stdout + out.stderr
+
+
+def test_shared_response_is_built_once_per_max_age_for_every_concurrent_viewer():
+    import asyncio
+    import gzip
+    import json
+    import time
+
+    from dashboard.api import _Shared
+
+    builds = []
+
+    def build() -> dict:
+        builds.append(time.monotonic())
+        time.sleep(0.05)  # a slow build: the viewers that come meanwhile wait for it
+        return {"n": len(builds), "y": np.array([1.0, np.nan])}
+
+    shared = _Shared(build, max_age_s=0.3)
+
+    async def viewers(n: int, enc: str) -> list:
+        return await asyncio.gather(*(shared.response(enc) for _ in range(n)))
+
+    async def main() -> None:  # one loop, as uvicorn's
+        first = await viewers(20, "gzip, deflate")
+        assert len(builds) == 1
+        assert {r.body for r in first} == {first[0].body} and first[0].headers["content-encoding"] == "gzip"
+        assert json.loads(gzip.decompress(first[0].body)) == {"n": 1, "y": [1.0, None]}
+        plain = await viewers(5, "")
+        assert len(builds) == 1 and "content-encoding" not in plain[0].headers
+        assert json.loads(plain[0].body) == {"n": 1, "y": [1.0, None]}
+        await asyncio.sleep(0.35)
+        assert json.loads((await viewers(5, ""))[0].body)["n"] == 2 and len(builds) == 2
+
+    asyncio.run(main())
+
+
 def test_rest_gains_accept_reject_and_map_errors():
     hub, c = _client()
     assert c.get("/api/gains/arm").json() == {"k": 1.0}

@@ -21,3 +21,32 @@ def test_wait_connected_returns_the_peer_count_and_is_bounded():
     finally:
         b.close()
         a.close()
+
+
+def test_ingress_downsampling_thins_only_the_named_keys_before_the_callback():
+    """A 1 kHz stream thinned to 50 Hz on the receiving session arrives at about 50 Hz
+    (zenoh's threshold: one sample per >= 20 ms); a key without a rule arrives whole."""
+    port = free_port_base(1)
+    pub_s = open_session(SessionConfig(listen=(endpoint(port),), gossip=False))
+    sub_s = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(endpoint(port),), connect_timeout_ms=2000,
+                                       gossip=False, ingress_hz=(("thin/fast", 50.0),)))
+    got = {"thin/fast": 0, "thin/whole": 0}
+    subs = [sub_s.declare_subscriber(k, lambda s, k=k: got.__setitem__(k, got[k] + 1)) for k in got]
+    try:
+        assert wait_connected(sub_s, 1, timeout=5.0) == 1
+        time.sleep(0.3)  # the subscriptions reach the publisher's side
+        pubs = {k: pub_s.declare_publisher(k) for k in got}
+        t0 = time.monotonic()
+        for i in range(1000):  # 1 s at 1 kHz (bounded)
+            for p in pubs.values():
+                p.put(b"x")
+            time.sleep(max(0.0, t0 + (i + 1) * 1e-3 - time.monotonic()))
+        wall = time.monotonic() - t0
+        time.sleep(0.3)
+        assert got["thin/whole"] == 1000
+        assert 0.8 * 50 * wall <= got["thin/fast"] <= 50 * wall + 2, (got, wall)
+    finally:
+        for s in subs:
+            s.undeclare()
+        sub_s.close()
+        pub_s.close()
