@@ -120,8 +120,13 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)
     wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
     assert wedge["passed"], json.dumps(wedge)
+    if not kill["passed"] and "cannot keep up" in kill.get("error", ""):
+        # The host, not the fault (seen once in CI: the set latched at start-up at 0.5x, on a
+        # day its rate swung by half): the case again at the next of RT_PACES.
+        kill = run_suite(["kill_platform"], rt_pace=0.25)["cases"]["kill_platform"]
     assert kill["passed"], json.dumps(kill)
-    assert 400 <= kill["plant_rate_hz"] <= 520, kill["plant_rate_hz"]  # the plant's clock ran at 0.5 x 1 kHz
+    pace = kill["rt_pace"]
+    assert 800 * pace <= kill["plant_rate_hz"] <= 1040 * pace, kill  # the plant's clock ran at pace x 1 kHz
 
 
 @pytest.mark.slow
