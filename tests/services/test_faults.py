@@ -103,6 +103,21 @@ def test_fuzz_gain_edits_and_observer_churn():
     assert all(0 < n["sent"] <= n["refused"] <= n["sent"] + 2 * resent and n["alive"] for n in nodes.values())
 
 
+STARTUP_TICKS = 1000  # services.clock.RealtimePlantClock: a stream may be 500 ticks late before this
+
+
+def _slower_if_the_host_could_not_start(name: str, case: dict, **kw) -> dict:
+    """`case` again at the next of RT_PACES (0.25x) when it failed because the real-time set
+    latched in its start-up window: a command stream missing for 500 ticks there is the host,
+    not the fault (no 20 % drop loses 500 in a row, and the kill comes after 1500 ticks).
+    Seen twice in CI at 0.5x, stream cmd/wheels/velocity, on a day the host's rate swung by
+    half. Any other failure is returned as it is."""
+    if case["passed"] or not ("cannot keep up" in case.get("error", "")
+                              or 0 <= case.get("latched_at", -1) < STARTUP_TICKS):
+        return case
+    return run_suite([name], rt_pace=0.25, **kw)["cases"][name]
+
+
 @pytest.mark.slow
 def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     """wedge_arm: the arm's puts block for good; its session probe exits it with 75 within the
@@ -120,10 +135,7 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)
     wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
     assert wedge["passed"], json.dumps(wedge)
-    if not kill["passed"] and "cannot keep up" in kill.get("error", ""):
-        # The host, not the fault (seen once in CI: the set latched at start-up at 0.5x, on a
-        # day its rate swung by half): the case again at the next of RT_PACES.
-        kill = run_suite(["kill_platform"], rt_pace=0.25)["cases"]["kill_platform"]
+    kill = _slower_if_the_host_could_not_start("kill_platform", kill)
     assert kill["passed"], json.dumps(kill)
     pace = kill["rt_pace"]
     assert 800 * pace <= kill["plant_rate_hz"] <= 1040 * pace, kill  # the plant's clock ran at pace x 1 kHz
@@ -137,5 +149,6 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
     res = run_suite(["drop_20", "delay_50ms"], quick=True, rt_pace=0.5)
     drop, late = res["cases"]["drop_20"], res["cases"]["delay_50ms"]
+    drop = _slower_if_the_host_could_not_start("drop_20", drop, quick=True)
     assert drop["passed"] and not drop["latched"], json.dumps(drop)
     assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
