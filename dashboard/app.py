@@ -50,7 +50,7 @@ class DashboardCfg:
     viser_port: int
     token: str | None
     log_level: str
-    cpu_priority: str = "idle"
+    cpu_priority: str
 
 
 def parser() -> argparse.ArgumentParser:

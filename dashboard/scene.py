@@ -80,8 +80,7 @@ class RobotScene:
         self.moving = [b for b in self.bodies if m.body_jntnum[b] > 0]
         self._row = np.full(m.nbody, -1)  # body id -> row of the last sent poses
         self._row[list(self.bodies)] = np.arange(len(self.bodies))
-        self._sent_pos: np.ndarray | None = None
-        self._sent_quat: np.ndarray | None = None
+        self._sent_pos, self._sent_quat = np.zeros((len(self.bodies), 3)), np.zeros((len(self.bodies), 4))
         self._send_poses(list(self.bodies), force=True)  # fixed bodies (hubs, Pp) once, at their offsets
         self.geoms: list[tuple[int, object]] = []
         for g in range(m.ngeom):
@@ -125,11 +124,6 @@ class RobotScene:
                           w * vb - wb * v - np.cross(v, vb)))
         return pos, quat
 
-    def relative_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
-        """Pose of body `b` in its parent's frame (position [m], quaternion w-first)."""
-        pos, quat = self.relative_poses(np.array([b]))
-        return pos[0], quat[0]
-
     def _send_poses(self, bodies: list[int], force: bool = False, tol: float = 1e-6) -> int:
         """Set the frames of `bodies` to their relative poses; only what moved by more than
         `tol` is sent (a viser property write costs ~0.1 ms and one message per viewer).
@@ -138,22 +132,14 @@ class RobotScene:
             return 0
         ids = np.asarray(bodies)
         pos, quat = self.relative_poses(ids)
-        if force or self._sent_pos is None:
-            moved_pos = moved_quat = np.ones(len(ids), bool)
-        else:
-            idx = self._row[ids]
-            moved_pos = np.abs(pos - self._sent_pos[idx]).max(axis=1) > tol
-            moved_quat = np.abs(quat - self._sent_quat[idx]).max(axis=1) > tol
-        if self._sent_pos is None:
-            self._sent_pos, self._sent_quat = np.zeros((len(self._row), 3)), np.zeros((len(self._row), 4))
-        n = 0
+        rows = self._row[ids]
+        moved_pos = force | (np.abs(pos - self._sent_pos[rows]).max(axis=1) > tol)
+        moved_quat = force | (np.abs(quat - self._sent_quat[rows]).max(axis=1) > tol)
         for k in np.flatnonzero(moved_pos):
-            self.bodies[bodies[k]].position = self._sent_pos[self._row[ids[k]]] = pos[k]
-            n += 1
+            self.bodies[bodies[k]].position = self._sent_pos[rows[k]] = pos[k]
         for k in np.flatnonzero(moved_quat):
-            self.bodies[bodies[k]].wxyz = self._sent_quat[self._row[ids[k]]] = quat[k]
-            n += 1
-        return n
+            self.bodies[bodies[k]].wxyz = self._sent_quat[rows[k]] = quat[k]
+        return int(moved_pos.sum() + moved_quat.sum())
 
     def _add_geom(self, g: int):
         m, s = self.model, self.server.scene

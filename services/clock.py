@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("wmm.clock")
 
 RESEND_S = 0.02  # real-time start: state 0 is re-published this often until every command stream answered
+STARTUP_TICKS, STARTUP_STALE_TICKS = 1000, 500  # RealtimePlantClock's start-up window and its stale limit
 SPIN_NS = 250_000  # the last 0.25 ms before a deadline is spun: sleep() overshoots ~0.1-0.4 ms here
 
 
@@ -90,8 +91,8 @@ class RealtimePlantClock:
             host, none after.
     """
 
-    def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50, startup_ticks: int = 1000,
-                 startup_stale_ticks: int = 500,
+    def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = 50, startup_ticks: int = STARTUP_TICKS,
+                 startup_stale_ticks: int = STARTUP_STALE_TICKS,
                  resume_ticks: int = 50) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
         self.stepping = False  # a step is under way or about to start (RealtimeMaster; status "paused")

@@ -42,6 +42,7 @@ import numpy as np
 import zenoh
 
 from services import keys
+from services.clock import STARTUP_TICKS
 from services.fault_rig import CONTROLLERS, SAFE_STOP_TICKS, Case, Rig, max_step_per_tick, rig_rt, tracking
 from services.launch import endpoint
 from services.messages import (
@@ -68,7 +69,8 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
             return Case(False, {"error": why})
         if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the kill's
             return Case(False, {"error": f"the stop latched before the kill, at tick {st.get('latched_at')} "
-                                         f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}"})
+                                         f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}",
+                                "latched_at": int(st.get("latched_at", -1))})
         plant_rate = getattr(rig.node_status("plant"), "rate_hz", math.nan)
         before = list(rig.states)[-500:]
         typical_ee, typical_wheel = max_step_per_tick(before, 2), max_step_per_tick(before, 3)
@@ -426,6 +428,16 @@ SOAK_MINUTES = 30.0
 
 
 RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
+# Cases whose set cannot latch in its start-up window for the fault's sake: the kill comes
+# after 1500 ticks, no drop loses STARTUP_STALE_TICKS in a row, no tested delay comes near
+# them (the wedge, at 2 s of wall time, can: at 0.25x that is tick 500).
+HOST_RETRY_CASES = tuple(n for n in RT_CASES if n != "wedge_arm")
+
+
+def latched_at_start(d: dict) -> bool:
+    """A failed case whose real-time set latched before STARTUP_TICKS (a command stream missing
+    for STARTUP_STALE_TICKS): the host could not start the set at that pace, not the fault."""
+    return not d["passed"] and 0 <= d.get("latched_at", -1) < STARTUP_TICKS
 PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
 PROBE_RATE = 0.9  # and the plant kept >= 90 % of its slots (measured: an edge host ran 795 Hz at 1x, unlatched,
 # and a delay case latched in the next full run; at 0.5x the same host kept 499-500 Hz)
@@ -460,6 +472,21 @@ def probe_rt_pace(progress: Callable[[str], None] | None = None) -> tuple[float,
     return RT_PACES[-1], tries
 
 
+def _run_case(name: str, opts: Options, soak_minutes: float | None,
+              progress: Callable[[str], None] | None) -> dict:
+    try:
+        if name == "soak":
+            case = case_soak(soak_minutes or (1.0 if opts.quick else SOAK_MINUTES), progress=progress)
+        else:
+            case = CASES[name](opts)
+    except Exception as e:  # a broken case is a failed case, with the reason
+        case = Case(False, {"error": f"{type(e).__name__}: {e}"})
+    d = case.as_dict()
+    if name in RT_CASES:
+        d["rt_pace"] = opts.rt_pace
+    return d
+
+
 def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], None] | None = None,
               soak_minutes: float | None = None, rt_pace: float | None = 1.0) -> dict:
     """Run the named cases (ALL_CASES) in order; {"cases": {name: {...}}, "passed": bool}.
@@ -476,20 +503,22 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
         if progress:
             progress(f"{name} ...")
         t0 = time.monotonic()
-        try:
-            if name == "soak":
-                case = case_soak(soak_minutes or (1.0 if quick else SOAK_MINUTES), progress=progress)
-            else:
-                case = CASES[name](opts)
-        except Exception as e:  # a broken case is a failed case, with the reason
-            case = Case(False, {"error": f"{type(e).__name__}: {e}"})
-        d = case.as_dict()
-        if name in RT_CASES:
-            d["rt_pace"] = rt_pace
+        d = _run_case(name, opts, soak_minutes, progress)
+        slower = [p for p in RT_PACES if p < opts.rt_pace]
+        host_retries = []
+        while name in HOST_RETRY_CASES and latched_at_start(d) and slower:
+            # The host, not the fault (seen in CI at 0.5x on a day the host's rate swung by
+            # half): the case again at the next slower pace, the try reported.
+            host_retries.append({"rt_pace": d["rt_pace"], "latched_at": d["latched_at"]})
+            if progress:
+                progress(f"{name}: latched at start-up at {d['rt_pace']:g} x; again at {slower[0]:g} x")
+            d = _run_case(name, Options(quick, slower.pop(0)), soak_minutes, progress)
+        if host_retries:
+            d["host_retries"] = host_retries
         d["wall_s"] = round(time.monotonic() - t0, 1)
         out[name] = d
         if progress:
-            progress(f"{name}: {'PASS' if case.passed else 'FAIL'} ({d['wall_s']} s)")
+            progress(f"{name}: {'PASS' if d['passed'] else 'FAIL'} ({d['wall_s']} s)")
     res: dict[str, Any] = {"cases": out, "passed": all(c["passed"] for c in out.values())}
     if probe is not None:
         res["rt_probe"] = probe

@@ -68,6 +68,34 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
     assert made == [] and "rt_probe" not in res
 
 
+def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_does(monkeypatch):
+    """A real-time set that latched in its start-up window is the host, not the fault: the
+    case runs again at the next slower pace, with the try reported. A latch after the window,
+    or the wedge case (its fault can latch early at 0.25x), is a failure as it is."""
+    from services import faults
+    from services.fault_rig import Case
+
+    paces = []
+
+    def latches_at_start_above_a_quarter(o):
+        paces.append(o.rt_pace)
+        return Case(o.rt_pace <= 0.25, {"latched_at": 501 if o.rt_pace > 0.25 else -1})
+
+    monkeypatch.setitem(faults.CASES, "drop_20", latches_at_start_above_a_quarter)
+    d = run_suite(["drop_20"], rt_pace=1.0)["cases"]["drop_20"]
+    assert d["passed"] and d["rt_pace"] == 0.25 and paces == [1.0, 0.5, 0.25]
+    assert d["host_retries"] == [{"rt_pace": 1.0, "latched_at": 501}, {"rt_pace": 0.5, "latched_at": 501}]
+    paces.clear()
+    def fails_latched_at(tick):
+        return lambda o: paces.append(o.rt_pace) or Case(False, {"latched_at": tick})
+
+    monkeypatch.setitem(faults.CASES, "drop_20", fails_latched_at(1200))
+    monkeypatch.setitem(faults.CASES, "wedge_arm", fails_latched_at(501))
+    res = run_suite(["drop_20", "wedge_arm"], rt_pace=0.5)
+    assert paces == [0.5, 0.5] and not res["passed"]
+    assert all("host_retries" not in c for c in res["cases"].values())
+
+
 def test_resume_steps_are_per_tick_across_missed_states():
     """A state the rig's subscriber missed must not read as a jump: 0.1 mm per tick with a
     5-tick gap is 0.1 mm per tick, and the order of arrival does not matter."""
@@ -103,21 +131,6 @@ def test_fuzz_gain_edits_and_observer_churn():
     assert all(0 < n["sent"] <= n["refused"] <= n["sent"] + 2 * resent and n["alive"] for n in nodes.values())
 
 
-STARTUP_TICKS = 1000  # services.clock.RealtimePlantClock: a stream may be 500 ticks late before this
-
-
-def _slower_if_the_host_could_not_start(name: str, case: dict, **kw) -> dict:
-    """`case` again at the next of RT_PACES (0.25x) when it failed because the real-time set
-    latched in its start-up window: a command stream missing for 500 ticks there is the host,
-    not the fault (no 20 % drop loses 500 in a row, and the kill comes after 1500 ticks).
-    Seen twice in CI at 0.5x, stream cmd/wheels/velocity, on a day the host's rate swung by
-    half. Any other failure is returned as it is."""
-    if case["passed"] or not ("cannot keep up" in case.get("error", "")
-                              or 0 <= case.get("latched_at", -1) < STARTUP_TICKS):
-        return case
-    return run_suite([name], rt_pace=0.25, **kw)["cases"][name]
-
-
 @pytest.mark.slow
 def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     """wedge_arm: the arm's puts block for good; its session probe exits it with 75 within the
@@ -135,7 +148,6 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)
     wedge, kill = res["cases"]["wedge_arm"], res["cases"]["kill_platform"]
     assert wedge["passed"], json.dumps(wedge)
-    kill = _slower_if_the_host_could_not_start("kill_platform", kill)
     assert kill["passed"], json.dumps(kill)
     pace = kill["rt_pace"]
     assert 800 * pace <= kill["plant_rate_hz"] <= 1040 * pace, kill  # the plant's clock ran at pace x 1 kHz
@@ -149,6 +161,5 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
     res = run_suite(["drop_20", "delay_50ms"], quick=True, rt_pace=0.5)
     drop, late = res["cases"]["drop_20"], res["cases"]["delay_50ms"]
-    drop = _slower_if_the_host_could_not_start("drop_20", drop, quick=True)
     assert drop["passed"] and not drop["latched"], json.dumps(drop)
     assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
