@@ -120,9 +120,10 @@ def test_scene_is_posed_from_the_newest_state(stack):
     assert _wait(lambda: stack.get("/api/scene")["tick"] > a["tick"], 2.0)
 
 
-def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_idle_priority(stack):
-    """`wmm up`'s dashboard runs at SCHED_IDLE (it gives way to every control node), and ten
-    of the bench's viewer clients (scene websocket and page polls) are served meanwhile."""
+def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_the_priority_asked(stack):
+    """`wmm up` hands the dashboard the priority asked for (this stack: normal; the default,
+    idle, is checked in test_units), and ten of the bench's viewer clients (scene websocket
+    and page polls) are served meanwhile."""
     import json
     import os
 
@@ -130,7 +131,7 @@ def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_idle_priority(stack)
 
     kids = json.load(open(f"/tmp/wmm-{stack.robot}.json"))["children"]
     dash = next(c["pid"] for c in kids if "url" in c)
-    assert os.sched_getscheduler(dash) == os.SCHED_IDLE
+    assert os.sched_getscheduler(dash) == os.SCHED_OTHER and os.getpriority(os.PRIO_PROCESS, dash) == 0
     viewers = Viewers(10, stack.viser_port - 1, "both")
     try:
         time.sleep(1.5)  # connected and receiving
