@@ -121,8 +121,9 @@ def case_wedge(node: str = "arm", after_s: float = 2.0, pace: float = 1.0) -> Ca
     try:
         if (why := rig.started(800)) is not None:
             return Case(False, {"error": why})
-        if rig.status("plant").get("estop_latched"):  # the stop must be the wedge's
-            return Case(False, {"error": f"the stop latched before the wedge; log: {rig.log_tail()}"})
+        if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the wedge's
+            return Case(False, {"error": f"the stop latched before the wedge; log: {rig.log_tail()}",
+                                "latched_at": int(st.get("latched_at", -1))})
         child = rig.child(node)
         try:
             code = child["proc"].wait(timeout=after_s + WEDGE_LIMIT_S + 10.0)
@@ -428,10 +429,11 @@ SOAK_MINUTES = 30.0
 
 
 RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
-# Cases whose set cannot latch in its start-up window for the fault's sake: the kill comes
-# after 1500 ticks, no drop loses STARTUP_STALE_TICKS in a row, no tested delay comes near
-# them (the wedge, at 2 s of wall time, can: at 0.25x that is tick 500).
-HOST_RETRY_CASES = tuple(n for n in RT_CASES if n != "wedge_arm")
+# No case's fault latches its set in the start-up window at a pace a retry can leave: the
+# kill comes after 1500 ticks, no drop loses STARTUP_STALE_TICKS in a row, no tested delay
+# comes near them, and the wedge (2 s of wall time) comes at tick 1000 at 0.5x; only at
+# 0.25x, the slowest pace, which is never retried, does it come at tick 500.
+HOST_RETRY_CASES = RT_CASES
 
 
 def latched_at_start(d: dict) -> bool:

@@ -71,7 +71,8 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
 def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_does(monkeypatch):
     """A real-time set that latched in its start-up window is the host, not the fault: the
     case runs again at the next slower pace, with the try reported. A latch after the window,
-    or the wedge case (its fault can latch early at 0.25x), is a failure as it is."""
+    or any failure at the slowest pace (where the wedge's own latch comes at tick 500), is a
+    failure as it is."""
     from services import faults
     from services.fault_rig import Case
 
@@ -91,8 +92,9 @@ def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_
 
     monkeypatch.setitem(faults.CASES, "drop_20", fails_latched_at(1200))
     monkeypatch.setitem(faults.CASES, "wedge_arm", fails_latched_at(501))
-    res = run_suite(["drop_20", "wedge_arm"], rt_pace=0.5)
-    assert paces == [0.5, 0.5] and not res["passed"]
+    res = run_suite(["drop_20"], rt_pace=0.5)
+    res["cases"].update(run_suite(["wedge_arm"], rt_pace=0.25)["cases"])
+    assert paces == [0.5, 0.25] and not any(c["passed"] for c in res["cases"].values())
     assert all("host_retries" not in c for c in res["cases"].values())
 
 
