@@ -41,7 +41,8 @@ K_F = np.array([j.k_f for j in ARM_JOINTS])
 STANDIN_NODES = ("platform", "arm", "admittance")
 WHEEL_PROBE = 2.0  # wheel-rate command of the motion probes [rad/s]
 STALL_MS = 5.0  # real time: a probe whose states arrived this far apart is repeated
-STEP_TRIES = 3  # (a CI host stalled a toy bridge 402 ms inside the three-tick wheel step)
+STEP_TRIES = 3  # (a CI host stalled a toy bridge 402 ms inside the three-tick wheel step,
+# and inside a joint-1 kick at 100x the limit: ratio 3.63)
 
 
 @dataclass
@@ -383,19 +384,32 @@ class Check:
         si.wait_tick(k + settle, self.cfg.timeout_s)
         return k
 
-    def _pair(self, si: StandIn, joint: int, total: float) -> np.ndarray | None:
+    def _stalled_kick(self, si: StandIn, joint: int, total: float, rt: bool) -> tuple[int, int]:
+        """A one-tick kick, repeated (up to STEP_TRIES) in real time while its states arrived
+        more than STALL_MS apart: a late next command holds the kick for several ticks (zero-order
+        hold), which reads as no saturation. Returns (kick tick, repeats)."""
+        repeats = 0
+        while True:
+            k = self._kick(si, joint, total)
+            if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS or repeats == STEP_TRIES - 1:
+                return k, repeats
+            repeats += 1
+
+    def _pair(self, si: StandIn, joint: int, total: float, rt: bool = False) -> tuple[np.ndarray | None, int]:
         """Half the difference of the tau_t responses to a +total and a -total one-tick kick
-        (states K-1 .. K+3): the drift of the hold loop cancels."""
-        kp = self._kick(si, joint, total)
-        km = self._kick(si, joint, -total)
+        (states K-1 .. K+3): the drift of the hold loop cancels. Also returns the repeats."""
+        kp, rp = self._stalled_kick(si, joint, total, rt)
+        km, rm = self._stalled_kick(si, joint, -total, rt)
         if not all(j in si.states for j in [*range(kp - 1, kp + 4), *range(km - 1, km + 4)]):
-            return None
-        return 0.5 * (self._tau_response(si, kp, joint) - self._tau_response(si, km, joint))
+            return None, rp + rm
+        return 0.5 * (self._tau_response(si, kp, joint) - self._tau_response(si, km, joint)), rp + rm
 
     def applied_tick(self, si: StandIn, rt: bool) -> None:
         """A command of tick K acts on the step of tick K: first visible in state K + 1."""
         L = float(TAU_LIMIT[0])
-        pairs = [r for r in (self._pair(si, 0, L) for _ in range(2)) if r is not None]
+        got = [self._pair(si, 0, L, rt) for _ in range(2)]
+        pairs = [r for r, _ in got if r is not None]
+        retried = sum(n for _, n in got)
         name = "commands applied at their tick (cmd@K first visible in state K+1)"
         if not pairs:
             self.add(Result(name, False, "states missing around the kicks"))
@@ -405,14 +419,21 @@ class Check:
         first = next((i - 1 for i in range(1, 5) if abs(r[i]) > 0.25 * peak), None)
         ok = first == 1 and abs(r[2]) > 3 * abs(r[1])
         self.add(Result(name, ok, f"joint-1 kicks of +-{L:g} N m at tick K ({len(pairs)} pairs): first seen in state "
-                        f"K+{first}; tau_t response in states K..K+3: {np.array2string(r[1:], precision=3)} N m",
+                        f"K+{first}; tau_t response in states K..K+3: {np.array2string(r[1:], precision=3)} N m"
+                        + (f"; {retried} kick(s) repeated after a stall" if retried else ""),
                         "" if ok else "the bridge must step tick K with the command labelled K "
                         "(zero-order hold of the newest command of tick <= K)"))
-        # wheels: a rate step from tick K shows in the wheel rate of state K + 1
-        k = si.last_tick + 30
-        si.wheel_at[k] = np.full(4, WHEEL_PROBE)
-        si.wheel_at[k + 80] = np.zeros(4)
-        si.wait_tick(k + 200, self.cfg.timeout_s)
+        # wheels: a rate step from tick K shows in the wheel rate of state K + 1 (repeated
+        # after a real-time stall, as the kicks are)
+        retried = 0
+        while True:
+            k = si.last_tick + 30
+            si.wheel_at[k] = np.full(4, WHEEL_PROBE)
+            si.wheel_at[k + 80] = np.zeros(4)
+            si.wait_tick(k + 200, self.cfg.timeout_s)
+            if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS or retried == STEP_TRIES - 1:
+                break
+            retried += 1
         w = np.array([np.mean(si.states[j].wheel_rate) for j in range(k - 1, k + 4) if j in si.states])
         if w.size == 5:
             noise = max(float(np.std([np.mean(si.states[j].wheel_rate) for j in range(k - 40, k - 2)
@@ -422,7 +443,8 @@ class Check:
             ok = first == 1 or (rt and first == 2)
             self.add(Result("wheel command applied at its tick", ok,
                             f"{WHEEL_PROBE} rad/s from tick K: first seen in state K+{first}; mean wheel rate in "
-                            f"states K..K+3: {np.array2string(w[1:], precision=3)} rad/s"))
+                            f"states K..K+3: {np.array2string(w[1:], precision=3)} rad/s"
+                            + (f"; {retried} step(s) repeated after a stall" if retried else "")))
 
     def _noise(self, si: StandIn, a: int, b: int, joint: int = 0) -> float:
         v = np.array([si.states[j].tau_t[joint] for j in range(a, b) if j in si.states])
@@ -432,7 +454,7 @@ class Check:
         """A command beyond the limits acts as the limit (arm torques, wheel rates)."""
         for joint in (0, 6):
             L = float(TAU_LIMIT[joint])
-            ra, rb = self._pair(si, joint, L), self._pair(si, joint, 100 * L)
+            (ra, na), (rb, nb) = self._pair(si, joint, L, rt), self._pair(si, joint, 100 * L, rt)
             if ra is None or rb is None:
                 self.add(Result(f"arm torque saturated at the limit (joint {joint + 1})", False, "states missing"))
                 continue
@@ -441,7 +463,8 @@ class Check:
             ok = 0.33 < ratio < 3.0
             self.add(Result(f"arm torque saturated at the limit (joint {joint + 1}, +-{L:g} N m)", ok,
                             f"one-tick +- kicks: tau_t response {a:.3f} N m at the limit, {b:.3f} N m at 100x "
-                            f"(ratio {ratio:.2f}: 1 when saturated, ~100 when not)",
+                            f"(ratio {ratio:.2f}: 1 when saturated, ~100 when not)"
+                            + (f"; {na + nb} kick(s) repeated after a stall" if na + nb else ""),
                             "" if ok else f"the bridge must clip each motor torque to +-{L:g} N m"))
         out, retried = {}, 0
         for cmd in (WHEEL_LIMIT, 100 * WHEEL_LIMIT):
