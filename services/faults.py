@@ -70,7 +70,7 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
         if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the kill's
             return Case(False, {"error": f"the stop latched before the kill, at tick {st.get('latched_at')} "
                                          f"(a real-time set this host cannot keep up with); log: {rig.log_tail()}",
-                                "latched_at": int(st.get("latched_at", -1))})
+                                "latched_at": int(st.get("latched_at", -1)), "host_latch": "before the kill"})
         plant_rate = getattr(rig.node_status("plant"), "rate_hz", math.nan)
         before = list(rig.states)[-500:]
         typical_ee, typical_wheel = max_step_per_tick(before, 2), max_step_per_tick(before, 3)
@@ -111,19 +111,30 @@ def case_kill(node: str, settle_ticks: int = 1500, pace: float = 1.0) -> Case:
         rig.close()
 
 
-def case_wedge(node: str = "arm", after_s: float = 2.0, pace: float = 1.0) -> Case:
+WEDGE_AFTER_S, WEDGE_AFTER_TICKS = 2.0, 1200  # the wedge comes after the later of these (wall, robot clock)
+
+
+def wedge_after_s(pace: float) -> float:
+    """Wall seconds from the node's first put to its wedge at `pace`."""
+    return max(WEDGE_AFTER_S, WEDGE_AFTER_TICKS * 1e-3 / pace)
+
+
+def case_wedge(node: str = "arm", pace: float = 1.0) -> Case:
     """The node's session wedges (every put blocks, WMM_FAULTS wedge): its own probe must
     find it and exit with WEDGED_EXIT; the plant latches the stop meanwhile; restarted (as
-    `wmm up`'s supervisor does, without the fault) and reset, the set runs again."""
+    `wmm up`'s supervisor does, without the fault) and reset, the set runs again. The wedge
+    comes WEDGE_AFTER_S after the node's first put, or WEDGE_AFTER_TICKS at a slow pace: past
+    the start-up window and the check at tick 800 at every pace (2 s at 0.25x was tick 500)."""
     from services.session_probe import PERIOD_S, WEDGE_LIMIT_S, WEDGED_EXIT
 
-    rig = rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s}"}, pace)
+    after_s = wedge_after_s(pace)
+    rig = rig_rt({"WMM_FAULTS": f"wedge:{node}:{after_s:g}"}, pace)
     try:
         if (why := rig.started(800)) is not None:
             return Case(False, {"error": why})
         if (st := rig.status("plant")).get("estop_latched"):  # the stop must be the wedge's
             return Case(False, {"error": f"the stop latched before the wedge; log: {rig.log_tail()}",
-                                "latched_at": int(st.get("latched_at", -1))})
+                                "latched_at": int(st.get("latched_at", -1)), "host_latch": "before the wedge"})
         child = rig.child(node)
         try:
             code = child["proc"].wait(timeout=after_s + WEDGE_LIMIT_S + 10.0)
@@ -429,17 +440,26 @@ SOAK_MINUTES = 30.0
 
 
 RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
-# No case's fault latches its set in the start-up window at a pace a retry can leave: the
-# kill comes after 1500 ticks, no drop loses STARTUP_STALE_TICKS in a row, no tested delay
-# comes near them, and the wedge (2 s of wall time) comes at tick 1000 at 0.5x; only at
-# 0.25x, the slowest pace, which is never retried, does it come at tick 500.
+# No case's fault latches its set in the start-up window: the kill comes after 1500 ticks,
+# the wedge after 1200 (WEDGE_AFTER_TICKS), no drop loses STARTUP_STALE_TICKS in a row, and
+# no tested delay comes near them.
 HOST_RETRY_CASES = RT_CASES
 
 
-def latched_at_start(d: dict) -> bool:
-    """A failed case whose real-time set latched before STARTUP_TICKS (a command stream missing
-    for STARTUP_STALE_TICKS): the host could not start the set at that pace, not the fault."""
-    return not d["passed"] and 0 <= d.get("latched_at", -1) < STARTUP_TICKS
+def host_latch(d: dict) -> str | None:
+    """Why a failed real-time case's stop latched where its fault cannot have latched it (the
+    host could not keep the set at that pace), or None: in the start-up window (before
+    STARTUP_TICKS, a command stream missing for STARTUP_STALE_TICKS), before the kill or the
+    wedge, or again after the reset that the restarted set had answered."""
+    if d["passed"]:
+        return None
+    if 0 <= d.get("latched_at", -1) < STARTUP_TICKS:
+        return "at start-up"
+    if "host_latch" in d:
+        return d["host_latch"]
+    if "relatched_at" in d:
+        return "after the reset"
+    return None
 PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
 PROBE_RATE = 0.9  # and the plant kept >= 90 % of its slots (measured: an edge host ran 795 Hz at 1x, unlatched,
 # and a delay case latched in the next full run; at 0.5x the same host kept 499-500 Hz)
@@ -508,12 +528,13 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
         d = _run_case(name, opts, soak_minutes, progress)
         slower = [p for p in RT_PACES if p < opts.rt_pace]
         host_retries = []
-        while name in HOST_RETRY_CASES and latched_at_start(d) and slower:
+        while name in HOST_RETRY_CASES and (why := host_latch(d)) and slower:
             # The host, not the fault (seen in CI at 0.5x on a day the host's rate swung by
             # half): the case again at the next slower pace, the try reported.
-            host_retries.append({"rt_pace": d["rt_pace"], "latched_at": d["latched_at"]})
+            host_retries.append({"rt_pace": d["rt_pace"], "latched": why,
+                                 "latched_at": d.get("relatched_at", d.get("latched_at"))})
             if progress:
-                progress(f"{name}: latched at start-up at {d['rt_pace']:g} x; again at {slower[0]:g} x")
+                progress(f"{name}: latched {why} at {d['rt_pace']:g} x; again at {slower[0]:g} x")
             d = _run_case(name, Options(quick, slower.pop(0)), soak_minutes, progress)
         if host_retries:
             d["host_retries"] = host_retries

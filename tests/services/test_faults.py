@@ -68,11 +68,12 @@ def test_rt_probe_picks_the_fastest_pace_that_holds(monkeypatch):
     assert made == [] and "rt_probe" not in res
 
 
-def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_does(monkeypatch):
-    """A real-time set that latched in its start-up window is the host, not the fault: the
-    case runs again at the next slower pace, with the try reported. A latch after the window,
-    or any failure at the slowest pace (where the wedge's own latch comes at tick 500), is a
-    failure as it is."""
+def test_a_case_whose_stop_the_host_latched_runs_again_slower_and_no_other_failure_does(monkeypatch):
+    """A real-time set whose stop latched where the fault cannot have latched it is the host:
+    in the start-up window, before the kill or the wedge, or again after the reset the
+    restarted set had answered. The case runs again at the next slower pace, each try
+    reported. A latch after the start-up window that the fault may have caused (a drop
+    case's), or any failure at the slowest pace, is a failure as it is."""
     from services import faults
     from services.fault_rig import Case
 
@@ -85,8 +86,23 @@ def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_
     monkeypatch.setitem(faults.CASES, "drop_20", latches_at_start_above_a_quarter)
     d = run_suite(["drop_20"], rt_pace=1.0)["cases"]["drop_20"]
     assert d["passed"] and d["rt_pace"] == 0.25 and paces == [1.0, 0.5, 0.25]
-    assert d["host_retries"] == [{"rt_pace": 1.0, "latched_at": 501}, {"rt_pace": 0.5, "latched_at": 501}]
+    assert d["host_retries"] == [{"rt_pace": 1.0, "latched": "at start-up", "latched_at": 501},
+                                 {"rt_pace": 0.5, "latched": "at start-up", "latched_at": 501}]
     paces.clear()
+
+    def host_latched_above_a_quarter(figures):
+        return lambda o: paces.append(o.rt_pace) or Case(o.rt_pace <= 0.25, figures if o.rt_pace > 0.25 else {})
+
+    monkeypatch.setitem(faults.CASES, "wedge_arm", host_latched_above_a_quarter(
+        {"latched_at": 4731 - 70, "relatched_at": 4731, "released_by_reset": False}))
+    monkeypatch.setitem(faults.CASES, "kill_platform", host_latched_above_a_quarter(
+        {"latched_at": 1310, "host_latch": "before the kill"}))
+    res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)["cases"]
+    assert paces == [0.5, 0.25, 0.5, 0.25] and all(c["passed"] and c["rt_pace"] == 0.25 for c in res.values())
+    assert res["wedge_arm"]["host_retries"] == [{"rt_pace": 0.5, "latched": "after the reset", "latched_at": 4731}]
+    assert res["kill_platform"]["host_retries"] == [{"rt_pace": 0.5, "latched": "before the kill", "latched_at": 1310}]
+    paces.clear()
+
     def fails_latched_at(tick):
         return lambda o: paces.append(o.rt_pace) or Case(False, {"latched_at": tick})
 
@@ -96,6 +112,18 @@ def test_a_case_that_latched_at_start_up_runs_again_slower_and_no_other_failure_
     res["cases"].update(run_suite(["wedge_arm"], rt_pace=0.25)["cases"])
     assert paces == [0.5, 0.25] and not any(c["passed"] for c in res["cases"].values())
     assert all("host_retries" not in c for c in res["cases"].values())
+
+
+def test_the_wedge_comes_past_the_start_up_window_at_every_pace():
+    """At 0.25x a wedge 2 s after the first put came at tick 500, before the case's own
+    check at tick 800: the case could not pass at the slowest pace, so a retry there was
+    moot. The wedge's wall-clock delay follows the pace below 0.5x."""
+    from services.clock import STARTUP_TICKS
+    from services.faults import RT_PACES, wedge_after_s
+
+    for pace in RT_PACES:
+        ticks = wedge_after_s(pace) * 1e3 * pace  # the robot clock runs at pace x 1 kHz
+        assert STARTUP_TICKS + 100 < ticks <= 2000, (pace, ticks)  # and the 800-tick check comes well before
 
 
 def test_resume_steps_are_per_tick_across_missed_states():
