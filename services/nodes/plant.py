@@ -7,6 +7,7 @@ then for tick k + 1 after stepping tick k with ``cmd/arm/torque@k`` and
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,8 @@ from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
 from vdc_core.hold import HoldController
 
 log = logging.getLogger("wmm.plant")
-TRUTH_EVERY = 20  # sim/truth on the wire at 50 Hz unless the run is recorded (then every tick)
+TRUTH_EVERY = 20  # sim/truth on the wire every 20 ticks (50 Hz at 1x) unless the run is recorded
+TRUTH_PERIOD_S = 0.02  # ... and at least every 20 ms of wall time when the loop runs slower than 1x
 RESUME_TICKS = 50  # after an e-stop reset, commands blend in from the hold over 50 ms (no jump)
 
 
@@ -66,6 +68,7 @@ class PlantNode(Node):
         self.record = record
         self.states: list[PlantState] = []
         self.truth_states: list[PlantTruth] = []  # with record: the exact state of every tick
+        self._truth_at = -1.0  # wall clock [s] of the last sim/truth put
         self.tick = 0
         self.last_state: PlantState | None = None
         self.estop_latched = False
@@ -95,8 +98,12 @@ class PlantNode(Node):
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
-        # and the plant is on the loop's critical path
-        if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0):
+        # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
+        # loop) 20 ticks are more than 20 ms: the wall-clock floor keeps the dashboard's
+        # 32 Hz scene fed (at 0.25x it drew 12.5 Hz, at an unpaced 0.75x 25-29).
+        now = time.monotonic()
+        if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
+            self._truth_at = now
             tm = truth_msg(truth)
             out.append((keys.TRUTH, tm))
             if self.record:
