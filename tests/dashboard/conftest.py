@@ -1,9 +1,11 @@
 """A live stack for the dashboard's process tests: `wmm up` with a unique robot and ports.
 
 One stack for this package's tests (started on first use, stopped after them): plant, platform, arm, admittance and
-the dashboard, lockstep paced at 0.5x, loopback only. Half speed: at 1x the loop's four
+the dashboard, lockstep paced at 0.25x, loopback only. A quarter speed: at 1x the loop's four
 processes take ~1.5 of the host's 2 cores, and headless Chromium's software WebGL, starved,
-took 130 s for one screenshot on a slow CI host (one timed out at 90 s). Teardown signals only the `wmm up`
+took 130 s for one screenshot on a slow CI host (one timed out at 90 s). At 0.5x this
+package's slow tests took 146 s on one 2-core host, at 0.25x 85-103 s on the same host (the
+browser tests' share: 127 s -> 60-80 s). Teardown signals only the `wmm up`
 process this fixture started (it stops its own children), then SIGKILLs that process
 group if anything is left.
 """
@@ -119,7 +121,7 @@ def stack():
     # normal: headless Chromium renders on this same 2-core host, the case README "CPU
     # priority" gives normal for; behind it an idle dashboard made the first browser test
     # take 15-56 s in three CI runs of one slow day.
-    st = start_stack(pace="0.5", priority="normal")
+    st = start_stack(pace="0.25", priority="normal")
     yield st
     stop_stack(st)
 

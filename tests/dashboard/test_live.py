@@ -142,7 +142,9 @@ def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_the_priority_asked(s
     finally:
         viewers.close()
     assert not viewers.errors, viewers.errors
-    # Measured at this stack's 0.5x pace on 2 cores: ~23 Hz pushed, 19-24 Hz per viewer.
+    print(f"push {push_hz:.1f} Hz, per viewer {min(hz):.1f}-{max(hz):.1f} Hz")
+    # Measured at this stack's 0.25x pace on 2 cores: 27-31 Hz pushed, 23-30 Hz per viewer
+    # (12.5 Hz before the plant put sim/truth at least every 20 ms of wall time).
     assert push_hz >= 15, push_hz
     assert min(hz) >= 10, hz
 
@@ -170,8 +172,8 @@ def test_estop_latches_the_safe_stop_until_reset(stack):
 def test_restart_with_a_reference_goes_back_to_the_initial_state(stack):
     """`wmm up` restarts every node from the initial state (the tick starts again from 0) with
     the chosen reference; the dashboard stays up and sees the nodes come back."""
+    assert _wait(lambda: stack.tick() > 2000, 30.0)  # (8 s of this stack's 0.25x pace)
     t_before = stack.tick()
-    assert t_before > 2000
     assert stack.request("POST", "/api/run", {"command": "restart", "arg": "hold"})[0] == 200
     def tick() -> int:  # -1 while the plant is down (it is not in the status then)
         try:
