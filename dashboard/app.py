@@ -181,9 +181,10 @@ def yield_cpu(priority: str) -> str:
 
     idle is SCHED_IDLE: the kernel runs the dashboard only on CPU no control node wants and
     preempts it the moment one wakes. Measured with `dashboard.bench_viewers` on 2 cores
-    (README "Load"): ten viewers cost the unpaced loop ~5 % of its rate at idle and 12 % at
-    normal, nothing at a pace the host holds. The price falls on the viewers of a saturated
-    host (their scene rate); normal gives the dashboard a node's share instead."""
+    (README "Load"): ten viewers cost the unpaced loop no slowdown resolved in 12 pairs at
+    idle and 12-18 % at normal, nothing at a pace the host holds. The price falls on the
+    viewers of a saturated host (their scene rate: 21-26 Hz there, 31 at normal); normal
+    gives the dashboard a node's share instead."""
     try:
         if priority == "idle":
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

@@ -17,7 +17,9 @@ ws_hz_per_viewer = websocket messages each viewer received per second (scene upd
 scene_push_hz = scene updates the dashboard sent per second over the window's last 2 s.
 One JSON line per window, then a summary: the medians, their ratio, and the median (and
 range) of the ratios within each pair of adjacent windows, the figure that cancels the
-host's drift.
+host's drift, with a distribution-free 95 % confidence interval of that median
+(`median_ci`; from 6 pairs on) and how many pairs ran slower with the viewers. The
+viewers slow the loop measurably when that interval lies below 1.
 
     python -m dashboard.bench_viewers [--pairs 4] [--window 4] [--viewers 10] [--pace 0]
                                       [--dashboard-priority idle|normal|1..19]
@@ -29,6 +31,7 @@ import argparse
 import asyncio
 import gzip
 import json
+import math
 import os
 import signal
 import statistics
@@ -155,6 +158,22 @@ def _dashboard_pid(pid_file: str) -> int | None:
         return None
 
 
+def median_ci(values: list[float], level: float = 0.95) -> tuple[float, float] | None:
+    """A distribution-free confidence interval for the median: the order statistics
+    x(k), x(n+1-k) with the largest k whose binomial coverage is still >= `level` (no
+    assumption on the ratios' distribution; each pair is one independent draw). None when
+    there are too few values for that level (n < 6 at 95 %)."""
+    x, n = sorted(values), len(values)
+    best = None
+    for k in range(1, n // 2 + 1):
+        # P(x(k) <= median < x(n+1-k)) = 1 - 2 P(Binomial(n, 1/2) < k)
+        cover = 1.0 - 2.0 * sum(math.comb(n, i) for i in range(k)) / 2.0**n
+        if cover < level:
+            break
+        best = (x[k - 1], x[n - k])
+    return best
+
+
 def window(base: str, seconds: float, dash_pid: int | None = None) -> tuple[float, float, float]:
     """(rt_factor, dashboard CPU fraction, this process's (the clients') CPU fraction) over `seconds`."""
     t0, k0, c0, b0 = time.monotonic(), _tick(base), _cpu_s(dash_pid), _cpu_s(os.getpid())
@@ -229,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
         pair_ratios = sorted(w / o for w, o in zip(results[a.viewers], results[0], strict=True))
         summary["pair_ratio_median"] = round(statistics.median(pair_ratios), 3)
         summary["pair_ratio_min_max"] = [round(pair_ratios[0], 3), round(pair_ratios[-1], 3)]
+        ci = median_ci(pair_ratios)
+        # "measurably slower": the 95 % interval of the median pair ratio lies below 1
+        summary["pair_ratio_median_ci95"] = [round(ci[0], 3), round(ci[1], 3)] if ci else None
+        summary["pairs_slower_with_viewers"] = sum(r < 1.0 for r in pair_ratios)
         summary["ws_hz_per_viewer_median"] = round(statistics.median(ws_hz), 1) if ws_hz else 0.0
         summary["scene_push_hz_median"] = round(statistics.median(pushes), 1) if pushes else 0.0
         summary.update(pace=a.pace, dashboard_priority=a.dashboard_priority)

@@ -242,8 +242,12 @@ class RobotScene:
             pts = {k: np.array(p) for k, p in self.paths.items() if len(p) >= 2}
         for k, p in pts.items():
             segs = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)
-            self.path_handles[k] = self.server.scene.add_line_segments(
-                f"/paths/{k}", points=segs, colors=self._path_colours[k], thickness=0.004)
+            h = self.path_handles.get(k)
+            if h is not None:  # one property message; a new handle re-derives viser's type hints
+                h.points = segs
+            else:
+                self.path_handles[k] = self.server.scene.add_line_segments(
+                    f"/paths/{k}", points=segs, colors=self._path_colours[k], thickness=0.004)
 
     def show_cuts(self, visible: bool) -> None:
         for f in self.frames.values():

@@ -179,12 +179,12 @@ def cut_vpf(latest: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     out: dict[str, float] = {}
     for tel in latest.values():
         for name, a in tel.items():
+            if not name.startswith(("vpf_", "vpf/")):  # (before any numpy call: ~100 names a node, 32 Hz)
+                continue
             v = np.ravel(a)
             if not v.size:
                 continue
-            cut = name[4:] if name.startswith(("vpf_", "vpf/")) else None
-            if cut is None:
-                continue
+            cut = name[4:]
             if cut == "TEE":
                 cut = "EE"
             if cut == "B" or (v.size > 1 and cut.startswith("B")):

@@ -93,3 +93,20 @@ def test_an_update_sends_only_what_moved(scene):
     with scene._lock:
         assert scene.push({"B4": -2.0}) == 1  # the cut's colour, once per sign change
         assert scene.push({"B4": -3.0}) == 0
+
+
+def test_paths_are_redrawn_into_the_same_handles(scene, monkeypatch):
+    """A redraw sets the segments of the path's existing handle (one property message)
+    instead of adding a new scene node; the segments join the recorded points in order."""
+    monkeypatch.setattr(scene.server, "get_clients", lambda: {0: object()})  # one viewer
+    for k in range(1, 4):
+        scene.update(_state([0.1 * k, 0.0, 0.0], np.zeros(7), tick=100 + k))
+    scene.draw_paths()
+    handle = scene.path_handles["mp"]
+    for k in range(4, 9):
+        scene.update(_state([0.1 * k, 0.0, 0.0], np.zeros(7), tick=100 + k))
+    scene.draw_paths()
+    assert scene.path_handles["mp"] is handle
+    pts = np.array(scene.paths["mp"], dtype=np.float32)
+    np.testing.assert_array_equal(np.asarray(handle.points), np.stack([pts[:-1], pts[1:]], axis=1))
+    assert np.asarray(handle.points)[-1, 1, 0] == pytest.approx(0.8)

@@ -274,3 +274,18 @@ def test_plot_payload_is_strict_json_with_non_finite_values_as_null():
     assert v["t"] == [1234.5679] and v["ok"] == [True, False]
     assert v["y"][2] is None and v["y"][3] == 3.0
     np.testing.assert_allclose([v["y"][0], v["y"][1]], [1.2346e-7, -98765.0], rtol=0, atol=1e-12)
+
+
+def test_the_benchs_median_interval_is_the_order_statistics_that_cover_95_percent():
+    """median_ci: for 12 pairs the 3rd and 10th smallest (binomial coverage 96.1 %; the 4th
+    and 9th cover 85 %); none below 6 pairs; and over draws of a skewed distribution of
+    known median the interval holds it about as often as it says."""
+    from dashboard.bench_viewers import median_ci
+
+    x = [0.9 + 0.01 * i for i in range(12)][::-1]
+    assert median_ci(x) == (x[-3], x[2])
+    assert median_ci(x[:5]) is None and median_ci(x[:6]) == (min(x[:6]), max(x[:6]))
+    rng = np.random.default_rng(7)
+    draws = rng.lognormal(0.0, 0.1, size=(4000, 12))  # median exactly 1
+    cover = np.mean([lo <= 1.0 <= hi for lo, hi in map(median_ci, draws.tolist())])
+    assert 0.95 <= cover <= 0.975, cover  # 96.1 % exactly, within sampling error
