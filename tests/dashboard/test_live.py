@@ -143,10 +143,11 @@ def test_ten_viewers_are_served_by_a_dashboard_that_runs_at_the_priority_asked(s
         viewers.close()
     assert not viewers.errors, viewers.errors
     print(f"push {push_hz:.1f} Hz, per viewer {min(hz):.1f}-{max(hz):.1f} Hz")
-    # Measured at this stack's 0.25x pace on 2 cores: 27-31 Hz pushed, 23-30 Hz per viewer
-    # (12.5 Hz before the plant put sim/truth at least every 20 ms of wall time).
-    assert push_hz >= 15, push_hz
-    assert min(hz) >= 10, hz
+    # Measured at this stack's 0.25x pace on 2 cores: 27-32 Hz pushed, 23-30 Hz per viewer
+    # (12.5 Hz before the plant put sim/truth at least every 20 ms of wall time: a new pose
+    # for every one of the scene's 32 Hz updates is what is checked, with room for CI's host).
+    assert push_hz >= 22, push_hz
+    assert min(hz) >= 15, hz
 
 
 def test_estop_latches_the_safe_stop_until_reset(stack):
