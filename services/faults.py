@@ -460,6 +460,8 @@ def host_latch(d: dict) -> str | None:
     if "relatched_at" in d:
         return "after the reset"
     return None
+
+
 PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
 PROBE_RATE = 0.9  # and the plant kept >= 90 % of its slots (measured: an edge host ran 795 Hz at 1x, unlatched,
 # and a delay case latched in the next full run; at 0.5x the same host kept 499-500 Hz)

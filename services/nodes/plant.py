@@ -100,7 +100,7 @@ class PlantNode(Node):
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
         # loop) 20 ticks are more than 20 ms: the wall-clock floor keeps the dashboard's
-        # 32 Hz scene fed (at 0.25x it drew 12.5 Hz, at an unpaced 0.75x 25-29).
+        # 32 Hz scene fed (it drew 12.5 Hz at 0.25x, 24 at 0.5x).
         now = time.monotonic()
         if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
             self._truth_at = now
