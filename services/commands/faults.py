@@ -6,7 +6,9 @@
     wmm faults --rt-pace 1 --json     # real-time cases at 1 kHz whatever the host (default: auto)
 
 Progress goes to stderr; the JSON (`{"cases": {name: {"passed": ..., figures}}, "passed"}`)
-is the last line on stdout. Exit status 0 when every case passed.
+is the last line on stdout, and is kept in --save (default runs/faults/<UTC time>.json, so a
+failure seen once can still be read afterwards; `--save ''` keeps nothing). Exit status 0
+when every case passed.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ import argparse
 import json
 import math
 import sys
+import time
+from pathlib import Path
 
 from services.faults import ALL_CASES, DEFAULT_CASES, SOAK_MINUTES, run_suite
+
+SAVE_DIR = "runs/faults"
 
 
 def main(argv: list[str]) -> int:
@@ -31,6 +37,8 @@ def main(argv: list[str]) -> int:
                         "auto (default): the fastest of 1, 0.5, 0.25 at which a fault-free real-time set of this "
                         "host holds (reported under rt_probe); every limit counted in ticks holds at any pace")
     p.add_argument("--json", action="store_true", help="print only the JSON result on stdout")
+    p.add_argument("--save", default=SAVE_DIR, metavar="DIR",
+                   help="keep the JSON result in DIR/<UTC time>.json (default %(default)s; '' keeps nothing)")
     args = p.parse_args(argv)
     names = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [n for n in names if n not in ALL_CASES]
@@ -53,5 +61,22 @@ def main(argv: list[str]) -> int:
         for name, c in res["cases"].items():
             print(f"{'PASS' if c['passed'] else 'FAIL'}  {name:<16} "
                   + ", ".join(f"{k}={v}" for k, v in c.items() if k != "passed" and not isinstance(v, dict | list)))
-    print(json.dumps(res, default=str))
+    text = json.dumps(res, default=str)
+    if args.save:
+        save(text, args.save)
+    print(text)
     return 0 if res["passed"] else 1
+
+
+def save(text: str, folder: str) -> Path | None:
+    """Write `text` to folder/<UTC time>.json; a folder that cannot be written is reported on
+    stderr, never fatal (the result is on stdout all the same)."""
+    path = Path(folder) / (time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + ".json")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n")
+    except OSError as e:
+        print(f"wmm faults: cannot keep the result in {folder}: {e}", file=sys.stderr)
+        return None
+    print(f"wmm faults: result kept in {path}", file=sys.stderr)
+    return path

@@ -193,3 +193,23 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     drop, late = res["cases"]["drop_20"], res["cases"]["delay_50ms"]
     assert drop["passed"] and not drop["latched"], json.dumps(drop)
     assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
+
+
+def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_path, monkeypatch, capsys):
+    """Every run's result is kept (a failure seen once can be read afterwards), the same
+    text as the last stdout line; a folder that cannot be written is said, not fatal."""
+    import json
+
+    from services.commands import faults as cmd
+
+    monkeypatch.setattr(cmd, "run_suite", lambda *a, **k: {"cases": {"gains": {"passed": False}}, "passed": False})
+    assert cmd.main(["--cases", "gains", "--json", "--save", str(tmp_path / "kept")]) == 1
+    out, err = capsys.readouterr()
+    (kept,) = (tmp_path / "kept").iterdir()
+    assert kept.read_text().strip() == out.strip().splitlines()[-1] and json.loads(kept.read_text())["passed"] is False
+    assert f"result kept in {kept}" in err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cmd.main(["--cases", "gains", "--json", "--save", str(blocker / "sub")]) == 1
+    out, err = capsys.readouterr()
+    assert json.loads(out.strip().splitlines()[-1])["passed"] is False and "cannot keep the result" in err
