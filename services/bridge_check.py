@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -384,16 +385,22 @@ class Check:
         si.wait_tick(k + settle, self.cfg.timeout_s)
         return k
 
-    def _stalled_kick(self, si: StandIn, joint: int, total: float, rt: bool) -> tuple[int, int]:
-        """A one-tick kick, repeated (up to STEP_TRIES) in real time while its states arrived
-        more than STALL_MS apart: a late next command holds the kick for several ticks (zero-order
-        hold), which reads as no saturation. Returns (kick tick, repeats)."""
+    @staticmethod
+    def _steady(si: StandIn, rt: bool, probe: Callable[[], int]) -> tuple[int, int]:
+        """Run `probe` (it places a probe and returns its tick K) again, up to STEP_TRIES in all,
+        while in real time the states K-1 .. K+4 arrived more than STALL_MS apart: a late next
+        command holds the probe for several ticks (zero-order hold), which reads as no
+        saturation or a late tick. Lockstep never repeats. Returns (K, repeats)."""
         repeats = 0
         while True:
-            k = self._kick(si, joint, total)
+            k = probe()
             if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS or repeats == STEP_TRIES - 1:
                 return k, repeats
             repeats += 1
+
+    def _stalled_kick(self, si: StandIn, joint: int, total: float, rt: bool) -> tuple[int, int]:
+        """A one-tick kick, repeated after a real-time stall (`_steady`): (kick tick, repeats)."""
+        return self._steady(si, rt, lambda: self._kick(si, joint, total))
 
     def _pair(self, si: StandIn, joint: int, total: float, rt: bool = False) -> tuple[np.ndarray | None, int]:
         """Half the difference of the tau_t responses to a +total and a -total one-tick kick
@@ -425,15 +432,14 @@ class Check:
                         "(zero-order hold of the newest command of tick <= K)"))
         # wheels: a rate step from tick K shows in the wheel rate of state K + 1 (repeated
         # after a real-time stall, as the kicks are)
-        retried = 0
-        while True:
+        def step() -> int:
             k = si.last_tick + 30
             si.wheel_at[k] = np.full(4, WHEEL_PROBE)
             si.wheel_at[k + 80] = np.zeros(4)
             si.wait_tick(k + 200, self.cfg.timeout_s)
-            if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS or retried == STEP_TRIES - 1:
-                break
-            retried += 1
+            return k
+
+        k, retried = self._steady(si, rt, step)
         w = np.array([np.mean(si.states[j].wheel_rate) for j in range(k - 1, k + 4) if j in si.states])
         if w.size == 5:
             noise = max(float(np.std([np.mean(si.states[j].wheel_rate) for j in range(k - 40, k - 2)
@@ -468,17 +474,16 @@ class Check:
                             "" if ok else f"the bridge must clip each motor torque to +-{L:g} N m"))
         out, retried = {}, 0
         for cmd in (WHEEL_LIMIT, 100 * WHEEL_LIMIT):
-            for _ in range(STEP_TRIES):
+            def step(cmd: float = cmd) -> int:  # a three-tick step of `cmd`
                 k = si.last_tick + 30
                 si.wheel_at[k] = np.full(4, cmd)
                 si.wheel_at[k + 3] = np.zeros(4)
                 si.wait_tick(k + 150, self.cfg.timeout_s)
-                out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
-                # In real time a stalled bridge holds the step for more than three ticks (the
-                # commands arrive late: zero-order hold), which reads as no saturation: retry.
-                if not rt or si.max_gap_ms(k - 1, k + 4) < STALL_MS:
-                    break
-                retried += 1
+                return k
+
+            k, n = self._steady(si, rt, step)
+            retried += n
+            out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
         a, b = out[WHEEL_LIMIT], out[100 * WHEEL_LIMIT]
         ratio = b / a if abs(a) > 1e-9 else math.inf
         ok = 0.5 < ratio < 1.5

@@ -171,6 +171,7 @@ class Rig:
                "k_reset": k_reset}
         if after.get("estop_latched"):  # why: the plant's log says which stream went stale
             out["relatched_at"] = int(after.get("latched_at", -1))
+            out["host_latch"] = "after the reset"  # the restarted set had answered (faults.host_latch)
             out["log_since_reset"] = self.log_since(log_at_reset)
         return out
 

@@ -440,26 +440,18 @@ SOAK_MINUTES = 30.0
 
 
 RT_PACES = (1.0, 0.5, 0.25)  # what rt_pace=None tries, in order
-# No case's fault latches its set in the start-up window: the kill comes after 1500 ticks,
-# the wedge after 1200 (WEDGE_AFTER_TICKS), no drop loses STARTUP_STALE_TICKS in a row, and
-# no tested delay comes near them.
-HOST_RETRY_CASES = RT_CASES
-
-
 def host_latch(d: dict) -> str | None:
     """Why a failed real-time case's stop latched where its fault cannot have latched it (the
     host could not keep the set at that pace), or None: in the start-up window (before
-    STARTUP_TICKS, a command stream missing for STARTUP_STALE_TICKS), before the kill or the
-    wedge, or again after the reset that the restarted set had answered."""
+    STARTUP_TICKS, a command stream missing for STARTUP_STALE_TICKS: no case's fault comes
+    there, the kill after 1500 ticks, the wedge after WEDGE_AFTER_TICKS, no drop loses that
+    many in a row, no tested delay comes near), or where the case itself says so in its
+    figures (`host_latch`: before the kill or the wedge, `Rig.restart_and_reset`: after it)."""
     if d["passed"]:
         return None
     if 0 <= d.get("latched_at", -1) < STARTUP_TICKS:
         return "at start-up"
-    if "host_latch" in d:
-        return d["host_latch"]
-    if "relatched_at" in d:
-        return "after the reset"
-    return None
+    return d.get("host_latch")
 
 
 PROBE_TICKS = 2500  # past the start-up grace (1000 ticks) by 1.5 s of the 50-tick limit
@@ -530,7 +522,7 @@ def run_suite(names: list[str], quick: bool = False, progress: Callable[[str], N
         d = _run_case(name, opts, soak_minutes, progress)
         slower = [p for p in RT_PACES if p < opts.rt_pace]
         host_retries = []
-        while name in HOST_RETRY_CASES and (why := host_latch(d)) and slower:
+        while name in RT_CASES and (why := host_latch(d)) and slower:
             # The host, not the fault (seen in CI at 0.5x on a day the host's rate swung by
             # half): the case again at the next slower pace, the try reported.
             host_retries.append({"rt_pace": d["rt_pace"], "latched": why,

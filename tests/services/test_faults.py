@@ -94,7 +94,7 @@ def test_a_case_whose_stop_the_host_latched_runs_again_slower_and_no_other_failu
         return lambda o: paces.append(o.rt_pace) or Case(o.rt_pace <= 0.25, figures if o.rt_pace > 0.25 else {})
 
     monkeypatch.setitem(faults.CASES, "wedge_arm", host_latched_above_a_quarter(
-        {"latched_at": 4731 - 70, "relatched_at": 4731, "released_by_reset": False}))
+        {"latched_at": 4731 - 70, "relatched_at": 4731, "released_by_reset": False, "host_latch": "after the reset"}))
     monkeypatch.setitem(faults.CASES, "kill_platform", host_latched_above_a_quarter(
         {"latched_at": 1310, "host_latch": "before the kill"}))
     res = run_suite(["wedge_arm", "kill_platform"], rt_pace=0.5)["cases"]
@@ -213,3 +213,22 @@ def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_pat
     assert cmd.main(["--cases", "gains", "--json", "--save", str(blocker / "sub")]) == 1
     out, err = capsys.readouterr()
     assert json.loads(out.strip().splitlines()[-1])["passed"] is False and "cannot keep the result" in err
+
+
+def test_a_stop_that_latches_again_after_the_reset_is_tagged_for_the_host_retry(monkeypatch):
+    """Rig.restart_and_reset: the restarted set answered, was reset, and latched again: the
+    figures say where (`host_latch`, read by faults.host_latch) and which tick."""
+    from types import SimpleNamespace as NS
+
+    from services import fault_rig
+    from services.faults import host_latch
+
+    monkeypatch.setattr(fault_rig, "respawn", lambda child, endpoints: None)
+    status = iter([{"estop_latched": 1}, {"estop_latched": 1, "latched_at": 4731}])
+    rig = NS(child=lambda n: {"popen": {"env": None}}, endpoints=[], wait_live=lambda *a, **k: True,
+             commands_flowing=lambda since: True, status=lambda n: next(status), tick=lambda: 4661,
+             run_control=lambda c: None, log_size=lambda: 0, wait_tick=lambda *a, **k: True,
+             log_since=lambda n: "stale command stream")
+    out = fault_rig.Rig.restart_and_reset(rig, "arm", resume_ticks=1000)
+    assert out["relatched_at"] == 4731 and not out["released_by_reset"]
+    assert host_latch({"passed": False, "latched_at": 3000, **out}) == "after the reset"
