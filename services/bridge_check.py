@@ -398,6 +398,15 @@ class Check:
                 return k, repeats
             repeats += 1
 
+    def _wheel_step(self, si: StandIn, rate: float, ticks: int, settle: int) -> int:
+        """Every wheel at `rate` from tick K = now + 30 for `ticks` ticks, then 0; waits
+        `settle` ticks past K and returns K."""
+        k = si.last_tick + 30
+        si.wheel_at[k] = np.full(4, rate)
+        si.wheel_at[k + ticks] = np.zeros(4)
+        si.wait_tick(k + settle, self.cfg.timeout_s)
+        return k
+
     def _stalled_kick(self, si: StandIn, joint: int, total: float, rt: bool) -> tuple[int, int]:
         """A one-tick kick, repeated after a real-time stall (`_steady`): (kick tick, repeats)."""
         return self._steady(si, rt, lambda: self._kick(si, joint, total))
@@ -432,14 +441,7 @@ class Check:
                         "(zero-order hold of the newest command of tick <= K)"))
         # wheels: a rate step from tick K shows in the wheel rate of state K + 1 (repeated
         # after a real-time stall, as the kicks are)
-        def step() -> int:
-            k = si.last_tick + 30
-            si.wheel_at[k] = np.full(4, WHEEL_PROBE)
-            si.wheel_at[k + 80] = np.zeros(4)
-            si.wait_tick(k + 200, self.cfg.timeout_s)
-            return k
-
-        k, retried = self._steady(si, rt, step)
+        k, retried = self._steady(si, rt, lambda: self._wheel_step(si, WHEEL_PROBE, 80, 200))
         w = np.array([np.mean(si.states[j].wheel_rate) for j in range(k - 1, k + 4) if j in si.states])
         if w.size == 5:
             noise = max(float(np.std([np.mean(si.states[j].wheel_rate) for j in range(k - 40, k - 2)
@@ -474,14 +476,7 @@ class Check:
                             "" if ok else f"the bridge must clip each motor torque to +-{L:g} N m"))
         out, retried = {}, 0
         for cmd in (WHEEL_LIMIT, 100 * WHEEL_LIMIT):
-            def step(cmd: float = cmd) -> int:  # a three-tick step of `cmd`
-                k = si.last_tick + 30
-                si.wheel_at[k] = np.full(4, cmd)
-                si.wheel_at[k + 3] = np.zeros(4)
-                si.wait_tick(k + 150, self.cfg.timeout_s)
-                return k
-
-            k, n = self._steady(si, rt, step)
+            k, n = self._steady(si, rt, lambda cmd=cmd: self._wheel_step(si, cmd, 3, 150))  # three ticks
             retried += n
             out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
         a, b = out[WHEEL_LIMIT], out[100 * WHEEL_LIMIT]
