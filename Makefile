@@ -25,17 +25,15 @@ chromium:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q nodejs; } || \
 	  echo "node missing (not root): tests/dashboard/test_torque_plot.py's page test will fail"
 
-# The whole suite: the layering contracts (import-linter, pyproject.toml), then the fast
-# tests two at a time (pytest-xdist, one per core), then the slow system tests: the
-# in-process CPU-bound ones (marker cpu) two at a time, those with processes in lockstep
-# and no wall-clock bound (marker lockstep) two at a time, a file per worker, then those
-# with processes and clocks one at a time.
+# The whole suite: the layering contracts (import-linter, pyproject.toml), then every test
+# but the real-time ones in one pool of two workers (pytest-xdist, one per core; the long
+# in-process runs first, tests/conftest.py; the tests of an xdist group, or of a lockstep
+# file, on one worker), then the real-time ones (marker realtime: wall-clock rates and
+# latencies) one at a time.
 test: $(STAMP) chromium
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -m "not slow" -n 2
-	$(PY) -m pytest -q -m "slow and cpu" -n 2 --dist loadgroup --durations=10 || [ $$? -eq 5 ]
-	$(PY) -m pytest -q -m "slow and lockstep and not cpu" -n 2 --dist loadfile --durations=10 || [ $$? -eq 5 ]
-	$(PY) -m pytest -q -m "slow and not cpu and not lockstep" --durations=10 || [ $$? -eq 5 ]
+	$(PY) -m pytest -q -m "not realtime" -n 2 --dist loadgroup --no-loadscope-reorder --durations=15
+	$(PY) -m pytest -q -m realtime --durations=10
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard benchmarks scenarios experiments faultsuite bridgecheck record_replay tests

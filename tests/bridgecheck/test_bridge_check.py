@@ -49,7 +49,7 @@ def _failed(out: str) -> list[str]:
     return [line for line in out.splitlines() if line.startswith("[FAIL]")]
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_conforming_toy_bridge_passes(procs, mode):
     robot, port = unique_robot(), free_port_base(1)
     rc, out, summary = _check_json(procs, _toy(robot, port, "--mode", mode), robot, port)
@@ -65,6 +65,7 @@ def test_conforming_toy_bridge_passes(procs, mode):
     assert "across the check's own pauses left out" in rate["figure"], rate
 
 
+@pytest.mark.realtime  # the plant runs in real time: the check judges its rate and latency
 def test_mujoco_plant_passes(procs):
     robot, port = unique_robot(), free_port_base(1)
     procs.start([sys.executable, "-m", "services.cli", "service", "plant", "--robot", robot,

@@ -10,7 +10,7 @@ import pytest
 
 from tests.dashboard.conftest import NODES
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # rates, push rates
 
 
 def _wait(pred, timeout: float, every: float = 0.2):

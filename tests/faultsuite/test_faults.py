@@ -236,6 +236,7 @@ def test_drop_probability_is_what_was_asked():
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_fuzz_gain_edits_and_observer_churn():
     """Every node survives fuzzed payloads and counts what was sent to it; bad gain
     edits are refused with the reason and change nothing; observers never hang the mesh."""
@@ -249,6 +250,7 @@ def test_fuzz_gain_edits_and_observer_churn():
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
     """wedge_arm: the arm's puts block for good; its session probe exits it with 75 within the
     limit, the plant latches, and restarted and reset the set runs again. kill_platform: the
@@ -271,6 +273,7 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     """drop_20: a fifth of every control stream lost at random, the loop stays stable (no
     stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop.

@@ -31,6 +31,7 @@ def test_rss_of_a_live_and_of_a_missing_process():
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_short_soak_reports_memory_latency_and_rate():
     """10 s in 2 s windows (the figures' plumbing; growth needs the long run)."""
     case = case_soak(minutes=1 / 6, window_s=2.0)

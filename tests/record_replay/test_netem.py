@@ -48,7 +48,8 @@ def _send(pub_session, sub_session, src_key, dst_key, n=1000, period_s=0.001):
     return [(seq, (arr - sent) / 1e6) for (seq, sent), arr in got]
 
 
-@pytest.mark.slow  # timing quantiles: run in the serial stage, not beside another test (-n 2)
+@pytest.mark.slow
+@pytest.mark.realtime  # timing quantiles: not beside another test
 def test_delay_jitter_loss_as_configured(mesh):
     hub, a, b = mesh
     relay = NetemRelay(hub, "raw", "ctl", NetemConfig(delay_ms=20.0, jitter_ms=5.0, loss=0.2, reorder=True, seed=1))
@@ -71,7 +72,8 @@ def test_delay_jitter_loss_as_configured(mesh):
     assert 4.0 < q(0.75) - q(0.25) < 6.0, q(0.75) - q(0.25)  # uniform +-5: IQR 5
 
 
-@pytest.mark.slow  # a timing quantile too: beside another test (-n 2), one CI run saw p96 at 8.1 ms
+@pytest.mark.slow
+@pytest.mark.realtime  # a timing quantile too: beside another test, one CI run saw p96 at 8.1 ms
 def test_order_kept_per_key_and_other_streams_pass_at_once(mesh):
     hub, a, b = mesh
     relay = NetemRelay(hub, "raw", "ctl", NetemConfig(delay_ms=10.0, jitter_ms=4.0, seed=2))

@@ -57,6 +57,7 @@ def test_inprocess_reports_cpu_and_node_steps_per_tick(capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_separate_processes_report_cpu_per_process(capsys):
     res = _run(capsys, "--mode", "lockstep", "--topology", "separate", "--duration", "3")
     assert SEPARATE_KEYS <= set(res), res

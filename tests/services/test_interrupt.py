@@ -58,6 +58,7 @@ def _interrupt_after(cmd: list[str], marker: str, stream: str, timeout: float = 
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_ctrl_c_in_wmm_sim_prints_the_real_time_factor_of_what_ran():
     rc, out, err = _interrupt_after(["sim", "--duration", "600"], "  t = ", "stdout")
     assert rc == 130, (out, err)
@@ -68,6 +69,7 @@ def test_ctrl_c_in_wmm_sim_prints_the_real_time_factor_of_what_ran():
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_ctrl_c_in_wmm_demo_prints_the_errors_of_what_ran():
     rc, out, err = _interrupt_after(["demo", "--plant", "reference", "--duration", "600"], "  t =   2.0 s", "stderr")
     assert rc == 130, (out, err)
