@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from experiments import cli as cmd
+from experiments import plots
 from experiments.cli import report_main
 from experiments.experiments import EXPERIMENTS
 from experiments.results_page import PageError, regions, replace
@@ -81,15 +82,21 @@ ARGS = ["--experiments", ",".join(EXPS), "--controllers", ",".join(CTRLS), "--tr
 
 @pytest.fixture(scope="module")
 def regenerated(tmp_path_factory):
-    """docs/results.md copied and regenerated twice from the same short runs."""
+    """docs/results.md copied and regenerated twice from the same short runs. The second
+    regeneration runs everything again (the runs, metrics.json, the tables, the page) but
+    draws no PNGs: the page is rendered from the runs' figures only (report_main reads no
+    plot), and drawing them was ~70% of a regeneration's time. The first one writes them all."""
     d = tmp_path_factory.mktemp("page")
     page = d / "results.md"
     page.write_bytes(PAGE.read_bytes())
     rc1 = report_main(["--out-dir", str(d / "r1"), "--page", str(page)] + ARGS)
     first = page.read_bytes()
-    rc2 = report_main(["--out-dir", str(d / "r2"), "--page", str(page)] + ARGS)
+    written = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plots, "plot", lambda res, out: written.append(out) or [])
+        rc2 = report_main(["--out-dir", str(d / "r2"), "--page", str(page)] + ARGS)
     return {"rc": (rc1, rc2), "first": first.decode(), "second": page.read_text(), "dir": d,
-            "results": json.loads((d / "r1" / "results.json").read_text())}
+            "results": json.loads((d / "r1" / "results.json").read_text()), "skipped_plots": written}
 
 
 def test_the_regions_hold_the_runs_figures(regenerated):
@@ -130,6 +137,16 @@ def test_the_prose_outside_the_regions_is_kept_byte_for_byte(regenerated):
 def test_a_second_run_gives_the_same_page(regenerated):
     assert regenerated["second"] == regenerated["first"]
     assert regenerated["rc"][0] == regenerated["rc"][1]
+    # the second regeneration ran every run again (only its PNGs were not drawn) ...
+    d = regenerated["dir"]
+    assert sorted(regenerated["skipped_plots"]) == sorted(d / "r2" / k.replace("@", "-")
+                                                          for k in regenerated["results"])
+    def figures(runs):  # every field but the wall time each run took
+        return {k: {f: v for f, v in r.items() if f != "wall_s"} for k, r in runs.items()}
+    assert figures(json.loads((d / "r2" / "results.json").read_text())) == figures(regenerated["results"])
+    # ... and the first wrote every run's figures
+    for k in regenerated["results"]:
+        assert (d / "r1" / k.replace("@", "-") / "errors.png").stat().st_size > 0
 
 
 def test_replace_is_idempotent_and_keeps_unnamed_regions():
