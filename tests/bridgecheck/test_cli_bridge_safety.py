@@ -99,7 +99,10 @@ def test_the_example_bridge_is_the_documented_one():
     assert not (ROOT / "tests" / "services" / "toy_bridge.py").exists()  # one copy, the example
 
 
-@pytest.mark.parametrize("command", [["bridge", "check", "--timeout", "3"], ["record", "--duration", "1"]])
+# the link wait bounded to 1 s (bridge: --timeout; record: --wait, default 10 s): nothing
+# listens there, so any longer wait only adds its length
+@pytest.mark.parametrize("command", [["bridge", "check", "--timeout", "1"],
+                                     ["record", "--duration", "1", "--wait", "1"]])
 def test_a_dead_endpoint_is_one_line_and_exit_2(command, tmp_path):
     dead = endpoint(free_port_base(1))  # nothing listens there
     extra = ["--out", str(tmp_path / "run.mcap")] if command[0] == "record" else []
@@ -109,7 +112,8 @@ def test_a_dead_endpoint_is_one_line_and_exit_2(command, tmp_path):
     assert r.returncode == 2, (r.stdout, r.stderr)
     line = one_line(r.stderr)
     assert line.startswith(f"wmm {command[0]}: nothing answers at {dead}"), line
-    assert time.monotonic() - t0 < 20  # bounded (bridge: --timeout; record: 10 s)
+    assert "within 1 s" in line, line  # the bound given, not the default's
+    assert time.monotonic() - t0 < 20  # bounded
     assert not (tmp_path / "run.mcap").exists()  # no empty recording left behind
 
 
