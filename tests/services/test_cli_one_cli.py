@@ -163,7 +163,8 @@ def test_up_record_mcap_records_every_message_of_the_set(tmp_path):
     out = tmp_path / "run.mcap"
     robot = unique_robot()
     # the plant's state 0 waits for the recorder (wmm record --ready-after, the plant's --expect)
-    r = subprocess.run(WMM + ["up", "--no-dashboard", "--quiet", "--duration", "1", "--robot", robot,
+    # 0.5 s (was 1 s): the assertions read every tick of the run, whatever its length
+    r = subprocess.run(WMM + ["up", "--no-dashboard", "--quiet", "--duration", "0.5", "--robot", robot,
                               "--port-base", str(free_port_base(4)), "--pid-file", str(tmp_path / "up.json"),
                               "--record", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -171,9 +172,9 @@ def test_up_record_mcap_records_every_message_of_the_set(tmp_path):
     for m in read_mcap(str(out)):
         ticks.setdefault(m.topic.split("/", 2)[-1], []).append(m)
     states = sorted({decode(m.data, PlantState).tick for m in ticks.get("plant/state", [])})
-    # every state of the 1 s lockstep run from state 0 to its last tick, and the controllers' answers
-    assert states == list(range(0, 1001)), (states[:3], states[-3:], len(states))
-    assert len(ticks["cmd/arm/torque"]) >= 1000, {k: len(v) for k, v in ticks.items()}
+    # every state of the 0.5 s lockstep run from state 0 to its last tick, and the controllers' answers
+    assert states == list(range(0, 501)), (states[:3], states[-3:], len(states))
+    assert len(ticks["cmd/arm/torque"]) >= 500, {k: len(v) for k, v in ticks.items()}
     assert {"cmd/wheels/velocity", "sim/truth"} <= set(ticks)
 
 
