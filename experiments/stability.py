@@ -80,6 +80,7 @@ class StabilityRun:
         self._tick_p = 0
         self._p_Pp_plat = 0.0
         self._mut_params: tuple | None = None
+        self._groups: dict[tuple, tuple] = {}
 
     def _arm_step(self, inner: Callable) -> Callable:
         def step(params, state, meas, vel, data, adapt=True):
@@ -141,9 +142,18 @@ class StabilityRun:
 
     def _pinned(self, side: str, theta, lo, hi, slices) -> None:
         at = (theta <= lo) | (theta >= hi)
-        for g, sl in vs.theta_groups(side, len(theta), slices).items():
-            if at[sl].any():
-                self.pinned[g] = self.pinned.get(g, 0) + 1
+        if not at.any():
+            return
+        key = (side, len(theta), None if slices is None else tuple((s.start, s.stop) for s in slices.values()))
+        groups = self._groups.get(key)
+        if groups is None:  # the groups' names and bounds, once per layout
+            gs = vs.theta_groups(side, len(theta), slices)
+            groups = self._groups[key] = (list(gs), np.array([sl.start for sl in gs.values()]),
+                                          np.array([sl.stop for sl in gs.values()]))
+        names, start, stop = groups
+        c = np.concatenate([[0], np.cumsum(at)])
+        for k in np.flatnonzero(c[stop] > c[start]):  # a group with an estimate at a bound
+            self.pinned[names[k]] = self.pinned.get(names[k], 0) + 1
 
     @contextmanager
     def hooked(self):

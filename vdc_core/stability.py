@@ -57,7 +57,8 @@ import numpy as np
 
 from vdc_core.mecanum import ROLLER_SIGN
 from vdc_core.model import N_THETA
-from vdc_core.rigid_body import coriolis_matrix, mass_matrix, regressor_explicit
+from vdc_core.rigid_body import _sym_apply, inertia_about_origin, mass_matrix
+from vdc_core.spatial import skew
 
 WHEELS = ("fl", "fr", "bl", "br")
 
@@ -114,10 +115,47 @@ def _par_energy(theta_ref: np.ndarray, theta: np.ndarray, rho: np.ndarray) -> np
         return np.where(rho > 0, 0.5 * (theta_ref - theta) ** 2 / np.where(rho > 0, rho, 1.0), 0.0)
 
 
-def _ref_net_force(M: np.ndarray, theta: np.ndarray, a: np.ndarray, V: np.ndarray) -> np.ndarray:
+class _RefCoriolis:
+    """rigid_body.coriolis_matrix(theta, w) for one constant theta (the reference model):
+    its theta-only parts (m, [h], I_o) computed once, then per call the same operations in
+    the same order as coriolis_matrix, so the same bits (checked in the tests)."""
+
+    def __init__(self, theta: np.ndarray) -> None:
+        self.m = theta[..., 0][..., None, None]
+        self.Sh = skew(theta[..., 1:4])
+        self.I_o = inertia_about_origin(theta)
+        self.shape = theta.shape[:-1] + (6, 6)
+
+    def __call__(self, w: np.ndarray) -> np.ndarray:
+        W, I_o = skew(w), self.I_o
+        C = np.zeros(self.shape)
+        C[..., :3, :3] = self.m * W
+        C[..., :3, 3:] = -W @ self.Sh
+        C[..., 3:, :3] = self.Sh @ W
+        C[..., 3:, 3:] = 0.5 * (W @ I_o + I_o @ W - skew(np.einsum("...ij,...j->...i", I_o, w)))
+        return C
+
+
+def _ref_net_force(M: np.ndarray, coriolis: _RefCoriolis, a: np.ndarray, V: np.ndarray) -> np.ndarray:
     """Reference-model net force M a + C(w) V, a = d/dt V - [g; 0] (RNEA trick), (b, 6)."""
-    C = coriolis_matrix(theta, V[:, 3:])
+    C = coriolis(V[:, 3:])
     return np.einsum("bij,bj->bi", M, a) + np.einsum("bij,bj->bi", C, V)
+
+
+def _regressor(a: np.ndarray, V_r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """rigid_body.regressor_explicit(a, V_r, w), the same operations in the same order, with
+    `_cross` for np.cross (the same products and differences, without its call overhead)
+    and skew(w) formed once: the same bits (checked in the tests)."""
+    a_v, a_w, v_r, w_r = a[..., :3], a[..., 3:], V_r[..., :3], V_r[..., 3:]
+    u = a_v + _cross(w, v_r)
+    Sw = skew(w)
+    Y = np.zeros(a.shape[:-1] + (6, N_THETA))
+    Y[..., :3, 0] = u
+    Y[..., :3, 1:4] = skew(a_w) + Sw @ skew(w_r)
+    Y[..., 3:, 1:4] = -skew(u)
+    Y[..., 3:, 4:] = (_sym_apply(a_w + 0.5 * _cross(w, w_r)) + 0.5 * Sw @ _sym_apply(w_r)
+                      + 0.5 * skew(w_r) @ _sym_apply(w))
+    return Y
 
 
 class ArmStability:
@@ -141,6 +179,7 @@ class ArmStability:
         sl = params.slices
         self.th_b_ref = self.theta_ref[sl["body"]].reshape(n + 1, N_THETA)
         self.M_ref = mass_matrix(self.th_b_ref)
+        self.C_ref = _RefCoriolis(self.th_b_ref)
         self.names = arm_subsystems(n)
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
@@ -173,7 +212,7 @@ class ArmStability:
         # --- reference world: actual net forces from the measured motion ---------------
         g_loc = np.einsum("k,bkj->bj", p.g6, U)  # ^B g = ^Pp U_B^T g6
         a_fd = (V - prev["V"]) / dt
-        F_act = _ref_net_force(self.M_ref, self.th_b_ref, a_fd - g_loc, V)
+        F_act = _ref_net_force(self.M_ref, self.C_ref, a_fd - g_loc, V)
         R_ee = U[n, :3, :3]
         f_e_hat, f_e_ref = np.asarray(theta_in[sl["e"]]), ref[sl["e"]]
         F_env = np.concatenate([R_ee.T @ f_e_ref, np.zeros(3)])  # actual force at C, EE frame
@@ -290,6 +329,7 @@ class PlatformStability:
         self.th_b_ref = self.theta_ref[:5 * N_THETA].reshape(5, N_THETA)
         self.th_A_ref = self.theta_ref[5 * N_THETA:].reshape(4, 3)
         self.M_ref = mass_matrix(self.th_b_ref)
+        self.C_ref = _RefCoriolis(self.th_b_ref)
         self.U_A_inv = np.linalg.inv(params.U_Pc_A)
         self.n_free = np.stack([-ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)  # Pc axes
         self.names = platform_subsystems()
@@ -316,7 +356,7 @@ class PlatformStability:
         U_W = c[:, None, None] * p.UW_c + s_[:, None, None] * p.UW_s + p.UW_1  # ^Pc U_Wi
         U_W_inv = np.linalg.inv(U_W)
         g_loc = np.vstack([p.g6, np.einsum("k,bkj->bj", p.g6, U_W)])
-        F_act = _ref_net_force(self.M_ref, self.th_b_ref, (V - prev["V"]) / dt - g_loc, V)
+        F_act = _ref_net_force(self.M_ref, self.C_ref, (V - prev["V"]) / dt - g_loc, V)
         F_Pp_act = np.asarray(inp.F_r_Pp if F_Pp_act is None else F_Pp_act, float)
         F_W_act = np.einsum("bij,bj->bi", U_W, F_act[1:])
         D_act = -F_act[0] - p.U_Pc_Pp @ F_Pp_act - F_W_act.sum(0)  # ^Pc F = 0 (eq. 77's actual force)
@@ -362,7 +402,7 @@ class PlatformStability:
         a_root = (inp_planar(inp.dxi_r) - p.g6 + p.S * dw_r[:, None]
                   - _motion_cross(p.S * w[:, None], inp_planar(inp.xi_r) + p.S * w_r[:, None]))
         a_r = np.vstack([inp_planar(inp.dxi_r) - p.g6, np.einsum("bk,bkj->bj", a_root, U_W)])
-        s_b = np.einsum("brc,br->bc", regressor_explicit(a_r, V_r, V[:, 3:]), e)
+        s_b = np.einsum("brc,br->bc", _regressor(a_r, V_r, V[:, 3:]), e)
         rho = p.rho
         th_out = res.theta
         par = _par_energy(self.theta_ref, th_out, rho)
@@ -478,9 +518,28 @@ class StabilityChecker:
         self.buf: dict[tuple, deque] = {}
         self.sums: dict[tuple, np.ndarray] = {}
         self.margin: dict[str, float] = {}
-        self.stats: dict[str, dict] = {}
-        self.cut_stats: dict[str, dict] = {}
+        # per side (its names, in order), as arrays: violations, min and max margin, first
+        # violation tick (-1: none); per side's cuts: max cancellation error, max |VPF|
+        self._subs: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cuts: dict[tuple, np.ndarray] = {}
         self.ticks = 0
+
+    @property
+    def stats(self) -> dict[str, dict]:
+        """Per subsystem: violations, min_margin, max_margin (over full windows; inf / -inf
+        before the first), first_violation_tick (None: none)."""
+        out: dict[str, dict] = {}
+        for names, (viol, lo, hi, first) in self._subs.items():
+            for k, name in enumerate(names):
+                out[name] = {"violations": int(viol[k]), "min_margin": float(lo[k]), "max_margin": float(hi[k]),
+                             "first_violation_tick": int(first[k]) if first[k] >= 0 else None}
+        return out
+
+    @property
+    def cut_stats(self) -> dict[str, dict]:
+        """Per cut: cancel_err (max relative cancellation error), max_abs_vpf."""
+        return {cut: {"cancel_err": float(c[0, k]), "max_abs_vpf": float(c[1, k])}
+                for cuts, c in self._cuts.items() for k, cut in enumerate(cuts)}
 
     def add(self, t: Terms, dt: float, tick: int | None = None) -> None:
         """Add one tick's terms (a Terms from either side; call once per side per tick)."""
@@ -491,6 +550,9 @@ class StabilityChecker:
         if g is None:  # one ring per side (its subsystems, in order): [r dt, excess dt, |terms|]
             g = self.buf[names] = deque()
             self.sums[names] = np.zeros((3, len(names)))
+            n = len(names)
+            self._subs[names] = (np.zeros(n, np.int64), np.full(n, np.inf), np.full(n, -np.inf),
+                                 np.full(n, -1, np.int64))
         if t.arrays is not None:
             nu, diss, p_in, p_out, drv, ex, r = t.arrays
         else:
@@ -505,30 +567,27 @@ class StabilityChecker:
             sums -= g.popleft()
         margin = self.rel_tol * sums[2] + 1e-15 + sums[1] - sums[0]
         full = len(g) >= self.window  # a window is `window` ticks: the first partial ones are not judged
-        for k, name in enumerate(names):
-            mk = float(margin[k])
-            self.margin[name] = mk
-            st = self.stats.get(name)
-            if st is None:
-                st = self.stats[name] = {"violations": 0, "min_margin": np.inf, "max_margin": -np.inf,
-                                         "first_violation_tick": None}
-            if not full:
-                continue
-            if mk < st["min_margin"]:
-                st["min_margin"] = mk
-            if mk > st["max_margin"]:
-                st["max_margin"] = mk
-            if mk < 0:
-                st["violations"] += 1
-                if st["first_violation_tick"] is None:
-                    st["first_violation_tick"] = tick
-        for cut, (a, b, scale) in t.cancel.items():
-            err = abs(a - b) / (scale + 1e-300) if scale > 0 else abs(a - b)
-            c = self.cut_stats.get(cut)
+        self.margin.update(zip(names, margin.tolist(), strict=True))
+        if full:  # fmin / fmax: a NaN margin leaves them, as a comparison would
+            viol, lo, hi, first = self._subs[names]
+            np.fmin(lo, margin, out=lo)
+            np.fmax(hi, margin, out=hi)
+            bad = margin < 0
+            if bad.any():
+                viol += bad
+                if tick is not None:
+                    first[bad & (first < 0)] = tick
+        if t.cancel:
+            cuts = tuple(t.cancel)
+            c = self._cuts.get(cuts)
             if c is None:
-                c = self.cut_stats[cut] = {"cancel_err": 0.0, "max_abs_vpf": 0.0}
-            c["cancel_err"] = max(c["cancel_err"], err)
-            c["max_abs_vpf"] = max(c["max_abs_vpf"], abs(a))
+                c = self._cuts[cuts] = np.zeros((2, len(cuts)))
+            a, b, scale = np.array(list(t.cancel.values()), dtype=float).T
+            d = np.abs(a - b)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                err = np.where(scale > 0, d / (scale + 1e-300), d)
+            np.fmax(c[0], err, out=c[0])
+            np.fmax(c[1], np.abs(a), out=c[1])
         self.ticks += 1
 
     def flagged(self) -> list[str]:

@@ -122,7 +122,8 @@ def _ten_second_run(scenario):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["nominal", "payload"])
+@pytest.mark.parametrize("scenario", ["nominal",
+                                      pytest.param("payload", marks=pytest.mark.xdist_group("stability_payload_10s"))])
 def test_ten_second_runs_hold_the_inequality(scenario):
     """10 s on the nominal robot and on `payload` (realistic mismatch, an unknown 1.5 kg
     payload the EE estimates must learn, adaptation on): every subsystem within the
@@ -140,6 +141,7 @@ def test_ten_second_runs_hold_the_inequality(scenario):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("stability_payload_10s")  # the payload run above, once: one worker runs both
 def test_ten_second_payload_run_holds_the_flexible_joints_inequality():
     """Was a strict xfail: joint 2 missed by 3.6e-5 J in the payload's start-up (docs/decisions.md
     36). Since a joint at rest does not learn its Coulomb friction (decision 39) every joint
@@ -149,3 +151,19 @@ def test_ten_second_payload_run_holds_the_flexible_joints_inequality():
     longer shows it, by that margin."""
     rep, _ = _ten_second_run("payload")
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
+
+
+def test_the_checkers_reference_model_is_rigid_bodys_bit_for_bit():
+    """The checker's cached forms (vdc_core.stability._RefCoriolis, _regressor) give the
+    same bits as rigid_body's readable definitions, on random bodies and motions."""
+    from vdc_core.rigid_body import coriolis_matrix, regressor_explicit
+    from vdc_core.stability import _RefCoriolis, _regressor
+
+    rng = np.random.default_rng(7)
+    for b in (5, 8):
+        theta = rng.normal(size=(b, 10))
+        C = _RefCoriolis(theta)
+        for _ in range(20):
+            w, a, V_r = rng.normal(size=(b, 3)), rng.normal(size=(b, 6)), rng.normal(size=(b, 6))
+            assert np.array_equal(C(w), coriolis_matrix(theta, w))
+            assert np.array_equal(_regressor(a, V_r, w), regressor_explicit(a, V_r, w))
