@@ -109,6 +109,33 @@ def open_tcp_links(pid: int) -> int:
     return n
 
 
+def listening(port: int) -> bool:
+    """Something accepts TCP connections on 127.0.0.1:`port` (a node's zenoh listener)."""
+    import socket
+
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def consumer_session(robot: str, endpoint: str, streams: list[str], on_sample=None, timeout: float = 30.0):
+    """A peer session connected to a lone node at `endpoint` (once it listens there, bounded),
+    subscribed to its output `streams` (each sample to `on_sample`). A controller declares
+    itself live only once its outputs have a consumer, or after services.host.ROUTE_WAIT_S
+    (5 s) without one: a test that gives it one skips that wait. The caller closes it."""
+    from services import keys
+    from services.session import SessionConfig, open_session
+
+    port = int(endpoint.rsplit(":", 1)[1])
+    assert wait_until(lambda: listening(port), timeout), f"nothing listens at {endpoint} within {timeout} s"
+    s = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(endpoint,)))
+    for stream in streams:
+        s.declare_subscriber(keys.key(robot, stream), on_sample or (lambda _sample: None))
+    return s
+
+
 def wait_live(robot: str, endpoint: str, names: set[str], timeout: float = 30.0) -> list[str]:
     """Poll liveliness from a fresh peer session until `names` are live (bounded)."""
     from services.session import SessionConfig, live_nodes, open_session

@@ -11,7 +11,7 @@ from services import keys
 from services.launch import free_port_base
 from services.messages import GainsAck, GainsUpdate, NodeStatus, RunControl, decode, encode
 
-from .conftest import DOUBLES, service_cmd, unique_robot, wait_live, wait_until
+from .conftest import DOUBLES, consumer_session, service_cmd, unique_robot, wait_live, wait_until
 
 
 def _ep(port: int) -> str:
@@ -30,9 +30,9 @@ def test_gain_updates_over_zenoh_are_validated_acknowledged_and_queryable(procs)
     closer than 0.1 s are rate-limited; the queryable returns the active set."""
     port, robot = free_port_base(1), unique_robot()
     p = procs.start(service_cmd("admittance", robot, _ep(port), []))
-    assert "admittance" in wait_live(robot, _ep(port), {"admittance"}, timeout=60)
-    s = _session(port)
+    s = consumer_session(robot, _ep(port), [keys.WHEEL_VELOCITY], timeout=60)  # its output's consumer: live at once
     try:
+        assert "admittance" in wait_live(robot, _ep(port), {"admittance"}, timeout=60)
         acks: dict[str, GainsAck] = {}
         s.declare_subscriber(keys.gains_ack(robot, "admittance"),
                              lambda smp: acks.update({(a := decode(smp.payload.to_bytes(), GainsAck)).request_id: a}))

@@ -17,7 +17,7 @@ from services import keys
 from services.launch import free_port_base
 from services.messages import NodeStatus, WheelTorque, WheelVelocity, decode, encode
 
-from .conftest import DOUBLES, ROOT, service_cmd, unique_robot, wait_live, wait_until
+from .conftest import DOUBLES, ROOT, consumer_session, service_cmd, unique_robot, wait_live, wait_until
 
 
 def _ep(port: int) -> str:
@@ -31,30 +31,32 @@ def test_service_stops_by_its_hard_exit(procs, sig):
     bound is the 5 s a node is allowed (docs/services.md)."""
     port, robot = free_port_base(1), unique_robot()
     p = procs.start(service_cmd("admittance", robot, _ep(port), [], "--node-factory", DOUBLES))
-    assert "admittance" in wait_live(robot, _ep(port), {"admittance"}, timeout=30)
-    t0 = time.monotonic()
-    p.send_signal(sig)
-    p.wait(timeout=10)
-    assert time.monotonic() - t0 < 5.0
+    s = consumer_session(robot, _ep(port), [keys.WHEEL_VELOCITY])  # its output's consumer: live at once
+    try:
+        assert "admittance" in wait_live(robot, _ep(port), {"admittance"}, timeout=30)
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        p.wait(timeout=10)
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        s.close()
     assert b"Traceback" not in p.stderr.read()
 
 
 def test_malformed_messages_are_counted_not_fatal(procs):
-    from services.session import SessionConfig, open_session
-
     port, robot = free_port_base(1), unique_robot()
     p = procs.start(service_cmd("admittance", robot, _ep(port), [], "--node-factory", DOUBLES))
-    wait_live(robot, _ep(port), {"admittance"}, timeout=30)
-    s = open_session(SessionConfig(listen=("tcp/127.0.0.1:0",), connect=(_ep(port),)))
+    got: list = []
+    first = threading.Event()
+
+    def on_velocity(smp) -> None:
+        got.append(smp.payload.to_bytes())
+        first.set()
+
+    # subscribed before the node is live: its output's consumer, so it declares itself at once
+    s = consumer_session(robot, _ep(port), [keys.WHEEL_VELOCITY], on_velocity)
     try:
-        got: list = []
-        first = threading.Event()
-
-        def on_velocity(smp) -> None:
-            got.append(smp.payload.to_bytes())
-            first.set()
-
-        s.declare_subscriber(keys.key(robot, keys.WHEEL_VELOCITY), on_velocity)
+        wait_live(robot, _ep(port), {"admittance"}, timeout=30)
         pub = s.declare_publisher(keys.key(robot, keys.WHEEL_TORQUE))
         assert wait_until(lambda: pub.matching_status.matching), "the node's wheel-torque subscriber never matched"
         good = WheelTorque.make(0, 0.0, "platform", tau=np.ones(4))
