@@ -88,7 +88,8 @@ class ReferencePlant:
     def base_twist(self, wheel_rate: np.ndarray) -> np.ndarray:
         """^Pp V of the arm base (6,) from the wheel rates (ideal rolling, eq. 2)."""
         V_pc = planar_twist(self.F @ wheel_rate)
-        v = V_pc[:3] + np.cross(V_pc[3:], self.mount)
+        (w0, w1, w2), (m0, m1, m2) = V_pc[3:], self.mount  # w x mount as np.cross forms it, without its overhead
+        v = V_pc[:3] + np.array([w1 * m2 - w2 * m1, w2 * m0 - w0 * m2, w0 * m1 - w1 * m0])
         return np.concatenate([v, V_pc[3:]])
 
     def _derivatives(self, q, dq, phi, dphi, w, tau, wheel_cmd, f_ext_ee=None):
