@@ -13,6 +13,7 @@ quantities from its own result. Checked per rigid body i (links, EE):
   differenced exactly, which leaves the known discrete excess <= sum rho s^2 dt / 2.
 """
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -69,10 +70,21 @@ def _rollout(chain, ticks, trajectory):
     return arm, true_chain, rows
 
 
-@pytest.mark.parametrize("which", ["one_link", "gen3"])
+@functools.cache
+def _gen3_rollout():
+    """The 7-DoF rollout, once per process: the two tests below read the same one (neither
+    changes it), and carry one xdist group so that one worker runs both."""
+    chain = gen3_chain()
+    return chain, *_rollout(chain, 1500, "joint")
+
+
+@pytest.mark.parametrize("which", ["one_link", pytest.param("gen3", marks=pytest.mark.xdist_group("gen3_rollout"))])
 def test_vpf_telescoping_and_virtual_stability(which):
-    chain = random_chain(1, seed=11) if which == "one_link" else gen3_chain()
-    arm, true_chain, rows = _rollout(chain, 1500 if which == "gen3" else 1000, "joint")
+    if which == "gen3":
+        chain, arm, true_chain, rows = _gen3_rollout()
+    else:
+        chain = random_chain(1, seed=11)
+        arm, true_chain, rows = _rollout(chain, 1000, "joint")
     n, p, dt = chain.n, arm.params, arm.params.dt
     theta_true = np.concatenate([true_chain.theta_links.ravel(), chain.theta_ee])
     M_true = mass_matrix(theta_true.reshape(n + 1, N_THETA))
@@ -124,10 +136,10 @@ def test_vpf_telescoping_and_virtual_stability(which):
     assert moved > 0  # the rollout exercised the estimates
 
 
+@pytest.mark.xdist_group("gen3_rollout")
 def test_closed_loop_tracks_with_mismatched_model():
     """The 7-DoF rollout above also tracks: the arm follows its reference to within 5 mrad."""
-    chain = gen3_chain()
-    arm, _, rows = _rollout(chain, 1500, "joint")
+    _, arm, _, rows = _gen3_rollout()
     e_dq = np.array([r[3].dq_r for r in rows[-200:]])
     assert np.all(np.isfinite(e_dq))
     assert np.abs(arm.last.e).max() < 5e-2  # body-frame velocity errors stay small [m/s, rad/s]
