@@ -53,6 +53,18 @@ def assert_ports_free(ports: list[int]) -> None:
                 pytest.fail(f"port {port} is taken: stop the set that holds it (wmm down) and rerun")
 
 
+def wait_listening(port: int, proc: subprocess.Popen, timeout: float = 60.0) -> bool:
+    """Poll (bounded) until 127.0.0.1:`port` accepts TCP connections, or `proc` has exited."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
 class Background:
     """A README command started in its own session; its output collected line by line."""
 
@@ -124,7 +136,7 @@ def wait_status(nodes: list[str], timeout: float) -> bool:
             if first and all(ticks[n] > first[n] for n in nodes):
                 return True
             first = first or ticks
-        time.sleep(2.0)
+        time.sleep(0.5)  # a `wmm status` run itself takes longer: the ticks have moved on (1 kHz)
     return False
 
 
@@ -169,11 +181,13 @@ def test_recipe_c_checks_the_example_bridge_and_runs_the_controllers_on_hold():
     assert (ROOT / "examples/toy_bridge.py").is_file()
     assert "--trajectory" not in up_cmd, "the recipe relies on the hold default"
     assert_ports_free([7447, 7448, 7449, 7450, 7451, 8800, 8801])
+    port = int(re.search(r"--listen tcp/127\.0\.0\.1:(\d+)", bridge1_cmd).group(1))  # the bridges' (7447)
     started: list[Background] = []
     try:
         bridge = Background(bridge1_cmd.removesuffix(" &"))
         started.append(bridge)
-        time.sleep(2.0)  # its session listening; the check itself waits for its first state
+        # its session listening (was: a 2 s sleep); the check itself waits for its first state
+        assert wait_listening(port, bridge.proc), "\n".join(bridge.lines)
         assert bridge.proc.poll() is None, "\n".join(bridge.lines)
         # Promised: a line per requirement, [pass] or [FAIL], ending `N passed, 0 failed`.
         chk = run(check_cmd, timeout=400)
@@ -185,8 +199,9 @@ def test_recipe_c_checks_the_example_bridge_and_runs_the_controllers_on_hold():
         # Promised: its last requirement asks the bridge to leave.
         bridge.proc.wait(timeout=30)
 
-        started.append(Background(bridge2_cmd.removesuffix(" &")))
-        time.sleep(2.0)
+        bridge2 = Background(bridge2_cmd.removesuffix(" &"))
+        started.append(bridge2)
+        assert wait_listening(port, bridge2.proc), "\n".join(bridge2.lines)  # was: a 2 s sleep
         # Promised: the controllers start on `hold` and say so; they tick against the bridge.
         up = Background(up_cmd)
         started.append(up)
