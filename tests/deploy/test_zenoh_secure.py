@@ -7,6 +7,7 @@ paths to keys and dictionary replaced by the tmp dir's."""
 from __future__ import annotations
 
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -67,20 +68,36 @@ def _client(pki, port: int, ident: str, password: str | None = None, cert: str |
     return zenoh.open(c)
 
 
-def _delivered(pub: zenoh.Session, sub: zenoh.Session, key: str, n: int = 5) -> int:
-    got: list[bytes] = []
-    s = sub.declare_subscriber(key, lambda smp: got.append(smp.payload.to_bytes()))
+def _delivered(flows: list[tuple[str, zenoh.Session, zenoh.Session, str]], n: int = 5) -> dict[str, int]:
+    """Per flow (name, publisher, subscriber, key): how many of `n` puts reached the
+    subscriber. The flows run at once, each with the bounds one alone had: the subscribers
+    declared 0.4 s before the puts, then up to 1 s for every flow's n, then 0.1 s for any
+    extra. A payload names its flow, so flows on one key at one subscriber count apart."""
+    got = {name: 0 for name, *_ in flows}
+    subs, lock = [], threading.Lock()  # callbacks come on zenoh's threads
+
+    def count(smp) -> None:
+        name = smp.payload.to_bytes().decode().rsplit("/", 1)[0]
+        with lock:
+            if name in got:
+                got[name] += 1
+
+    for sub, key in dict.fromkeys((sub, key) for _, _, sub, key in flows):
+        subs.append(sub.declare_subscriber(key, count))
     try:
-        time.sleep(0.4)  # the declaration reaches the router
-        for i in range(n):
-            pub.put(key, f"m{i}".encode())
+        time.sleep(0.4)  # the declarations reach the router
+        for name, pub, _, key in flows:
+            for i in range(n):
+                pub.put(key, f"{name}/m{i}".encode())
         deadline = time.monotonic() + 1.0
-        while len(got) < n and time.monotonic() < deadline:
+        while any(v < n for v in got.values()) and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.1)
-        return len(got)
+        with lock:
+            return dict(got)
     finally:
-        s.undeclare()
+        for s in subs:
+            s.undeclare()
 
 
 def test_every_secure_config_loads():
@@ -98,16 +115,22 @@ def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
     dash = _client(pki, router, "dashboard")
     plant = _client(pki, router, "plant")
     try:
-        assert _delivered(plant, op, "wmm/r/ctl/run") == 5  # the plant announces its safe stop there
-        assert _delivered(plant, op, "wmm/r/cmd/arm/torque") == 0
-        assert _delivered(arm, op, "wmm/r/cmd/arm/torque") == 5  # its own stream
-        assert _delivered(arm, op, "wmm/r/plant/state") == 0  # another node's stream: dropped
-        assert _delivered(arm, op, "wmm/r/ctl/run") == 0  # run control: the dashboard only
-        assert _delivered(arm, op, "wmm/r/config/platform/gains") == 0
-        assert _delivered(dash, op, "wmm/r/ctl/run") == 5
-        assert _delivered(dash, op, "wmm/r/config/arm/gains") == 5
-        assert _delivered(dash, op, "wmm/r/cmd/arm/torque") == 0
-        assert _delivered(op, arm, "wmm/r/telemetry/arm") == 0  # the operator is read only
+        got = _delivered([(f"{who}>{key}", pub, sub, key) for who, pub, sub, key in [
+            ("plant", plant, op, "wmm/r/ctl/run"), ("plant", plant, op, "wmm/r/cmd/arm/torque"),
+            ("arm", arm, op, "wmm/r/cmd/arm/torque"), ("arm", arm, op, "wmm/r/plant/state"),
+            ("arm", arm, op, "wmm/r/ctl/run"), ("arm", arm, op, "wmm/r/config/platform/gains"),
+            ("dash", dash, op, "wmm/r/ctl/run"), ("dash", dash, op, "wmm/r/config/arm/gains"),
+            ("dash", dash, op, "wmm/r/cmd/arm/torque"), ("op", op, arm, "wmm/r/telemetry/arm")]])
+        assert got["plant>wmm/r/ctl/run"] == 5, got  # the plant announces its safe stop there
+        assert got["plant>wmm/r/cmd/arm/torque"] == 0, got
+        assert got["arm>wmm/r/cmd/arm/torque"] == 5, got  # its own stream
+        assert got["arm>wmm/r/plant/state"] == 0, got  # another node's stream: dropped
+        assert got["arm>wmm/r/ctl/run"] == 0, got  # run control: the dashboard only
+        assert got["arm>wmm/r/config/platform/gains"] == 0, got
+        assert got["dash>wmm/r/ctl/run"] == 5, got
+        assert got["dash>wmm/r/config/arm/gains"] == 5, got
+        assert got["dash>wmm/r/cmd/arm/torque"] == 0, got
+        assert got["op>wmm/r/telemetry/arm"] == 0, got  # the operator is read only
     finally:
         for s in (op, arm, dash, plant):
             s.close()
