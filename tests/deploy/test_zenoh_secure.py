@@ -55,11 +55,12 @@ def router(pki):
     s.close()
 
 
-def _client(pki, port: int, ident: str, password: str | None = None, cert: str | None = None) -> zenoh.Session:
+def _client(pki, port: int, ident: str, password: str | None = None, cert: str | None = None,
+            timeout_ms: int = 3000) -> zenoh.Session:
     c = zenoh.Config.from_file(str(DEPLOY / "secure" / f"client-{ident}.json5"))
     crt, key = pki["certs"][cert or ident]
     c.insert_json5("connect/endpoints", json.dumps([f"tls/localhost:{port}"]))
-    c.insert_json5("connect/timeout_ms", "3000")
+    c.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
     c.insert_json5("connect/exit_on_failure", "true")
     c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(pki["certs"]["ca"][0])))
     c.insert_json5("transport/link/tls/connect_certificate", json.dumps(str(crt)))
@@ -136,16 +137,24 @@ def test_acl_own_keys_only_dashboard_writes_gains_and_run(pki, router):
             s.close()
 
 
+# A refused client retries until its connect timeout: 1.5 s here (was 3 s), and the same
+# client with the right credentials joins within that bound first, so the refusal is the
+# credentials', not a slow handshake's.
+REFUSAL_TIMEOUT_MS = 1500
+
+
 @pytest.mark.slow
 def test_wrong_password_is_refused(pki, router):
+    _client(pki, router, "arm", timeout_ms=REFUSAL_TIMEOUT_MS).close()
     with pytest.raises(zenoh.ZError):
-        _client(pki, router, "arm", password="not-the-password").close()
+        _client(pki, router, "arm", password="not-the-password", timeout_ms=REFUSAL_TIMEOUT_MS).close()
 
 
 @pytest.mark.slow
 def test_certificate_of_another_ca_is_refused(pki, router):
+    _client(pki, router, "arm", timeout_ms=REFUSAL_TIMEOUT_MS).close()
     with pytest.raises(zenoh.ZError):
-        _client(pki, router, "arm", cert="rogue").close()
+        _client(pki, router, "arm", cert="rogue", timeout_ms=REFUSAL_TIMEOUT_MS).close()
 
 
 @pytest.mark.slow
