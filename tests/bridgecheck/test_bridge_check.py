@@ -89,9 +89,12 @@ BROKEN = {
 
 @pytest.mark.parametrize("brk", list(BROKEN))
 def test_broken_bridge_fails_with_a_clear_message(procs, brk):
+    """--timeout 4 (the conforming runs: 8): a broken bridge's wait for what never comes
+    (skip-ticks: the tick it stuck short of; bad-encoding: a valid state 0) runs out the
+    bound, which decides nothing here; a conforming step takes well under 1 s."""
     mode, requirement = BROKEN[brk]
     robot, port = unique_robot(), free_port_base(1)
-    rc, out = _check(procs, _toy(robot, port, "--mode", mode, "--break", brk), robot, port)
+    rc, out = _check(procs, _toy(robot, port, "--mode", mode, "--break", brk), robot, port, "--timeout", "4")
     assert rc == 1, out
     assert any(requirement in line for line in _failed(out)), out
 
