@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from services import keys
 from services.launch import endpoint, free_port_base
 from services.stop_signals import StopSignals
 
@@ -314,8 +315,21 @@ def test_wmm_up_stops_on_a_burst_within_20s_and_leaves_no_child(run_of, tmp_path
 def test_a_node_stops_on_a_burst_within_5s(run_of, burst):
     port, robot = free_port_base(1), unique_robot()
     r = run_of(service_cmd("admittance", robot, endpoint(port), [], "--node-factory", DOUBLES), burst)
-    assert wait_until(lambda: "admittance" in _serving(r.err), timeout=30, every=0.1), r.log()
-    rc, _ = r.stop(bound=5.0)
+    # its output's consumer, in a process of its own: the node serves at once, not after
+    # ROUTE_WAIT_S (tests/services/consumer.py)
+    consumer = subprocess.Popen([sys.executable, "-m", "tests.services.consumer", endpoint(port),
+                                 keys.key(robot, keys.WHEEL_VELOCITY)], cwd=ROOT, stdin=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+    try:
+        assert wait_until(lambda: "admittance" in _serving(r.err), timeout=30, every=0.1), r.log()
+        rc, _ = r.stop(bound=5.0)
+    finally:
+        consumer.stdin.close()  # it leaves; ended by its pid if it does not
+        try:
+            consumer.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            consumer.kill()
+            consumer.wait(timeout=5)
     assert rc in ((124,) if burst == "timeout" else (0, 130)), r.log()
     assert "Traceback" not in r.log()
 
