@@ -406,6 +406,7 @@ class Plant:
         """The sensors' reading of the current state; the exact state goes to `self.truth`."""
         flat = self._exact_flat()
         self.truth = self._truth_from(flat)
+        self.truth_flat = flat  # the base of self.truth's fields (TrueState order: PlantTruth.from_flat)
         t, f = self._SL, self._MSL  # field -> slice of `flat` / of `out`
         out = np.empty(self._N_MEAS)
         nz = self.noise
@@ -433,6 +434,7 @@ class Plant:
         self._localisation(flat[t["pose"]])
         out[f["pose"]] = self._loc_pose
         out[f["pose_stamp"].start] = self._loc_stamp
+        self.state_flat = out  # the base of the returned state's fields (RobotState order: PlantState.from_flat)
         return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: out[sl] for n, sl in self._MEAS_SLICES})
 
     # --- dashboard helpers -----------------------------------------------------------

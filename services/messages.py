@@ -156,12 +156,50 @@ class Message:
     @classmethod
     def make(cls, tick: int, t: float, src: str = "", **values: Any):
         """Build a message, copying arrays into read-only float64 (no validation); an
-        optional field left out gets its default (Message.OPTIONAL)."""
+        optional field left out gets its default (Message.OPTIONAL).
+
+        When every array field is given as a float64 array of its (1-D) schema shape (what
+        the nodes publish), the copies are one read-only buffer with a view per field."""
+        flat = _FLAT.get(cls)
+        if flat is not None and len(values) == len(flat):
+            parts = []
+            for name, shape in flat:
+                v = values.get(name)
+                if type(v) is not np.ndarray or v.dtype != _F8 or v.shape != shape:
+                    break
+                parts.append(v.tobytes())  # C order, little-endian float64: a copy
+            else:
+                return _views(cls, int(tick), float(t), src, np.frombuffer(b"".join(parts), _F8))
         for name in cls.ARRAYS:
             values[name] = _ro(values[name]) if name in values or name not in cls.DEFAULTS else cls.DEFAULTS[name]
         if not cls.SCALARS and len(values) == len(cls.ARRAYS) and cls in _PLAIN_INIT:  # every field given
             return _filled(cls, int(tick), float(t), 0, src, values)
         return cls(tick=int(tick), t=float(t), stamp_ns=0, src=src, **values)
+
+    @classmethod
+    def from_flat(cls, tick: int, t: float, src: str, flat: np.ndarray):
+        """Build a message of a class with 1-D array fields only from one float64 vector
+        holding every field in ARRAYS order (a plant's state vector): one read-only copy,
+        each field a view of its slice. Same message as `make` with the slices."""
+        if cls not in _FLAT or type(flat) is not np.ndarray or flat.dtype != _F8 or flat.shape != (_FLAT_N[cls],):
+            raise ValueError(f"{cls.__name__}.from_flat: expected a float64 vector of {_FLAT_N.get(cls)} values "
+                             f"in ARRAYS order")
+        return _views(cls, int(tick), float(t), src, np.frombuffer(flat.tobytes(), _F8))
+
+
+def _views(cls: type[Message], tick: int, t: float, src: str, buf: np.ndarray) -> Message:
+    """The message of a _FLAT class whose array fields are the consecutive slices of the
+    read-only float64 vector `buf` (views: read-only too)."""
+    msg = object.__new__(cls)
+    d = msg.__dict__
+    d["tick"], d["t"], d["stamp_ns"], d["src"] = tick, t, 0, src
+    sl = _SLICES[cls]
+    if sl is None:  # one field: the vector itself
+        d[_FLAT[cls][0][0]] = buf
+    else:
+        for name, s in sl:
+            d[name] = buf[s]
+    return msg
 
 
 def _filled(cls: type[Message], tick: int, t: float, stamp_ns: int, src: str, values: dict[str, Any]) -> Message:
@@ -354,6 +392,23 @@ _PLAIN_INIT = frozenset(
     m for m in MESSAGE_TYPES.values()
     if m is not Telemetry and not hasattr(m, "__post_init__")
     and sorted(f.name for f in fields(m)) == sorted([*_HEADER, *m.ARRAYS, *m.SCALARS]))
+# Plain types with 1-D array fields only (the control streams): `make` and `from_flat` put
+# their arrays in one read-only buffer. Per type: ((name, shape), ...) in ARRAYS order, the
+# field slices of that buffer (None for a single field: the buffer itself) and its length.
+_FLAT = {m: tuple(m.ARRAYS.items()) for m in _PLAIN_INIT
+         if m.ARRAYS and not m.SCALARS and all(len(sh) == 1 for sh in m.ARRAYS.values())}
+_FLAT_N = {m: sum(sh[0] for _, sh in f) for m, f in _FLAT.items()}
+
+
+def _field_slices(arrays: tuple[tuple[str, tuple[int, ...]], ...]) -> tuple[tuple[str, slice], ...] | None:
+    out, i = [], 0
+    for name, (n,) in arrays:
+        out.append((name, slice(i, i + n)))
+        i += n
+    return tuple(out) if len(out) > 1 else None
+
+
+_SLICES = {m: _field_slices(f) for m, f in _FLAT.items()}
 
 
 # ---------------------------------------------------------------------------- encode / decode

@@ -26,13 +26,20 @@ TRUTH_EVERY = 20  # sim/truth on the wire every 20 ticks (50 Hz at 1x) unless th
 TRUTH_PERIOD_S = 0.02  # ... and at least every 20 ms of wall time when the loop runs slower than 1x
 
 
-def state_msg(s: Any, src: str = "plant") -> PlantState:
-    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message."""
+def state_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantState:
+    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message.
+    `flat`: the vector the record's fields are views of, in RobotState order (the MuJoCo
+    plant's `state_flat`): copied once (the same message)."""
+    if flat is not None and getattr(s.q, "base", None) is flat:
+        return PlantState.from_flat(s.tick, s.t, src, flat)
     return PlantState.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantState.ARRAYS})
 
 
-def truth_msg(s: Any, src: str = "plant") -> PlantTruth:
-    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message."""
+def truth_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantTruth:
+    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message
+    (`flat`: as in `state_msg`, the plant's `truth_flat`)."""
+    if flat is not None and getattr(s.q, "base", None) is flat:
+        return PlantTruth.from_flat(s.tick, s.t, src, flat)
     return PlantTruth.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantTruth.ARRAYS})
 
 
@@ -96,7 +103,7 @@ class PlantNode(Node):
         log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
 
     def _publish(self, s: Any) -> list[tuple[str, Message]]:
-        m = state_msg(s)
+        m = state_msg(s, flat=getattr(self.plant, "state_flat", None))
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
@@ -106,7 +113,7 @@ class PlantNode(Node):
         now = time.monotonic()
         if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
             self._truth_at = now
-            tm = truth_msg(truth)
+            tm = truth_msg(truth, flat=getattr(self.plant, "truth_flat", None))
             out.append((keys.TRUTH, tm))
             if self.record:
                 self.truth_states.append(tm)

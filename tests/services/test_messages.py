@@ -185,3 +185,34 @@ def test_another_version_is_a_version_error_naming_the_sender():
     assert e.value.got == 0 and e.value.src == "bridge-of-v0" and e.value.mtype == "plant_state"
     assert e.value.sender == "plant_state/bridge-of-v0/v0"
     assert 'docs/bridge.md, section "Contract versions"' in str(e.value)
+
+
+def test_made_arrays_are_read_only_copies_in_every_path():
+    """`make` (one shared buffer when every field is a float64 vector of its shape, else a copy
+    per field) and `from_flat` give the same message; a producer's later mutation never shows."""
+    for cls in MESSAGE_TYPES.values():
+        if cls.SCALARS or cls is Telemetry:
+            continue
+        given = {n: RNG.standard_normal(s) for n, s in cls.ARRAYS.items()}
+        # lists (the per-field path) and strided views (the shared buffer's, copied in C order)
+        odd = {n: v.tolist() if i % 2 else np.repeat(v, 2)[::2] for i, (n, v) in enumerate(given.items())}
+        flat = np.concatenate(list(given.values()))
+        made = [cls.make(3, 0.003, "p", **dict(given)), cls.make(3, 0.003, "p", **odd)]
+        if all(len(s) == 1 for s in cls.ARRAYS.values()):
+            made.append(cls.from_flat(3, 0.003, "p", flat))
+        for v in given.values():
+            v[...] = 7.0  # the producer writes into its arrays afterwards
+        flat[...] = 7.0
+        for m in made:
+            for n in cls.ARRAYS:
+                a = getattr(m, n)
+                assert a.dtype == np.float64 and not a.flags.writeable and a.shape == cls.ARRAYS[n]
+                assert not (a == 7.0).all()
+                with pytest.raises(ValueError):
+                    a[...] = 0.0
+        assert encode(made[0], stamp_ns=1) == encode(cls(tick=3, t=0.003, src="p", **{
+            n: getattr(made[0], n).copy() for n in cls.ARRAYS}), stamp_ns=1)
+        for m in made[1:]:
+            assert encode(m, stamp_ns=1) == encode(made[0], stamp_ns=1)
+    with pytest.raises(ValueError, match="from_flat"):
+        PlantState.from_flat(0, 0.0, "p", np.zeros(3))
