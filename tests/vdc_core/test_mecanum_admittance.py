@@ -64,3 +64,26 @@ def test_admittance_stable_for_huge_steps():
     cfg = AdmittanceConfig(dt=10.0)
     v = admittance_step(cfg, np.array([5.0, 5, 5, 5]), np.zeros(4))
     assert np.all(np.abs(v) < 5.0)
+
+
+def test_admittance_step_is_numpys_arithmetic_bit_for_bit():
+    """The compiled step gives np.clip((M v + dt tau) / (M + dt D), -v_limit, v_limit) exactly,
+    also at the bounds, with NaN / inf / signed zeros, and at v_limit = 0 (numpy's path)."""
+    from vdc_core.robot_params import AdmittanceParams
+
+    rng = np.random.default_rng(1)
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 15.0, -15.0, 5e-324, 1e308, -1e308])
+    for lim in (15.0, 0.0, 1e-300, np.inf, 3.3):
+        for M, D in ((0.75, 2.4), (1e-3, 0.0), (100.0, 1000.0)):
+            cfg = AdmittanceConfig(params=AdmittanceParams(M, D), v_limit=lim)
+            for i in range(400):
+                v = rng.standard_normal(4) * rng.choice([1e-3, 1.0, 30.0, 1e6])
+                tau = rng.standard_normal(4) * rng.choice([1e-3, 1.0, 100.0, 1e6])
+                if i % 3 == 0:
+                    v[rng.integers(4)], tau[rng.integers(4)] = rng.choice(special), rng.choice(special)
+                if i % 10 == 0 and np.isfinite(lim):  # exactly at the bound
+                    v, tau = np.full(4, lim * (M + cfg.dt * D) / M), np.zeros(4)
+                with np.errstate(all="ignore"):
+                    want = np.clip((M * v + cfg.dt * tau) / (M + cfg.dt * D), -lim, lim)
+                    got = admittance_step(cfg, v, tau)
+                assert got.tobytes() == want.tobytes(), (lim, M, D, v, tau)
