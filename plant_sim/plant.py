@@ -298,6 +298,14 @@ class Plant:
         Raises:
             ValueError: a command of the wrong shape or with non-finite values.
         """
+        self.advance(cmd)
+        return self._state_from(self.state_flat)
+
+    def advance(self, cmd: PlantCommand) -> None:
+        """`step` without building its RobotState record: the reading is `state_flat`
+        (RobotState field order, a fresh vector per tick) and the exact state `truth_flat`
+        (`truth`, built from it when read). For the plant node, which copies both once
+        into its messages (services.messages.Message.from_flat)."""
         m, d = self.model, self.data
         tau = np.asarray(cmd.tau_arm, dtype=float)
         wv = np.asarray(cmd.wheel_velocity, dtype=float)
@@ -315,7 +323,7 @@ class Plant:
         mujoco.mj_forward(m, d)
         self.tick += 1
         self._wheel_rate = self._true_wheel_rate()
-        return self._measure()
+        self._sense()
 
     def _rezero_wheels(self) -> None:
         """Re-zero the ideal wheels' two hinges, accumulating the drive angle (encoder).
@@ -374,6 +382,19 @@ class Plant:
     def _truth_from(self, flat: np.ndarray) -> TrueState:
         return TrueState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: flat[sl] for n, sl in self._SLICES})
 
+    def _state_from(self, out: np.ndarray) -> RobotState:
+        return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: out[sl] for n, sl in self._MEAS_SLICES})
+
+    _truth: TrueState | None = None
+
+    @property
+    def truth(self) -> TrueState:
+        """The exact state of the current tick (views of `truth_flat`; for scoring, oracles
+        and the hold law, no controller reads it)."""
+        if self._truth is None:
+            self._truth = self._truth_from(self.truth_flat)
+        return self._truth
+
     def _reset_sensors(self) -> None:
         """Sensor state at reset: torque offsets, the previous readings the rates difference,
         the localisation queue (fixes in flight) and the held fix."""
@@ -404,9 +425,15 @@ class Plant:
 
     def _measure(self) -> RobotState:
         """The sensors' reading of the current state; the exact state goes to `self.truth`."""
+        self._sense()
+        return self._state_from(self.state_flat)
+
+    def _sense(self) -> None:
+        """The sensors' reading of the current state into a fresh `state_flat`, the exact
+        state into a fresh `truth_flat` (RobotState / TrueState field order; `truth` and the
+        records are views of them, the messages copies: services.messages.Message.from_flat)."""
         flat = self._exact_flat()
-        self.truth = self._truth_from(flat)
-        self.truth_flat = flat  # the base of self.truth's fields (TrueState order: PlantTruth.from_flat)
+        self.truth_flat, self._truth = flat, None
         t, f = self._SL, self._MSL  # field -> slice of `flat` / of `out`
         out = np.empty(self._N_MEAS)
         nz = self.noise
@@ -434,8 +461,7 @@ class Plant:
         self._localisation(flat[t["pose"]])
         out[f["pose"]] = self._loc_pose
         out[f["pose_stamp"].start] = self._loc_stamp
-        self.state_flat = out  # the base of the returned state's fields (RobotState order: PlantState.from_flat)
-        return RobotState(tick=self.tick, t=self.tick * CONTROL_DT, **{n: out[sl] for n, sl in self._MEAS_SLICES})
+        self.state_flat = out
 
     # --- dashboard helpers -----------------------------------------------------------
     def geoms(self) -> list[dict[str, object]]:

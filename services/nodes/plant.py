@@ -70,6 +70,9 @@ class PlantNode(Node):
         self.plant = plant
         # said in status/plant: `wmm bridge check` runs against the MuJoCo plant without asking
         self.simulator = isinstance(plant, Plant)
+        # the MuJoCo plant itself (not a subclass): its state vectors go into the messages
+        # without the RobotState / TrueState records (Plant.advance)
+        self._flat = type(plant) is Plant
         duration = cfg.duration
         if duration is None:
             duration = self.scenario.run.duration if self.scenario is not None else 0.0
@@ -103,9 +106,17 @@ class PlantNode(Node):
         log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
 
     def _publish(self, s: Any) -> list[tuple[str, Message]]:
-        m = state_msg(s, flat=getattr(self.plant, "state_flat", None))
+        """Publish the state record `s`; None: the MuJoCo plant's current state, from its
+        vectors (Plant.advance: the same messages, no records built)."""
+        plant = self.plant
+        if s is None:
+            tick, t = plant.tick, plant.tick * DT  # as Plant's records have them
+            m = PlantState.from_flat(tick, t, "plant", plant.state_flat)
+            truth = plant
+        else:
+            m = state_msg(s, flat=getattr(plant, "state_flat", None))
+            truth = getattr(plant, "truth", None)  # the simulator's exact state (a bridge has none)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
-        truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
         # loop) 20 ticks are more than 20 ms: the wall-clock floor keeps the dashboard's
@@ -113,7 +124,10 @@ class PlantNode(Node):
         now = time.monotonic()
         if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
             self._truth_at = now
-            tm = truth_msg(truth, flat=getattr(self.plant, "truth_flat", None))
+            if s is None:
+                tm = PlantTruth.from_flat(tick, t, "plant", plant.truth_flat)
+            else:
+                tm = truth_msg(truth, flat=getattr(plant, "truth_flat", None))
             out.append((keys.TRUTH, tm))
             if self.record:
                 self.truth_states.append(tm)
@@ -134,6 +148,9 @@ class PlantNode(Node):
                            wheel_velocity=wv.omega if wv is not None else np.zeros(4))  # type: ignore[union-attr]
         if self._hold is not None:
             cmd = self._held(cmd)
+        if self._flat:
+            self.plant.advance(cmd)
+            return self._publish(None)
         return self._publish(self.plant.step(cmd))
 
     def _hold_state(self) -> Any:
