@@ -87,8 +87,10 @@ class Odometry:
             self.twist = np.zeros(3)
         else:
             self.twist = self.F @ ((angle - prev) / self.dt)  # eq. (2)
-        dx, dy, dth = self.twist[0] * self.dt, self.twist[1] * self.dt, self.twist[2] * self.dt
-        x, y, yaw = self.pose
+        dt = self.dt
+        vx, vy, wz = self.twist.tolist()  # Python floats: the same double arithmetic, cheaper
+        dx, dy, dth = vx * dt, vy * dt, wz * dt
+        x, y, yaw = self.pose.tolist()
         yaw_mid = yaw + 0.5 * dth
         c, s = math.cos(yaw_mid), math.sin(yaw_mid)
         self.pose = np.array((x + c * dx - s * dy, y + s * dx + c * dy, yaw + dth))

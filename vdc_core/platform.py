@@ -223,10 +223,13 @@ def initial_platform_state(params: PlatformControllerParams) -> PlatformState:
     return PlatformState(theta=params.theta0.copy())
 
 
+_PLANAR = np.array([0, 1, 5])  # where (vx, vy, wz) sit in a twist [v; w]
+
+
 def planar_twist(xi: np.ndarray) -> np.ndarray:
     """(vx, vy, wz) -> [vx, vy, 0, 0, 0, wz]."""
     V = np.zeros(6)
-    V[0], V[1], V[5] = xi[0], xi[1], xi[2]
+    V[_PLANAR] = xi[:3]
     return V
 
 
