@@ -102,7 +102,7 @@ class ArmController:
         tau_t = getattr(meas, "tau_t", None)
         if isinstance(meas, ArmSensors):  # estimate the motor side (vdc_core.estimation)
             tau_t_prev = self.motor.tau_prev  # last tick's, kept by the estimator (None at the first)
-            phi, _ = self.motor.step(meas.q, meas.dq, meas.tau_t, self.state.theta[self.params.slices["kf"]])
+            phi = self.motor.angle(meas.q, meas.tau_t, self.state.theta[self.params.slices["kf"]])  # rate: below
             if tau_t_prev is None:
                 tau_t_prev = self.motor.tau_prev  # this tick's: the observer starts from it
             tau_prev = tau_t_prev if self.last is None else self.last.tau

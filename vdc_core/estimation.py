@@ -53,6 +53,13 @@ class MotorSideEstimator:
         self._tau_prev = tau_t.copy()
         return q + tau_t / k_f_hat, dq + (tau_t - prev) / (k_f_hat * self.dt)
 
+    def angle(self, q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndarray:
+        """`step`'s motor-side angle alone, the same value and the same kept torques, for a
+        caller that takes its rate elsewhere (vdc_core.observers): its rate is not computed."""
+        tau_t = np.asarray(tau_t, dtype=float)
+        self._tau_prev = tau_t.copy()
+        return q + tau_t / k_f_hat
+
 
 class Odometry:
     """Platform pose (world) and twist (Pc axes) from the wheel encoders, plus localisation.

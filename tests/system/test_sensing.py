@@ -86,3 +86,17 @@ def test_the_sensor_stream_carries_no_exact_state():
         for name in ("q", "dq", "tau_t", "wheel_rate"):
             assert not np.any(getattr(st, name) == getattr(tr, name)), name
         assert not np.any(st.pose == tr.pose)
+
+
+def test_the_motor_side_angle_alone_is_steps():
+    """MotorSideEstimator.angle (the arm's: its rate comes from the observer) gives step's angle
+    and keeps the same torques for the next step."""
+    from vdc_core.estimation import MotorSideEstimator
+
+    rng = np.random.default_rng(3)
+    a, b = MotorSideEstimator(1e-3), MotorSideEstimator(1e-3)
+    for _ in range(50):
+        q, dq, tau, k = rng.standard_normal(7), rng.standard_normal(7), rng.standard_normal(7), 1e3 + rng.random(7)
+        phi, _ = a.step(q, dq, tau, k)
+        assert b.angle(q, tau, k).tobytes() == phi.tobytes()
+        assert b.tau_prev.tobytes() == a.tau_prev.tobytes()
