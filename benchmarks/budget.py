@@ -39,10 +39,11 @@ CATEGORIES: tuple[tuple[str, object], ...] = (
     ("telemetry", lambda f, p, s: "telemetry" in f.lower() or p.endswith("vdc_core/stability.py")),
     ("sensors_noise", lambda f, p, s: p.endswith(("plant_sim/noise.py",)) or (
         p.endswith("plant_sim/plant.py") and f.split(".")[-1].split("<")[0] in (
-            "_measure", "_exact_flat", "_truth_from", "_localisation", "_true_wheel_rate"))),
+            "_measure", "_sense", "_exact_flat", "_truth_from", "_state_from", "_localisation",
+            "_true_wheel_rate"))),
     ("plant_step", lambda f, p, s: p.startswith("plant_sim/")),
     ("message_make", lambda f, p, s: p.endswith("services/messages.py") and (
-        f.startswith(("Message.make", "_ro")) or "make" in f.split(".")[0])),
+        f.startswith(("Message.make", "Message.from_flat", "_views", "_ro")) or "make" in f.split(".")[0])),
     ("encode_decode", lambda f, p, s: p.endswith("services/messages.py") or p.startswith("msgpack/")),
     ("law", lambda f, p, s: p.startswith("vdc_core/")),
     ("scheduler_routing", lambda f, p, s: p.endswith(("services/scheduler.py", "services/routing.py",
