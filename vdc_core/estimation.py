@@ -53,6 +53,13 @@ class MotorSideEstimator:
         self._tau_prev = tau_t.copy()
         return q + tau_t / k_f_hat, dq + (tau_t - prev) / (k_f_hat * self.dt)
 
+    def angle(self, q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndarray:
+        """`step`'s motor-side angle alone, the same value and the same kept torques, for a
+        caller that takes its rate elsewhere (vdc_core.observers): its rate is not computed."""
+        tau_t = np.asarray(tau_t, dtype=float)
+        self._tau_prev = tau_t.copy()
+        return q + tau_t / k_f_hat
+
 
 class Odometry:
     """Platform pose (world) and twist (Pc axes) from the wheel encoders, plus localisation.
@@ -87,8 +94,10 @@ class Odometry:
             self.twist = np.zeros(3)
         else:
             self.twist = self.F @ ((angle - prev) / self.dt)  # eq. (2)
-        dx, dy, dth = self.twist[0] * self.dt, self.twist[1] * self.dt, self.twist[2] * self.dt
-        x, y, yaw = self.pose
+        dt = self.dt
+        vx, vy, wz = self.twist.tolist()  # Python floats: the same double arithmetic, cheaper
+        dx, dy, dth = vx * dt, vy * dt, wz * dt
+        x, y, yaw = self.pose.tolist()
         yaw_mid = yaw + 0.5 * dth
         c, s = math.cos(yaw_mid), math.sin(yaw_mid)
         self.pose = np.array((x + c * dx - s * dy, y + s * dx + c * dy, yaw + dth))

@@ -26,13 +26,20 @@ TRUTH_EVERY = 20  # sim/truth on the wire every 20 ticks (50 Hz at 1x) unless th
 TRUTH_PERIOD_S = 0.02  # ... and at least every 20 ms of wall time when the loop runs slower than 1x
 
 
-def state_msg(s: Any, src: str = "plant") -> PlantState:
-    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message."""
+def state_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantState:
+    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message.
+    `flat`: the vector the record's fields are views of, in RobotState order (the MuJoCo
+    plant's `state_flat`): copied once (the same message)."""
+    if flat is not None and getattr(s.q, "base", None) is flat:
+        return PlantState.from_flat(s.tick, s.t, src, flat)
     return PlantState.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantState.ARRAYS})
 
 
-def truth_msg(s: Any, src: str = "plant") -> PlantTruth:
-    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message."""
+def truth_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantTruth:
+    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message
+    (`flat`: as in `state_msg`, the plant's `truth_flat`)."""
+    if flat is not None and getattr(s.q, "base", None) is flat:
+        return PlantTruth.from_flat(s.tick, s.t, src, flat)
     return PlantTruth.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantTruth.ARRAYS})
 
 
@@ -63,6 +70,9 @@ class PlantNode(Node):
         self.plant = plant
         # said in status/plant: `wmm bridge check` runs against the MuJoCo plant without asking
         self.simulator = isinstance(plant, Plant)
+        # the MuJoCo plant itself (not a subclass): its state vectors go into the messages
+        # without the RobotState / TrueState records (Plant.advance)
+        self._flat = type(plant) is Plant
         duration = cfg.duration
         if duration is None:
             duration = self.scenario.run.duration if self.scenario is not None else 0.0
@@ -96,9 +106,17 @@ class PlantNode(Node):
         log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
 
     def _publish(self, s: Any) -> list[tuple[str, Message]]:
-        m = state_msg(s)
+        """Publish the state record `s`; None: the MuJoCo plant's current state, from its
+        vectors (Plant.advance: the same messages, no records built)."""
+        plant = self.plant
+        if s is None:
+            tick, t = plant.tick, plant.tick * DT  # as Plant's records have them
+            m = PlantState.from_flat(tick, t, "plant", plant.state_flat)
+            truth = plant
+        else:
+            m = state_msg(s, flat=getattr(plant, "state_flat", None))
+            truth = getattr(plant, "truth", None)  # the simulator's exact state (a bridge has none)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
-        truth = getattr(self.plant, "truth", None)  # the simulator's exact state (a bridge has none)
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
         # loop) 20 ticks are more than 20 ms: the wall-clock floor keeps the dashboard's
@@ -106,7 +124,10 @@ class PlantNode(Node):
         now = time.monotonic()
         if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
             self._truth_at = now
-            tm = truth_msg(truth)
+            if s is None:
+                tm = PlantTruth.from_flat(tick, t, "plant", plant.truth_flat)
+            else:
+                tm = truth_msg(truth, flat=getattr(plant, "truth_flat", None))
             out.append((keys.TRUTH, tm))
             if self.record:
                 self.truth_states.append(tm)
@@ -127,6 +148,9 @@ class PlantNode(Node):
                            wheel_velocity=wv.omega if wv is not None else np.zeros(4))  # type: ignore[union-attr]
         if self._hold is not None:
             cmd = self._held(cmd)
+        if self._flat:
+            self.plant.advance(cmd)
+            return self._publish(None)
         return self._publish(self.plant.step(cmd))
 
     def _hold_state(self) -> Any:
