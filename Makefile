@@ -9,6 +9,7 @@ $(STAMP): pyproject.toml deploy/requirements.lock
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -c deploy/requirements.lock -e '.[dev]'  # runtime deps as locked (deploy/README.md)
+	$(PY) -m pip install -q --no-deps --upgrade --target $(VENV)/oracles 'scipy>=1.11'  # the tests' oracle (pyproject.toml)
 	touch $(STAMP)
 
 # Every service plus the dashboard on localhost (Ctrl-C stops them all).

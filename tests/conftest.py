@@ -5,11 +5,18 @@ WMM_MESH_DIR at their own synthetic set (tests/plant_sim/test_meshes.py)."""
 from __future__ import annotations
 
 import os
+import sys
+
+import pytest
+
+# scipy, an oracle of the tests, is beside the venv (Makefile): on this process's path only,
+# not on the path of the processes the tests start (pyproject.toml says why).
+_ORACLES = os.path.join(sys.prefix, "oracles")
+if os.path.isdir(_ORACLES) and _ORACLES not in sys.path:
+    sys.path.append(_ORACLES)
 
 os.environ["WMM_MESH_DIR"] = os.path.join(os.path.dirname(os.path.abspath(__file__)), ".no-gen3-meshes")
 
-
-import pytest  # noqa: E402
 
 # make test's pool (-n 2 --dist loadgroup --no-loadscope-reorder) takes work in collection
 # order, one test (or xdist group) at a time: the long in-process runs first, so that the
