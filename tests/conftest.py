@@ -1,6 +1,10 @@
-"""Every test sees the default install's robot: no Gen3 meshes (vdc_core/meshes.py), also on
-a machine where `wmm meshes fetch` has put them in the user's cache. The mesh tests point
-WMM_MESH_DIR at their own synthetic set (tests/plant_sim/test_meshes.py)."""
+"""What every test process sets up, and how make test's pool schedules the tests.
+
+- scipy, the tests' oracle, is on this process's path only (`.venv/oracles`, Makefile).
+- Every test sees the default install's robot: no Gen3 meshes (vdc_core/meshes.py), also on
+  a machine where `wmm meshes fetch` has put them in the user's cache. The mesh tests point
+  WMM_MESH_DIR at their own synthetic set (tests/plant_sim/test_meshes.py).
+- The pool's order and its groups (`pytest_collection_modifyitems`; docs/verification.md)."""
 
 from __future__ import annotations
 
