@@ -227,7 +227,7 @@ def test_full_task_space_runs_of_the_baselines_are_stable_and_vdc_leads_the_circ
 def test_full_joint_runs_are_stable_and_vdc_has_the_lowest_rms_in_every_column():
     """eq. (87), 20 s, every controller: each stable, and VDC's RMS the lowest in every
     column, the issue's target (measured, VDC against the best baseline: joints 2 / 4 / 6
-    0.085 / 0.245 / 0.324 against 1.63 / 1.83 / 1.69 mrad; platform x 0.117 against ctc's
+    0.068 / 0.149 / 0.289 against 1.63 / 1.83 / 1.69 mrad; platform x 0.117 against ctc's
     0.119 mm, a thin margin: every controller drives the platform through the same
     admittance and localisation)."""
     runs = {c: run_experiment("joint", c) for c in BASELINES}

@@ -29,12 +29,12 @@ def _table_iii(run) -> np.ndarray:
 @pytest.mark.xdist_group("joint_20s")
 def test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii():
     """eq. (87), 20 s, realistic: RMS of joints 2 / 4 / 6 and platform x at most half the
-    paper's VDC row (measured: 0.9e-4 / 2.5e-4 / 3.2e-4 rad, 0.12 mm)."""
+    paper's VDC row (measured: 6.84e-5 / 1.49e-4 / 2.89e-4 rad, 0.117 mm)."""
     run = shared("realistic")  # also read by tests/experiments/test_experiments.py
     assert len(run.E) == 20001 and np.all(np.isfinite(run.E))
     got = _table_iii(run)
     assert np.all(got <= 0.5 * TABLE_III), got
-    assert np.all(got <= [2e-4, 5e-4, 6.5e-4, 0.25e-3]), got  # and what this code achieves, with 2x
+    assert np.all(got <= [1.4e-4, 3e-4, 5.8e-4, 0.24e-3]), got  # and what this code achieves, with 2x
     # The measured-state error is not the true one: the sensors' noise sits on top.
     assert not np.allclose(run.E_meas[:, :7], run.E[:, :7])
 
