@@ -26,20 +26,13 @@ TRUTH_EVERY = 20  # sim/truth on the wire every 20 ticks (50 Hz at 1x) unless th
 TRUTH_PERIOD_S = 0.02  # ... and at least every 20 ms of wall time when the loop runs slower than 1x
 
 
-def state_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantState:
-    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message.
-    `flat`: the vector the record's fields are views of, in RobotState order (the MuJoCo
-    plant's `state_flat`): copied once (the same message)."""
-    if flat is not None and getattr(s.q, "base", None) is flat:
-        return PlantState.from_flat(s.tick, s.t, src, flat)
+def state_msg(s: Any, src: str = "plant") -> PlantState:
+    """A sensor state record (vdc_core.signals.RobotState or a bridge's) -> wire message."""
     return PlantState.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantState.ARRAYS})
 
 
-def truth_msg(s: Any, src: str = "plant", flat: np.ndarray | None = None) -> PlantTruth:
-    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message
-    (`flat`: as in `state_msg`, the plant's `truth_flat`)."""
-    if flat is not None and getattr(s.q, "base", None) is flat:
-        return PlantTruth.from_flat(s.tick, s.t, src, flat)
+def truth_msg(s: Any, src: str = "plant") -> PlantTruth:
+    """The simulated plant's exact state (vdc_core.signals.TrueState) -> wire message."""
     return PlantTruth.make(s.tick, s.t, src, **{n: getattr(s, n) for n in PlantTruth.ARRAYS})
 
 
@@ -110,24 +103,22 @@ class PlantNode(Node):
         vectors (Plant.advance: the same messages, no records built)."""
         plant = self.plant
         if s is None:
-            tick, t = plant.tick, plant.tick * DT  # as Plant's records have them
-            m = PlantState.from_flat(tick, t, "plant", plant.state_flat)
-            truth = plant
+            m = PlantState.from_flat(plant.tick, plant.tick * DT, "plant", plant.state_flat)  # t as Plant's records
+            truth, truth_flat = None, plant.truth_flat
         else:
-            m = state_msg(s, flat=getattr(plant, "state_flat", None))
-            truth = getattr(plant, "truth", None)  # the simulator's exact state (a bridge has none)
+            m = state_msg(s)
+            truth, truth_flat = getattr(plant, "truth", None), None  # the simulator's exact state (a bridge has none)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
         # loop) 20 ticks are more than 20 ms: the wall-clock floor keeps the dashboard's
         # 32 Hz scene fed (it drew 12.5 Hz at 0.25x, 24 at 0.5x).
         now = time.monotonic()
-        if truth is not None and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
+        has_truth = truth is not None or truth_flat is not None
+        if has_truth and (self.record or m.tick % TRUTH_EVERY == 0 or now - self._truth_at >= TRUTH_PERIOD_S):
             self._truth_at = now
-            if s is None:
-                tm = PlantTruth.from_flat(tick, t, "plant", plant.truth_flat)
-            else:
-                tm = truth_msg(truth, flat=getattr(plant, "truth_flat", None))
+            tm = (PlantTruth.from_flat(m.tick, m.t, "plant", truth_flat) if truth_flat is not None
+                  else truth_msg(truth))
             out.append((keys.TRUTH, tm))
             if self.record:
                 self.truth_states.append(tm)

@@ -317,8 +317,8 @@ def test_a_node_stops_on_a_burst_within_5s(run_of, burst):
     r = run_of(service_cmd("admittance", robot, endpoint(port), [], "--node-factory", DOUBLES), burst)
     # its output's consumer, in a process of its own: the node serves at once, not after
     # ROUTE_WAIT_S (tests/services/consumer.py)
-    consumer = subprocess.Popen([sys.executable, "-m", "tests.services.consumer", endpoint(port),
-                                 keys.key(robot, keys.WHEEL_VELOCITY)], cwd=ROOT, stdin=subprocess.PIPE,
+    consumer = subprocess.Popen([sys.executable, "-m", "tests.services.consumer", robot, endpoint(port),
+                                 keys.WHEEL_VELOCITY], cwd=ROOT, stdin=subprocess.PIPE,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
     try:
         assert wait_until(lambda: "admittance" in _serving(r.err), timeout=30, every=0.1), r.log()
