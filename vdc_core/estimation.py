@@ -50,8 +50,7 @@ class MotorSideEstimator:
         """Motor-side angle and rate in link-side units [rad], [rad/s], shape (n,) each."""
         tau_t = np.asarray(tau_t, dtype=float)
         prev = tau_t if self._tau_prev is None else self._tau_prev
-        self._tau_prev = tau_t.copy()
-        return q + tau_t / k_f_hat, dq + (tau_t - prev) / (k_f_hat * self.dt)
+        return self.angle(q, tau_t, k_f_hat), dq + (tau_t - prev) / (k_f_hat * self.dt)
 
     def angle(self, q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndarray:
         """`step`'s motor-side angle alone, the same value and the same kept torques, for a
