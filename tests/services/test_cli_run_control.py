@@ -42,6 +42,7 @@ def _status(robot: str, *connect: str, client: bool = False) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # a routed real-time set; beside another test its status waits ran out once
 def test_estop_reset_pause_resume_are_confirmed_by_the_plant(procs):
     port, robot = free_port_base(1), unique_robot()
     ep = endpoint(port)
@@ -87,6 +88,7 @@ ACL_ROUTER = """{
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # a routed real-time set; beside another test its status waits ran out once
 @pytest.mark.parametrize("acl", [True, False])
 def test_an_estop_a_router_acl_drops_fails_naming_the_acl(procs, tmp_path, acl):
     """The set runs through a router whose ACL refuses puts on ctl/run (as the secured router
@@ -118,6 +120,7 @@ def test_an_estop_a_router_acl_drops_fails_naming_the_acl(procs, tmp_path, acl):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # a routed real-time set; beside another test its status waits ran out once
 def test_a_reset_that_latches_again_at_once_is_reported(procs):
     """Real time: the controllers' process is stopped, so their streams go stale and the
     plant latches; a reset then releases it and latches it again at the reset tick (docs/
