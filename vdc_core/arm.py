@@ -147,6 +147,15 @@ COM_MARGIN = 0.03
 # (realistic: |dq_r| 1.2e-4 median, 3.6e-4 at the 99th percentile), so the regressor
 # sgn(dq_r) is the noise's sign and the signal's mean is biased by it (docs/decisions.md 39).
 COULOMB_REST = 2e-3
+# The stiffness estimate's start and lower bound, times the table's k_f [D] (docs/decisions.md
+# 43). The torque is sensed, so the law's deflection is tau_t / k_f_hat, and k_f_hat mainly
+# scales eq. (38)'s motor loop: its gain on the torque error goes as k_f / k_f_hat. Far above
+# the spring's true stiffness that loop loses its damping (1.68x diverged, 1.34x held); far
+# below it the command gets noisy. The start is the softest slope of a harmonic drive's
+# curve, K1 = 0.34 / 0.57 of the rated K3 (Harmonic Drive CSF / CSG catalogue, RSF-14B 1:50;
+# docs/robot.md §1.4): within 1.34x of a spring 25 % softer than that (issue 24's k_f x 0.75).
+KF_START = 0.34 / 0.57
+KF_LOWER = 0.3
 
 
 def _bounds_around(nominal: np.ndarray, rel: float, absolute: float) -> tuple[np.ndarray, np.ndarray]:
@@ -179,10 +188,10 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
     th_body[-1] = np.clip(th_body[-1], lo_b[-1], hi_b[-1])
     th_q = np.stack([chain.f_vq, chain.f_cq], -1)
     th_phi = np.stack([chain.rotor_inertia, chain.f_vphi, chain.f_cphi], -1)
-    theta0 = np.concatenate([th_body.ravel(), th_q.ravel(), th_phi.ravel(), chain.k_f, np.zeros(N_E)])
+    theta0 = np.concatenate([th_body.ravel(), th_q.ravel(), th_phi.ravel(), KF_START * chain.k_f, np.zeros(N_E)])
     lower = np.concatenate([lo_b.ravel(), np.zeros(2 * n),
                             np.stack([0.5 * chain.rotor_inertia, 0 * chain.f_vphi, 0 * chain.f_cphi], -1).ravel(),
-                            0.5 * chain.k_f, -50.0 * np.ones(N_E)])
+                            KF_LOWER * chain.k_f, -50.0 * np.ones(N_E)])
     upper = np.concatenate([hi_b.ravel(), (3 * th_q + 1.0).ravel(),
                             np.stack([2 * chain.rotor_inertia, 3 * chain.f_vphi + 1, 3 * chain.f_cphi + 1], -1).ravel(),
                             1.5 * chain.k_f, 50.0 * np.ones(N_E)])

@@ -35,7 +35,7 @@ from tests.system.truth_plant import OUT_ENV, truth_arrays
 
 pytestmark = pytest.mark.lockstep  # no wall-clock bound: make test runs it beside another
 
-PINNED = "25006d8df4b5882214b77cdadfbf13cafdf517c26be8a633b5c313d9866dd941"
+PINNED = "306a4fa57ba29d1f36ebd951c47d5c00ef10b8ec298f8fe59fd143ed95f85335"
 DURATION = 2.0  # [s] of simulated time: 2000 ticks, 2001 truth states
 FACTORY = "tests.system.truth_plant:make_node"
 X86 = platform.machine().lower() in ("x86_64", "amd64")
