@@ -144,6 +144,9 @@ def run(cmd: str, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, shell=True, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
+STARTED_WITHIN_S = 5.0  # every node steps within this of the first tracking line (5 stall limits)
+
+
 def test_recipe_a_runs_the_simulation_with_its_dashboard_and_stops_it():
     up_cmd, status_cmd, down_cmd = recipe("a")
     assert up_cmd == "make up", "recipe (a) starts with the quick start's own command"
@@ -155,14 +158,23 @@ def test_recipe_a_runs_the_simulation_with_its_dashboard_and_stops_it():
         up.wait_for(r"t =\s+[\d.]+ s\s+max\|q_d - q\| = [\d.e+-]+ rad", timeout=120)
         assert "<html" in get_when_up(url, timeout=120).lower(), "the printed URL serves the dashboard page"
 
-        # Promised: `wmm status` lists the four nodes live, each with its rate and tick.
-        st = run(status_cmd, timeout=60)
-        assert st.returncode == 0, st.stderr
-        assert "4 live node(s)" in st.stdout, st.stdout
-        rows = {ln.split()[0]: ln.split() for ln in st.stdout.splitlines()[2:] if ln.strip()}
-        assert set(rows) == {"plant", "platform", "arm", "admittance"}, st.stdout
-        for name, cols in rows.items():
-            assert float(cols[3]) > 0 and int(cols[4]) > 0, f"{name} has no rate or tick: {cols}"
+        # Promised: `wmm status` lists the four nodes live, each with its rate and tick. A query
+        # at the first tracking line (the plant's state 0) read the admittance at tick 0 once in
+        # CI (not in 4 starts here). The likely cause: its input's subscription reached the
+        # platform after the first answer, and it steps at the master's re-send (the 1 s stall
+        # limit, services/clock.py). So within a bound, not at once.
+        deadline = time.monotonic() + STARTED_WITHIN_S
+        while True:
+            st = run(status_cmd, timeout=60)
+            assert st.returncode == 0, st.stderr
+            assert "4 live node(s)" in st.stdout, st.stdout
+            rows = {ln.split()[0]: ln.split() for ln in st.stdout.splitlines()[2:] if ln.strip()}
+            assert set(rows) == {"plant", "platform", "arm", "admittance"}, st.stdout
+            idle = [cols for cols in rows.values() if not (float(cols[3]) > 0 and int(cols[4]) > 0)]
+            if not idle or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        assert not idle, f"nodes with no rate or tick {STARTED_WITHIN_S} s after the first tracking line: {idle}"
 
         # Promised: `wmm down` prints `stopped` and ends the set.
         dn = run(down_cmd, timeout=60)
