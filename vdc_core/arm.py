@@ -150,10 +150,12 @@ COULOMB_REST = 2e-3
 # The stiffness estimate's start and lower bound, times the table's k_f [D] (docs/decisions.md
 # 43). The torque is sensed, so the law's deflection is tau_t / k_f_hat, and k_f_hat mainly
 # scales eq. (38)'s motor loop: its gain on the torque error goes as k_f / k_f_hat. Far above
-# the spring's true stiffness that loop loses its damping (1.68x diverged, 1.34x held); far
-# below it the command gets noisy. The start is the softest slope of a harmonic drive's
-# curve, K1 = 0.34 / 0.57 of the rated K3 (Harmonic Drive CSF / CSG catalogue, RSF-14B 1:50;
-# docs/robot.md §1.4): within 1.34x of a spring 25 % softer than that (issue 24's k_f x 0.75).
+# the spring's true stiffness that loop loses its damping (at 1.68x the spring the run left
+# Table III, at 1.34x it held); far below it the command gets noisy. The start is the softest
+# slope of a harmonic drive's curve, K1 = 0.34 / 0.57 of the rated K3 (Harmonic Drive CSF /
+# CSG catalogue, RSF-14B 1:50; docs/robot.md §1.4): within 1.34x of a spring 25 % softer than
+# that (issue 24's k_f x 0.75). The lower bound: frozen at 0.3, joint 2's command carried 7 %
+# of its rating above 50 Hz on `realistic` (the 5 % budget's edge).
 KF_START = 0.34 / 0.57
 KF_LOWER = 0.3
 

@@ -10,7 +10,7 @@ Table III, and at most 1 % of the arm's ticks with a torque at its limit.
 With the harmonic-drive curve (scenario key [springs], docs/robot.md §1.4) scaled by 0.75 the
 springs are softer still at low torque (K1 x 0.75 = 0.45 of the table's k_f). The default law
 meets Table III there because k_f_hat starts at K1 (decision 43): the law held with a k_f_hat
-1.34x the spring and diverged at 1.68x; the table's k_f is 2.2x these springs. k_f_hat is
+1.34x the spring and left Table III at 1.68x; the table's k_f is 2.2x these springs. k_f_hat is
 practically frozen (rho_kf = 0.02, decision 30): with the torque sensed its signal s_kf holds
 no information on k_f (decisions 38, 43).
 """
