@@ -160,9 +160,9 @@ def test_recipe_a_runs_the_simulation_with_its_dashboard_and_stops_it():
 
         # Promised: `wmm status` lists the four nodes live, each with its rate and tick. A query
         # at the first tracking line (the plant's state 0) read the admittance at tick 0 once in
-        # CI (not in 4 starts here). The likely cause: its input's subscription reached the
-        # platform after the first answer, and it steps at the master's re-send (the 1 s stall
-        # limit, services/clock.py). So within a bound, not at once.
+        # CI (not in 4 starts here), likely a first answer lost at the start, which the master's
+        # re-send recovers (the 1 s stall limit, services/clock.py). So within a bound, not at
+        # once; a failure prints what `make up` printed, for the diagnosis.
         deadline = time.monotonic() + STARTED_WITHIN_S
         while True:
             st = run(status_cmd, timeout=60)
@@ -174,7 +174,8 @@ def test_recipe_a_runs_the_simulation_with_its_dashboard_and_stops_it():
             if not idle or time.monotonic() > deadline:
                 break
             time.sleep(0.5)
-        assert not idle, f"nodes with no rate or tick {STARTED_WITHIN_S} s after the first tracking line: {idle}"
+        assert not idle, (f"nodes with no rate or tick {STARTED_WITHIN_S} s after the first tracking line: {idle}; "
+                          "`make up` printed:\n" + "\n".join(up.lines[-40:]))
 
         # Promised: `wmm down` prints `stopped` and ends the set.
         dn = run(down_cmd, timeout=60)
