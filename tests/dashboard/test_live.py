@@ -10,6 +10,7 @@ import pytest
 
 from plant_sim.noise import WHEEL_QUANTUM
 from tests.dashboard.conftest import NODES
+from vdc_core.robot_params import CONTROL_DT
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # rates, push rates
 
@@ -169,7 +170,7 @@ def test_estop_latches_the_safe_stop_until_reset(stack):
         # The held wheels stand still. Their measured rate is a count differenced over one tick,
         # so one count flickering at standstill reads one quantum (0.077 rad/s, seen once in
         # CI); a creeping wheel shows in most samples.
-        one_count = WHEEL_QUANTUM / 1e-3
+        one_count = WHEEL_QUANTUM / CONTROL_DT
         rates = []
         for _ in range(10):
             rates.append(np.abs(stack.get("/api/state")["wheel_rate"]))

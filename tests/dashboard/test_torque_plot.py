@@ -29,11 +29,11 @@ def _arm(taus: list[np.ndarray], extra: dict | None = None) -> History:
     return h
 
 
-def test_the_rating_is_the_robots_joint_torque_limit():
+def test_the_bound_is_the_robots_joint_torque_limit():
     assert TORQUE_BOUND.tolist() == [j.tau_limit for j in ROBOT.arm_joints]
 
 
-def test_the_arms_command_is_its_own_panel_as_a_share_of_the_rating():
+def test_the_arms_command_is_its_own_panel_as_a_share_of_the_bound():
     taus = [0.5 * TORQUE_BOUND * np.sin(i / 5) for i in range(20)]
     ps = panels("arm", _arm(taus), every=1)
     assert ps[0]["kind"] == "torque" and ps[0]["title"].startswith("arm: torque command")
@@ -55,7 +55,7 @@ def test_readout_is_the_newest_and_the_peak_share_per_joint():
     np.testing.assert_allclose([r["peak"] for r in p["readout"]], 0.8)
 
 
-def test_the_panel_is_red_while_a_joint_is_at_its_rating():
+def test_the_panel_is_red_while_a_joint_is_at_its_bound():
     last = np.zeros(7)
     last[5] = -TORQUE_BOUND[5]
     assert panels("arm", _arm([np.zeros(7), last]), every=1)[0]["red"]

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import scenarios
-from plant_sim.physics import Mismatch, Payload, harmonic_drive_curve
+from plant_sim.physics import HD_K1_OVER_K3, Mismatch, Payload, harmonic_drive_curve
 from plant_sim.scenario import load_scenario
 from tests.system.runs import lockstep, shared
 from tests.system.test_tracking_mujoco import TABLE_III
@@ -120,6 +120,8 @@ def test_joint_experiment_on_soft_harmonic_drive_springs_meets_table_iii_with_th
     run = lockstep(_soft_springs_hd(tmp_path))
     c = harmonic_drive_curve(1.0)
     assert SOFT * c.k1 < KF_START < 1.4 * SOFT * c.k1  # the start sits just above the softest spring
+    # vdc_core keeps its own copy of the catalogue's K1 / K3 (the controller may not import plant_sim)
+    assert KF_START == pytest.approx(HD_K1_OVER_K3, rel=1e-12)
     _check(run, None, [6e-5, 5.5e-5, 6.5e-5])
     table = np.array([j.k_f for j in ARM_JOINTS])
     kf = run.theta[:, run.arm.params.slices["kf"]] / table
