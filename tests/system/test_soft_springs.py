@@ -125,4 +125,5 @@ def test_joint_experiment_on_soft_harmonic_drive_springs_meets_table_iii_with_th
     _check(run, None, [6e-5, 5.5e-5, 6.5e-5])
     table = np.array([j.k_f for j in ARM_JOINTS])
     kf = run.theta[:, run.arm.params.slices["kf"]] / table
-    assert np.all(np.abs(kf - KF_START) < 0.01), (kf.min(0), kf.max(0))  # practically frozen (rho_kf 0.02)
+    # practically frozen (rho_kf 0.02): measured at most 2.9e-4 of the table (joint 1) over the 20 s
+    assert np.all(np.abs(kf - KF_START) < 1e-3), (kf.min(0), kf.max(0))
