@@ -190,8 +190,8 @@ def torque_panel(node: str, t: np.ndarray, tau: np.ndarray) -> dict:
     is clipped at, `tau_limit`: the actuator's nominal torque, docs/decisions.md 41).
 
     A panel as `panels` gives (kind "torque"), plus ``range`` (the fixed y range),
-    ``limits`` (the bound, drawn as lines), ``readout`` (per joint: label, the bound [N m]
-    under the key "rated", newest and peak |share| over the window) and ``caption``. ``red``
+    ``limits`` (the bound, drawn as lines), ``readout`` (per joint: label, bound [N m],
+    newest and peak |share| over the window) and ``caption``. ``red``
     while the newest command of some joint is at its bound.
 
     The samples are the telemetry's (~50 Hz at the node), not the 1 kHz commands: the
@@ -203,7 +203,7 @@ def torque_panel(node: str, t: np.ndarray, tau: np.ndarray) -> dict:
     dt = float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
     rate = 1.0 / dt if dt > 0 else float("nan")
     labels = [f"j{j + 1} ({TORQUE_BOUND[j]:g} N m)" for j in range(len(TORQUE_BOUND))]
-    readout = [{"label": labels[j], "rated": float(TORQUE_BOUND[j]),
+    readout = [{"label": labels[j], "bound": float(TORQUE_BOUND[j]),
                 "now": float(share[-1, j]) if n else float("nan"),
                 "peak": float(np.max(np.abs(share[:, j]))) if n else float("nan")} for j in range(share.shape[1])]
     seen = f"sampled at {rate:.0f} Hz here" if np.isfinite(rate) else "sampled at the telemetry rate"

@@ -50,7 +50,7 @@ def test_the_arms_command_is_its_own_panel_as_a_share_of_the_bound():
 def test_readout_is_the_newest_and_the_peak_share_per_joint():
     taus = [np.zeros(7), -0.8 * TORQUE_BOUND, 0.3 * TORQUE_BOUND]
     (p, *_) = panels("arm", _arm(taus), every=1)
-    assert [r["rated"] for r in p["readout"]] == TORQUE_BOUND.tolist()
+    assert [r["bound"] for r in p["readout"]] == TORQUE_BOUND.tolist()
     np.testing.assert_allclose([r["now"] for r in p["readout"]], 0.3)
     np.testing.assert_allclose([r["peak"] for r in p["readout"]], 0.8)
 
