@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ import numpy as np
 from services.commands.common import Progress, progress_due
 from vdc_core import controllers as ctl
 from vdc_core import stability as vs
+from vdc_core.model import PLATFORM_O_C
 
 
 @dataclass
@@ -32,20 +33,22 @@ class Mutation:
     Attributes:
         link_K_sign: index of the body (0-based link) whose K the kernel gets with a flipped sign.
         dV_r_bias: added to every component of the required acceleration at P_p the arm gets.
+        contact_free: the contact map also pushes along the free directions (`_contact_free_params`).
+        theta_c_flip: the law's theta_c update runs with -rho_c (a broken eq. 45 adaptation:
+            theta_c_hat climbs away from the truth); the terms keep the design rho_c.
     """
 
     link_K_sign: int | None = None
     dV_r_bias: float = 0.0
     contact_free: float = 0.0
+    theta_c_flip: bool = False
 
 
 def _contact_free_params(params, a: float):
     """Platform params whose contact map also pushes each wheel along its roller's free
     direction, a [N] per [N] of the wrench's fx (a broken eq. 45: force where chi moves)."""
-    from dataclasses import replace
-
     cf, cw = params.contact_force.copy(), params.contact_wrench.copy()
-    n_free = np.stack([-vs.ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)
+    n_free = vs.N_FREE
     for i in range(4):
         cf[3 * i:3 * i + 3, 0] += a * n_free[i]
         cw[6 * i:6 * i + 3, 0] += a * n_free[i]
@@ -89,7 +92,6 @@ class StabilityRun:
             if mut.link_K_sign is not None:
                 K = params.K.copy()
                 K[mut.link_K_sign] *= -1.0
-                from dataclasses import replace
                 params = replace(params, K=K)
             if mut.dV_r_bias:
                 vel = ctl.VelocityElement(V=vel.V, V_r=vel.V_r, dV_r=vel.dV_r + mut.dV_r_bias, q_r=vel.q_r,
@@ -113,14 +115,22 @@ class StabilityRun:
 
     def _platform_step(self, inner: Callable) -> Callable:
         def step(params, state, inp, adapt=True):
-            if self.mutation.contact_free:
+            design_rho = params.rho
+            if self.mutation.contact_free or self.mutation.theta_c_flip:
                 if self._mut_params is None or self._mut_params[0] is not params:
-                    self._mut_params = (params, _contact_free_params(params, self.mutation.contact_free))
+                    mutated = params
+                    if self.mutation.contact_free:
+                        mutated = _contact_free_params(mutated, self.mutation.contact_free)
+                    if self.mutation.theta_c_flip:
+                        rho = params.rho.copy()
+                        rho[PLATFORM_O_C:] *= -1.0
+                        mutated = replace(mutated, rho=rho)
+                    self._mut_params = (params, mutated)
                 params = self._mut_params[1]
             theta_in = state.theta
             new_state, res = inner(params, state, inp, adapt)
             if self.plat is None:
-                self.plat = vs.PlatformStability(params)
+                self.plat = vs.PlatformStability(replace(params, rho=design_rho))
             F_act = self.arm.F_Pp_act if self.arm is not None else None
             t = self.plat.update(res, inp, theta_in, F_Pp_act=F_act)
             if self.trace:

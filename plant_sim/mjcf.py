@@ -308,7 +308,12 @@ def _add_ideal_wheel(spec: mujoco.MjSpec, platform: mujoco.MjsBody, k: int, robo
     wheel.explicitinertial = True
     wheel.mass = pf.wheel_mass
     wheel.inertia = [IDEAL_FREE_AXIS_INERTIA] * 3
-    wheel.add_joint(name=f"wheel_{name}_free", type=mujoco.mjtJoint.mjJNT_HINGE, axis=a_axis)
+    # Roller resistance: the free hinge turns at v / R for a contact velocity v along the free
+    # direction, so a force f_v v + f_c sign(v) at the contact is a hinge damping f_v R^2 and a
+    # frictionloss f_c R.
+    R = pf.wheel_radius
+    wheel.add_joint(name=f"wheel_{name}_free", type=mujoco.mjtJoint.mjJNT_HINGE, axis=a_axis,
+                    damping=[phys.roller_viscous * R * R, 0.0, 0.0], frictionloss=phys.roller_coulomb * R)
     wheel.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[pf.wheel_radius * phys.mismatch.wheel_radius[k], 0, 0],
                    contype=_WHEEL_BITS[0], conaffinity=_WHEEL_BITS[1],
                    friction=[phys.floor_friction, 0.005, 0.0001], solref=list(SOLREF_CONTACT),
@@ -439,6 +444,10 @@ def build_spec(wheels: Wheels = "ideal", physics: Physics | None = None,
     else:
         if any(r != 1.0 for r in physics.mismatch.wheel_radius):
             raise ValueError("mismatch.wheel_radius applies to the ideal wheels only")
+        if physics.roller_viscous or physics.roller_coulomb:
+            # a damped 12-roller wheel took less drive power than a free one (measured): its
+            # contacts slip, so the resistance is not a force along the free direction there
+            raise ValueError("floor.roller_viscous / roller_coulomb apply to the ideal wheels only")
         ellipsoid = roller_ellipsoid(robot)
         for k in range(4):
             _add_roller_wheel(spec, platform, k, robot, physics, ellipsoid)

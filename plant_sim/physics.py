@@ -145,3 +145,9 @@ class Physics:
     mismatch: Mismatch = Mismatch()
     floor_friction: float = FLOOR_FRICTION
     springs: str = "linear"  # one of SPRING_MODELS
+    # The rollers' bearing resistance, as the force along each contact's free direction
+    # (perpendicular to the contact roller's axis): viscous [N s/m] and Coulomb [N]. 0: the
+    # nominal rollers turn freely. The law's theta_c (eq. 45) estimates exactly these. Ideal
+    # wheels only (plant_sim/mjcf.py).
+    roller_viscous: float = 0.0
+    roller_coulomb: float = 0.0

@@ -38,6 +38,8 @@ MAX_EE_FORCE = 500.0  # [N]
 MAX_EE_TORQUE = 50.0  # [N m]
 SCALE_BOUNDS = (0.05, 20.0)  # mismatch scale factors (friction may also be 0)
 FLOOR_BOUNDS = (0.01, 5.0)  # Coulomb friction coefficient
+ROLLER_VISCOUS_BOUNDS = (0.0, 200.0)  # [N s/m] roller bearing resistance per contact
+ROLLER_COULOMB_BOUNDS = (0.0, 100.0)  # [N]
 MAX_COM_OFFSET = 0.1  # [m], per axis: a link is at most ~0.2 m long (docs/robot.md §1.1)
 WHEEL_RADIUS_BOUNDS = (0.9, 1.1)  # scale; a worn or compressed roller changes R_w by a few %
 
@@ -210,8 +212,12 @@ def _parse(raw: Any, path: str) -> Scenario:
     sp = c.table(top.get("springs", {}), "springs", ("model",))
     springs = c.choice(sp.get("model", "linear"), "springs.model", SPRING_MODELS)
 
-    fl = c.table(top.get("floor", {}), "floor", ("friction",))
+    # [floor] roller_viscous [N s/m] / roller_coulomb [N]: the rollers' bearing resistance
+    # along each contact's free direction (plant_sim/physics.py: Physics).
+    fl = c.table(top.get("floor", {}), "floor", ("friction", "roller_viscous", "roller_coulomb"))
     floor = c.num(fl.get("friction", FLOOR_FRICTION), "floor.friction", *FLOOR_BOUNDS)
+    roller_v = c.num(fl.get("roller_viscous", 0.0), "floor.roller_viscous", *ROLLER_VISCOUS_BOUNDS)
+    roller_c = c.num(fl.get("roller_coulomb", 0.0), "floor.roller_coulomb", *ROLLER_COULOMB_BOUNDS)
 
     segs_raw = top.get("ee_force", [])
     if not isinstance(segs_raw, list):
@@ -247,7 +253,8 @@ def _parse(raw: Any, path: str) -> Scenario:
     noise = NoiseConfig(**nkw)
 
     return Scenario(run=run, seed=seed_raw, wheels=wheels,
-                    physics=Physics(payload=payload, mismatch=mismatch, floor_friction=floor, springs=springs),
+                    physics=Physics(payload=payload, mismatch=mismatch, floor_friction=floor, springs=springs,
+                                    roller_viscous=roller_v, roller_coulomb=roller_c),
                     ee_force=tuple(segs), noise=noise, source=path)
 
 

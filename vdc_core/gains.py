@@ -18,7 +18,7 @@ GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "rho_q": (0.0, 100.0), "rho_phi": (0.0, 100.0), "rho_rotor": (0.0, 100.0), "rho_kf": (0.0, 1e9),
     "rho_e": (0.0, 1e4),
     "K_Pc": (0.0, 2000.0), "K_vm": (0.0, 2000.0), "K_W": (0.0, 500.0), "k_A": (0.0, 500.0),
-    "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "damping": (1e-6, 1.0),
+    "rho_pc": (0.0, 10.0), "rho_w": (0.0, 10.0), "rho_A": (0.0, 100.0), "rho_c": (0.0, 1e6), "damping": (1e-6, 1.0),
     "lambda_posture": (0.0, 50.0), "lambda_limit": (0.0, 50.0), "lp_cutoff_hz": (0.1, 100.0),
     "omega_motor": (10.0, 3000.0), "omega_link": (10.0, 3000.0),
 }
@@ -98,6 +98,8 @@ class PlatformGains:
         K_W: wheel velocity feedback (eq. 43), shape (6,).
         k_A: wheel joint gain (eq. 46), scalar for all four.
         rho_pc, rho_w, rho_A: update gains (MP body, wheels, wheel joints).
+        rho_c: update gain of the contacts' roller resistance theta_c (eq. 45); 0 = not
+            adapted, the default (docs/decisions.md 44).
         lambda_q: joint-space position feedback (required velocity, eq. 23 in joint space).
         lambda_x: task-space position feedback Lambda (eq. 23).
         damping: damped-least-squares factor of J^+ (eq. 35).
@@ -114,6 +116,7 @@ class PlatformGains:
     rho_pc: float = 1e-4
     rho_w: float = 1e-4
     rho_A: float = 0.05
+    rho_c: float = 0.0
     lambda_q: float = 5.0
     lambda_x: float = 5.0
     damping: float = 1e-3

@@ -19,6 +19,9 @@ from vdc_core.robot_params import PLATFORM, PlatformParams
 # Sign of the ground-contact roller direction per wheel: the force a wheel can transmit
 # lies along (1, s_i) in Pc axes (roller axes at -45, +45, +45, -45 degrees).
 ROLLER_SIGN = np.array([-1.0, 1.0, 1.0, -1.0])
+# Each contact's free direction (Pc axes): in the ground plane, perpendicular to the
+# traction direction (1, ROLLER_SIGN_i), along which the contact roller spins freely.
+N_FREE = np.stack([-ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)
 
 
 def inverse_matrix(pf: PlatformParams = PLATFORM) -> np.ndarray:

@@ -27,6 +27,11 @@ from vdc_core.robot_params import (
 )
 
 N_THETA = 10  # standard dynamic parameters per rigid body (docs/design.md §1.2)
+# The platform's flat estimates: Pc and the four wheels (N_THETA each), the wheel joints'
+# theta_A (4 x 3: inertia, viscous, Coulomb; eq. 46), the contacts' theta_c (4 x 2; eq. 45).
+PLATFORM_O_A = 5 * N_THETA
+PLATFORM_O_C = PLATFORM_O_A + 12
+N_PLATFORM_THETA = PLATFORM_O_C + 8
 
 
 def link_inertia(link: LinkParams) -> pin.Inertia:

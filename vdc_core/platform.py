@@ -11,13 +11,16 @@ One tick, `platform_step(params, state, inputs) -> (state, result)`:
    manipulator term -^Pc F_r = K_vm (V_r - V); with the wheels' own F*_r this is the
    wrench the contacts carry. Planar part (fx, fy, mz) by the minimum-norm Mecanum
    traction map, out-of-plane part (fz, mx, my) by minimum-norm normal forces (the
-   constraint forces phi_i,d of eq. 45).
+   constraint forces phi_i,d of eq. 45), after the motion-space part T_c Y_c theta_c_hat
+   of eq. (45): the rollers' resistance along each contact's free direction.
 4. Wheel joints (eq. 46): tau_i = Y_A theta_A + z^T ^Ai F_r + k_A (w_ir - w_i); adaptation
-   (eqs. 47-48 and their rigid-body counterparts).
+   (eqs. 47-48, the rigid-body counterparts, and s_c = Y_c^T (chi_r - chi) of eq. 45).
 5. VPFs at Pc (eq. 77, exact since ^Pc F = 0) and at P_p when the base F/T is measured.
 
-The contact forces here follow from the distribution, so the motion-space contact
-parameters theta_c of eq. (45) are not adapted.
+The contact's free direction (eqs. 13, 42) is the ground-plane direction perpendicular to
+the contact roller's axis (`N_FREE`): chi_i is the wheel's contact-point velocity along it,
+and psi_i = Y_c theta_c with Y_c = [chi_r, sign(chi_r)], theta_c = (viscous, Coulomb) roller
+resistance, the force the wheel exerts on the ground along chi (docs/decisions.md 44).
 """
 
 from __future__ import annotations
@@ -39,11 +42,20 @@ from vdc_core.jit import (
     seg,
     vec_times_U_into,
 )
-from vdc_core.mecanum import ROLLER_SIGN, min_norm_traction
-from vdc_core.model import N_THETA, dynamic_parameters, platform_body_inertia, wheel_inertia
+from vdc_core.mecanum import N_FREE, ROLLER_SIGN, min_norm_traction
+from vdc_core.model import (
+    N_PLATFORM_THETA,
+    N_THETA,
+    PLATFORM_O_A,
+    PLATFORM_O_C,
+    dynamic_parameters,
+    platform_body_inertia,
+    wheel_inertia,
+)
 from vdc_core.robot_params import ROBOT, RobotParams, rpy_to_matrix
 
 N_BODIES = 5  # Pc, W_fl, W_fr, W_bl, W_br
+O_A, O_C = PLATFORM_O_A, PLATFORM_O_C  # where theta_A and theta_c start in the flat estimates
 
 
 @dataclass(frozen=True)
@@ -59,12 +71,13 @@ class PlatformControllerParams:
         U_Pc_Pp: ^Pc U_Pp (6, 6).
         contacts: contact points in Pc (4, 3).
         normal_pinv: pinv of the map normal forces -> (fz, mx, my), (4, 3).
-        theta0, rho, lower, upper: flat estimates [Pc (10), W (4x10), A (4x3)].
+        theta0, rho, lower, upper: flat estimates [Pc (10), W (4x10), A (4x3), c (4x2)].
         K: velocity gains per body (5, 6).
         g6: [gravity in Pc; 0].
         UW_c, UW_s, UW_1: ^Pc U_Wi = cos(beta) UW_c + sin(beta) UW_s + UW_1, (4, 6, 6) each.
         contact_force: (12, 6), wheel-on-ground forces at C_i (Pc axes) from the wrench D.
         contact_wrench: (24, 6), the same forces as wrenches at Pc.
+        free_wrench: (4, 6), the wrench at Pc of a unit force along contact i's free direction.
     """
 
     robot: RobotParams
@@ -87,6 +100,7 @@ class PlatformControllerParams:
     contact_force: np.ndarray
     contact_wrench: np.ndarray
     K_vm: np.ndarray
+    free_wrench: np.ndarray
 
 
 def _contact_maps(pf, contacts: np.ndarray, normal_pinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,12 +182,18 @@ class PlatformResult:
     F_A_r = Out(4, 6)  # required force at the wheel-joint cuts A_i, Pc coordinates
     F_Pc_r = Out(6)  # virtual manipulator's required force, eq. (51)
     contact = Out(4, 3)  # wheel-on-ground forces at C_i, Pc axes
-    theta = Out("n_theta")  # estimates after the update [Pc (10), W (4x10), A (4x3)]
+    theta = Out("n_theta")  # estimates after the update [Pc (10), W (4x10), A (4x3), c (4x2)]
+    chi = Out(2, 4)  # rows chi_r, chi: the contacts' required and measured free-direction velocity (eq. 42)
     vpf_Pc = Out(1)  # VPF at Pc (eq. 77)
 
 
-PLATFORM_LAYOUT = BufferLayout.of_record(PlatformResult, n_theta=N_BODIES * N_THETA + 12)
+PLATFORM_LAYOUT = BufferLayout.of_record(PlatformResult, n_theta=N_PLATFORM_THETA)
 O = field_index(PlatformResult)  # the kernel's index of each output field
+
+
+# Upper bounds of theta_c per contact: 40 N s/m viscous, 20 N Coulomb [D]: a roller
+# resistance of 20 N at 0.5 m/s, about 6 % of a wheel's share of the platform's weight.
+THETA_C_UPPER = np.array([40.0, 20.0])
 
 
 def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None = None,
@@ -196,12 +216,16 @@ def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None
     th_pc = dynamic_parameters(platform_body_inertia(robot))
     th_w = dynamic_parameters(wheel_inertia(robot))
     th_a = np.array([robot.admittance.inertia, robot.admittance.damping, 0.0])
-    theta0 = np.concatenate([th_pc, np.tile(th_w, 4), np.tile(th_a, 4)])
+    theta0 = np.concatenate([th_pc, np.tile(th_w, 4), np.tile(th_a, 4), np.zeros(8)])
     span = 0.5 * np.abs(theta0) + 1e-3
     lower, upper = theta0 - span, theta0 + span
     lo_a, hi_a = np.array([0.0, 0.0, 0.0]), np.array([3 * th_a[0], 3 * th_a[1], 2.0])
-    lower[-12:], upper[-12:] = np.tile(lo_a, 4), np.tile(hi_a, 4)
-    rho = np.concatenate([np.full(N_THETA, g.rho_pc), np.full(4 * N_THETA, g.rho_w), np.full(12, g.rho_A)])
+    lower[O_A:O_C], upper[O_A:O_C] = np.tile(lo_a, 4), np.tile(hi_a, 4)
+    # theta_c starts at 0 (the nominal rollers turn freely) and cannot go negative (a
+    # resistance); its upper bound is a design choice (docs/decisions.md 44).
+    lower[O_C:], upper[O_C:] = 0.0, np.tile(THETA_C_UPPER, 4)
+    rho = np.concatenate([np.full(N_THETA, g.rho_pc), np.full(4 * N_THETA, g.rho_w), np.full(12, g.rho_A),
+                          np.full(8, g.rho_c)])
     K = np.vstack([np.asarray(g.K_Pc, float), np.tile(np.asarray(g.K_W, float), (4, 1))])
     # ^Ai U_Wi(beta) = blockdiag(Rz(beta), Rz(beta)) = cos(beta) Bc + sin(beta) Bs + B1.
     Bc, Bs, B1 = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
@@ -211,12 +235,13 @@ def make_platform_params(robot: RobotParams = ROBOT, gains: PlatformGains | None
         B1[b + 2, b + 2] = 1.0
     normal_pinv = np.linalg.pinv(N)
     cf, cw = _contact_maps(pf, contacts, normal_pinv)
+    free_wrench = np.concatenate([N_FREE, np.cross(contacts, N_FREE)], axis=1)
     return PlatformControllerParams(robot=robot, gains=g, dt=dt, U_Pc_A=U_Pc_A, S=S,
                           U_Pc_Pp=pin.SE3(np.eye(3), pf.arm_mount).dualAction.copy(), contacts=contacts,
                           normal_pinv=normal_pinv, theta0=theta0, rho=rho, lower=lower, upper=upper, K=K,
                           g6=np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]), UW_c=U_Pc_A @ Bc, UW_s=U_Pc_A @ Bs,
                           UW_1=U_Pc_A @ B1, contact_force=cf, contact_wrench=cw,
-                          K_vm=np.asarray(g.K_vm, dtype=float).copy())
+                          K_vm=np.asarray(g.K_vm, dtype=float).copy(), free_wrench=free_wrench)
 
 
 def initial_platform_state(params: PlatformControllerParams) -> PlatformState:
@@ -234,8 +259,8 @@ def planar_twist(xi: np.ndarray) -> np.ndarray:
 
 
 @njit(**JIT)
-def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_wrench, contact_force, K, K_vm, k_A,
-                   g6, rho, lower, upper, dt, adapt, off, out):
+def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_wrench, contact_force, free_wrench,
+                   K, K_vm, k_A, g6, rho, lower, upper, dt, adapt, off, out):
     """The platform law (module docstring), filling `out` (offsets `off` of PLATFORM_LAYOUT, fields O).
 
     The numpy form that reads like the paper is
@@ -260,6 +285,8 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
     # (which turn with the wheel angle); required accelerations as in the arm (one joint
     # per wheel): a_r = dV_r - g + S dw_r - (S w) x V_r.
     U_W = np.empty((4, 6, 6))
+    chi_both = seg(out, off, O.chi).reshape(2, 4)
+    chi_r, chi = chi_both[0], chi_both[1]
     rel, v0, vr0, ar0, cr = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     for i in range(4):
         c, s_ = np.cos(x4[0, i]), np.sin(x4[0, i])
@@ -271,6 +298,11 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
         motion_cross_into(rel, vr0, cr)
         for k in range(6):
             ar0[k] = dV_r_Pc[k] - g6[k] + S[i, k] * x4[3, i] - cr[k]
+        # eqs. (13), (42): chi, the contact point's velocity along its free direction
+        chi_r[i], chi[i] = 0.0, 0.0
+        for k in range(6):
+            chi_r[i] += free_wrench[i, k] * vr0[k]
+            chi[i] += free_wrench[i, k] * v0[k]
         vec_times_U_into(v0, U_W[i], V[i + 1])
         vec_times_U_into(vr0, U_W[i], V_r[i + 1])
         vec_times_U_into(ar0, U_W[i], a_r[i + 1])
@@ -294,29 +326,38 @@ def _platform_tick(x3, x4, F_r_Pp, theta, S, UW_c, UW_s, UW_1, U_Pc_Pp, contact_
     for i in range(4):
         U_times_vec_add(U_W[i], F_star_r[i + 1], F_W[i])
         D -= F_W[i]  # D: the wrench the wheels exert on the ground, at Pc
+    # eq. (45): the motion-space part T_c Y_c theta_c_hat first (the rollers' resistance
+    # along each free direction); the constraint part carries the rest of D.
+    f_free = np.empty(4)
+    for i in range(4):
+        f_free[i] = theta[O_C + 2 * i] * chi_r[i] + theta[O_C + 2 * i + 1] * np.sign(chi_r[i])
+        for k in range(6):
+            D[k] -= f_free[i] * free_wrench[i, k]
     contact = seg(out, off, O.contact)
     for r in range(12):
         acc = 0.0
         for k in range(6):
             acc += contact_force[r, k] * D[k]
-        contact[r] = acc
+        contact[r] = acc + f_free[r // 3] * free_wrench[r // 3, r % 3]
     tau = seg(out, off, O.tau)
-    o_a = N_BODIES * N_THETA
     for i in range(4):
         tau_F = 0.0
         for k in range(6):
             acc = F_W[i, k]
             for j in range(6):
                 acc += contact_wrench[6 * i + k, j] * D[j]
+            acc += f_free[i] * free_wrench[i, k]
             F_A_r[i, k] = acc  # eq. (44): ^Pc U_Ai ^Ai F_r = ^Pc U_Wi ^Wi F_r (rigid joint)
             tau_F += S[i, k] * acc  # z^T ^Ai F_r
         # eq. (46): wheel joints; eq. (47): s_A
         w_r, dw_r = x4[2, i], x4[3, i]
         sg = np.sign(w_r)
         e_w = w_r - x4[1, i]
-        tau[i] = (theta[o_a + 3 * i] * dw_r + theta[o_a + 3 * i + 1] * w_r + theta[o_a + 3 * i + 2] * sg
+        tau[i] = (theta[O_A + 3 * i] * dw_r + theta[O_A + 3 * i + 1] * w_r + theta[O_A + 3 * i + 2] * sg
                   + tau_F + k_A * e_w)
-        s[o_a + 3 * i], s[o_a + 3 * i + 1], s[o_a + 3 * i + 2] = dw_r * e_w, w_r * e_w, sg * e_w
+        s[O_A + 3 * i], s[O_A + 3 * i + 1], s[O_A + 3 * i + 2] = dw_r * e_w, w_r * e_w, sg * e_w
+        e_c = chi_r[i] - chi[i]  # eq. (45): s_c = Y_c^T (chi_r - chi)
+        s[O_C + 2 * i], s[O_C + 2 * i + 1] = chi_r[i] * e_c, np.sign(chi_r[i]) * e_c
     theta_new = seg(out, off, O.theta)
     theta_new[:] = theta
     if adapt:
@@ -339,8 +380,8 @@ def platform_step(params: PlatformControllerParams, state: PlatformState, inp: P
     _platform_tick(np.array((inp.twist, inp.xi_r, inp.dxi_r)),
                    np.array((inp.wheel_angle, inp.wheel_rate, inp.omega_r, inp.domega_r)), inp.F_r_Pp, state.theta,
                    params.S, params.UW_c, params.UW_s, params.UW_1, params.U_Pc_Pp, params.contact_wrench,
-                   params.contact_force, params.K, params.K_vm, float(g.k_A), params.g6, params.rho, params.lower,
-                   params.upper, params.dt, adapt, lay.offsets, buf)
+                   params.contact_force, params.free_wrench, params.K, params.K_vm, float(g.k_A), params.g6,
+                   params.rho, params.lower, params.upper, params.dt, adapt, lay.offsets, buf)
     V_Pc, V_r_Pc, dV_r_Pc = planar_twist(inp.twist), planar_twist(inp.xi_r), planar_twist(inp.dxi_r)
     vpf = {"Pc": buf[_VPF_PC]}
     if inp.F_Pp_measured is not None:  # VPF at P_p with the base F/T as the actual force

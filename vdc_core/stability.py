@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vdc_core.mecanum import ROLLER_SIGN
-from vdc_core.model import N_THETA
+from vdc_core.mecanum import N_FREE
+from vdc_core.model import N_THETA, PLATFORM_O_A, PLATFORM_O_C
 from vdc_core.rigid_body import _sym_apply, inertia_about_origin, mass_matrix
 from vdc_core.spatial import skew
 
@@ -327,11 +327,12 @@ class PlatformStability:
         self.K_vm = np.asarray(g.K_vm, float).copy()
         self.theta_ref = np.array(params.theta0 if theta_ref is None else theta_ref, dtype=float)
         self.th_b_ref = self.theta_ref[:5 * N_THETA].reshape(5, N_THETA)
-        self.th_A_ref = self.theta_ref[5 * N_THETA:].reshape(4, 3)
+        self.th_A_ref = self.theta_ref[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3)
+        self.th_c_ref = self.theta_ref[PLATFORM_O_C:].reshape(4, 2)
         self.M_ref = mass_matrix(self.th_b_ref)
         self.C_ref = _RefCoriolis(self.th_b_ref)
         self.U_A_inv = np.linalg.inv(params.U_Pc_A)
-        self.n_free = np.stack([-ROLLER_SIGN, np.ones(4), np.zeros(4)], 1) / np.sqrt(2.0)  # Pc axes
+        self.n_free = N_FREE  # Pc axes
         self.names = platform_subsystems()
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
@@ -360,7 +361,12 @@ class PlatformStability:
         F_Pp_act = np.asarray(inp.F_r_Pp if F_Pp_act is None else F_Pp_act, float)
         F_W_act = np.einsum("bij,bj->bi", U_W, F_act[1:])
         D_act = -F_act[0] - p.U_Pc_Pp @ F_Pp_act - F_W_act.sum(0)  # ^Pc F = 0 (eq. 77's actual force)
-        F_C_act = (p.contact_wrench @ D_act).reshape(4, 6)
+        # the reference world's contacts: the free-direction part Y_c(chi_r) theta_c_ref (eq. 45
+        # with the reference parameters), the constraint part the same map as the law's
+        chi_r, chi = res.chi
+        sg_c = np.sign(chi_r)
+        W_ref = (self.th_c_ref[:, 0] * chi_r + self.th_c_ref[:, 1] * sg_c)[:, None] * p.free_wrench
+        F_C_act = (p.contact_wrench @ (D_act - W_ref.sum(0))).reshape(4, 6) + W_ref
         F_A_act = F_W_act + F_C_act  # eq. (44) with the same contact map as the law
         F_W_r = np.einsum("bij,bj->bi", U_W, res.F_star_r[1:])
         dF_A = res.F_A_r - F_A_act
@@ -419,22 +425,26 @@ class PlatformStability:
         tau_act = rA[:, 0] * dw_fd + rA[:, 1] * w + rA[:, 2] * np.sign(w) + np.einsum("ik,ik->i", p.S, F_A_act)
         p_drv_A = e_w * (res.tau - tau_act)
         s_A = np.stack([dw_r * e_w, w_r * e_w, np.sign(w_r) * e_w], -1)
-        rho_A = rho[5 * N_THETA:].reshape(4, 3)
-        nu_A = 0.5 * rA[:, 0] * e_w**2 + par[5 * N_THETA:].reshape(4, 3).sum(1)
+        rho_A = rho[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3)
+        nu_A = 0.5 * rA[:, 0] * e_w**2 + par[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3).sum(1)
         exc_A = 0.5 * (rho_A * s_A**2).sum(1) * dt + 0.5 * np.abs(rA[:, 0] * e_w * (dw_r - prev["dw_r"]))
         diss_vm = e_Pc @ (self.K_vm * e_Pc)
 
-        # ground contacts (eqs. 71-72): nu_Ci = sum (theta_c - theta_c_hat)^2 / (2 rho_c) = 0, as
-        # theta_c is not adapted (decisions 7); the modelled VPF is the free-direction part
+        # ground contacts (eqs. 71-72): nu_Ci = sum (theta_c - theta_c_hat)^2 / (2 rho_c) (0 where
+        # rho_c = 0, the default); the modelled VPF is the free-direction part
         # (chi_r - chi)^T Y_c (theta_c_hat - theta_c); the constrained-direction part, zero for a
         # rolling contact (eq. 13), is the measured motion's slip: the ground's port p_drive.
+        e_c = chi_r - chi
+        s_c = np.stack([chi_r * e_c, sg_c * e_c], -1)
+        nu_C = par[PLATFORM_O_C:].reshape(4, 2).sum(1)
+        exc_C = 0.5 * (rho[PLATFORM_O_C:].reshape(4, 2) * s_c**2).sum(1) * dt
         z4 = np.zeros(4)
-        nu = np.concatenate([nu_b, nu_A, [0.0], z4])
+        nu = np.concatenate([nu_b, nu_A, [0.0], nu_C])
         diss = np.concatenate([diss_b, self.k_A * e_w**2, [diss_vm], z4])
         p_in = np.concatenate([[p_Pc_body], p_W_wheel, p_A_joint, [0.0], p_C_ground])
         p_out = np.concatenate([[p_Pp + p_A_body.sum()], p_C_wheel, p_W_joint, [p_Pc_vm], z4])
         drv = np.concatenate([np.zeros(5), p_drv_A, [0.0], p_C_free - p_C_ground])
-        ex = np.concatenate([exc_b, exc_A, [0.0], z4])
+        ex = np.concatenate([exc_b, exc_A, [0.0], exc_C])
         _fill(t, self.names, nu, diss, p_in, p_out, drv, ex, self._nu_prev if t.valid else nu, dt)
         self._nu_prev = nu
         return t
@@ -455,8 +465,8 @@ class PlatformStability:
         par = _par_energy(self.theta_ref, res.theta, p.rho)
         e_w = w_r - w
         nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[:5 * N_THETA].reshape(5, N_THETA).sum(1)
-        nu_A = 0.5 * self.th_A_ref[:, 0] * e_w**2 + par[5 * N_THETA:].reshape(4, 3).sum(1)
-        self._nu_prev = np.concatenate([nu_b, nu_A, [0.0], np.zeros(4)])
+        nu_A = 0.5 * self.th_A_ref[:, 0] * e_w**2 + par[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3).sum(1)
+        self._nu_prev = np.concatenate([nu_b, nu_A, [0.0], par[PLATFORM_O_C:].reshape(4, 2).sum(1)])
 
 
 def inp_planar(xi: np.ndarray) -> np.ndarray:
@@ -600,7 +610,7 @@ def theta_groups(side: str, n_theta: int, slices: dict | None = None) -> dict[st
 
     Arm (slices = ArmParams.slices): link<i>, EE (10 each), joint<i>_q (link-side
     friction, 2), joint<i>_phi (motor side, 3), joint<i>_kf (stiffness, 1), env (f_e, 3).
-    Platform: Pc_body, wheel_<w> (10 each), wheel_joint_<w> (3 each).
+    Platform: Pc_body, wheel_<w> (10 each), wheel_joint_<w> (3 each), contact_<w> (theta_c, 2 each).
     """
     out: dict[str, slice] = {}
     if side == "arm":
@@ -618,8 +628,10 @@ def theta_groups(side: str, n_theta: int, slices: dict | None = None) -> dict[st
         for i, w in enumerate(WHEELS):
             out[f"wheel_{w}"] = slice((i + 1) * N_THETA, (i + 2) * N_THETA)
         for i, w in enumerate(WHEELS):
-            o = 5 * N_THETA + 3 * i
+            o = PLATFORM_O_A + 3 * i
             out[f"wheel_joint_{w}"] = slice(o, o + 3)
+        for i, w in enumerate(WHEELS):
+            out[f"contact_{w}"] = slice(PLATFORM_O_C + 2 * i, PLATFORM_O_C + 2 * i + 2)
     return out
 
 
@@ -715,6 +727,7 @@ def telemetry_names(side: str, n: int = 7) -> list[str]:
                   + [f"joint{i + 1}_{p}" for i in range(n) for p in ("q", "phi", "kf")] + ["env"])
     else:
         subs, cuts = platform_subsystems(), platform_cuts() + ["Pp"]
-        groups = ["Pc_body"] + [f"wheel_{w}" for w in WHEELS] + [f"wheel_joint_{w}" for w in WHEELS]
+        groups = (["Pc_body"] + [f"wheel_{w}" for w in WHEELS] + [f"wheel_joint_{w}" for w in WHEELS]
+                  + [f"contact_{w}" for w in WHEELS])
     return ([f"vpf/{c}" for c in cuts] + [f"{k}/{s}" for k in ("nu", "diss", "vs_margin") for s in subs]
             + [f"{k}/{g}" for k in ("theta_hat", "theta_lo", "theta_hi", "pinned") for g in groups])

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from plant_sim.physics import Physics
 from plant_sim.plant import Plant
+from vdc_core.mecanum import N_FREE
 from vdc_core.hold import HoldController
 from vdc_core.robot_params import PLATFORM
 
@@ -75,3 +77,50 @@ def test_wheel_angle_integrates_wheel_rate(wheels):
     # trapezoid vs exact integral: O(dt^2) x wheel acceleration, sampled at 1 kHz
     np.testing.assert_allclose(state.wheel_angle, angle, atol=2e-4)
     assert np.all(np.abs(state.wheel_angle) > 0.3 * np.abs(rates) * 0.5)
+
+
+def _drive_power(resistance: tuple[float, float], wheels: str = "ideal") -> tuple[float, float]:
+    """Mean drive power [W] and mean |chi| [m/s] at a steady forward 0.3 m/s (1 s to settle,
+    0.5 s averaged), with the rollers' resistance (viscous, Coulomb) along each contact's
+    free direction."""
+    from dataclasses import replace
+
+    from plant_sim.scenario import Scenario
+
+    plant = Plant(wheels, noise=False)
+    phys = replace(Physics(), roller_viscous=resistance[0], roller_coulomb=resistance[1])
+    plant.reset(Scenario(wheels=wheels, physics=phys))
+    rates = IK @ np.array([0.3, 0.0, 0.0])
+    hold = HoldController.at(plant.truth)
+    act = [plant.model.actuator(f"wheel_{w}_vel").id for w in ("fl", "fr", "bl", "br")]
+    power, chi = [], []
+    for k in range(1500):
+        cmd = hold(plant.truth)
+        cmd.wheel_velocity = rates
+        plant.step(cmd)
+        if k >= 1000:
+            d = plant.data
+            power.append(float(d.actuator_force[act] @ d.actuator_velocity[act]))
+            tw = plant.truth.twist
+            chi.append(np.abs(N_FREE[:, :2] @ tw[:2]).mean())
+    return float(np.mean(power)), float(np.mean(chi))
+
+
+def test_roller_resistance_dissipates_its_force_times_the_free_velocity():
+    """[floor] roller_viscous / roller_coulomb: at a steady forward speed the drives supply,
+    on top of what free rollers take, exactly sum_i (f_v chi_i + f_c) |chi_i| (the power
+    balance at constant kinetic energy; each contact moves along its free direction at
+    |chi| = v / sqrt(2))."""
+    f_v, f_c = 20.0, 4.0
+    p_free, chi = _drive_power((0.0, 0.0))
+    p_res, _ = _drive_power((f_v, f_c))
+    assert chi == pytest.approx(0.3 / np.sqrt(2.0), rel=0.02)
+    want = 4 * (f_v * chi + f_c) * chi
+    assert p_res - p_free == pytest.approx(want, rel=0.05), (p_res, p_free, want)
+
+
+def test_roller_resistance_on_the_12_roller_wheel_is_refused():
+    from plant_sim.mjcf import build_model
+
+    with pytest.raises(ValueError, match="ideal wheels only"):
+        build_model("rollers", Physics(roller_viscous=1.0))

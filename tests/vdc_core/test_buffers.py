@@ -52,7 +52,7 @@ def test_arm_result_fields_are_the_kernel_layout(n):
 def test_platform_result_fields_are_the_kernel_layout():
     names = [f.name for f in out_fields(PlatformResult)]
     assert list(PLATFORM_LAYOUT.names) == names == list(PLATFORM_INDEX._fields)
-    assert PLATFORM_LAYOUT.shapes[names.index("theta")] == (62,)
+    assert PLATFORM_LAYOUT.shapes[names.index("theta")] == (70,)
 
 
 def test_field_index_of_a_record():

@@ -21,7 +21,14 @@ import scenarios
 from plant_sim.physics import PAYLOAD_RADIUS
 from plant_sim.scenario import load_scenario
 from vdc_core.arm import COM_MARGIN, make_arm_params
-from vdc_core.model import dynamic_parameters, gen3_chain, inertia_matrix, platform_body_inertia
+from vdc_core.model import (
+    PLATFORM_O_A,
+    PLATFORM_O_C,
+    dynamic_parameters,
+    gen3_chain,
+    inertia_matrix,
+    platform_body_inertia,
+)
 from vdc_core.platform import make_platform_params
 from vdc_core.robot_params import ROBOT
 
@@ -66,14 +73,18 @@ def test_every_true_arm_parameter_lies_inside_its_bounds(name):
 
 @pytest.mark.parametrize("name", scenarios.names())
 def test_the_platform_bodys_and_wheel_joints_truths_lie_inside_their_bounds(name):
-    """The chassis (mass and inertia scaled by the scenario, plant_sim/mjcf.py) and the wheel
+    """The chassis (mass and inertia scaled by the scenario, plant_sim/mjcf.py), the wheel
     joints, whose plant is the admittance M dw + D w = tau with no Coulomb term (so that
-    estimate's truth, 0, is its lower bound: it touches it whenever its signal is negative)."""
+    estimate's truth, 0, is its lower bound: it touches it whenever its signal is negative),
+    and the contacts' roller resistance (the scenario's [floor] roller_viscous / _coulomb)."""
     s = platform_body_inertia(ROBOT)
-    k = load_scenario(scenarios.resolve(name)).physics.mismatch.platform_mass
+    phys = load_scenario(scenarios.resolve(name)).physics
+    k = phys.mismatch.platform_mass
     pc = dynamic_parameters(pin.Inertia(s.mass * k, np.asarray(s.lever), np.asarray(s.inertia) * k))
     wheel_joint = np.array([ROBOT.admittance.inertia, ROBOT.admittance.damping, 0.0])
-    for true, sl in ((pc, slice(0, 10)), (np.tile(wheel_joint, 4), slice(-12, None))):
+    contact = np.tile([phys.roller_viscous, phys.roller_coulomb], 4)
+    for true, sl in ((pc, slice(0, 10)), (np.tile(wheel_joint, 4), slice(PLATFORM_O_A, PLATFORM_O_C)),
+                     (contact, slice(PLATFORM_O_C, None))):
         lo, hi = PLATFORM.lower[sl], PLATFORM.upper[sl]
         assert np.all((lo <= true) & (true <= hi)), (true, lo, hi)
 

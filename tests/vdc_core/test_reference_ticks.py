@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from vdc_core.arm import COULOMB_REST, ArmResult, ArmState, arm_kinematics, arm_step, make_arm_params
 from vdc_core.buffers import out_fields
+from vdc_core.gains import PlatformGains
 from vdc_core.jit import rigid_body_force_into
 from vdc_core.model import gen3_chain, random_chain
 from vdc_core.platform import (
@@ -105,7 +106,8 @@ def _random_platform_inputs(rng, k):
 
 @pytest.mark.parametrize("adapt", [True, False])
 def test_platform_tick_equals_its_numpy_reference(adapt):
-    params = make_platform_params()
+    # every estimate adapted, theta_c's too (its default rho_c is 0)
+    params = make_platform_params(gains=PlatformGains(rho_c=1.0))
     rng = np.random.default_rng(23)
     for k in range(40):
         inp = _random_platform_inputs(rng, k)

@@ -4,11 +4,16 @@ excess, VPF cancellation at every cut, mutations that must make the checker fire
 the subsystem, and required accelerations that are derivatives of the required velocities.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from experiments.stability import Mutation, run
-from vdc_core.stability import arm_cuts, arm_subsystems, platform_cuts, platform_subsystems
+from vdc_core.gains import PlatformGains
+from vdc_core.model import PLATFORM_O_C
+from vdc_core.platform import PlatformInputs, PlatformState, make_platform_params, platform_step
+from vdc_core.stability import PlatformStability, arm_cuts, arm_subsystems, platform_cuts, platform_subsystems
 
 pytestmark = pytest.mark.cpu  # in one process, no clocks: `make test` runs two at a time
 
@@ -169,3 +174,41 @@ def test_the_checkers_reference_model_is_rigid_bodys_bit_for_bit():
             w, a, V_r = rng.normal(size=(b, 3)), rng.normal(size=(b, 6)), rng.normal(size=(b, 6))
             assert np.array_equal(C(w), coriolis_matrix(theta, w))
             assert np.array_equal(_regressor(a, V_r, w), regressor_explicit(a, V_r, w))
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_ground_inequality_of_the_theta_c_law_is_tight_and_a_flipped_update_breaks_it(flip):
+    """Eqs. (71)-(72) per tick, random inputs through the platform step itself: with
+    theta_c adapting (off its bounds), the wheel-ground residual nu_Ci' - p_Ci is exactly the
+    discrete-time excess 1/2 rho_c |s_c|^2 dt (nu against the checker's reference theta_c =
+    0, the nominal). With the update's sign flipped it is -2 s_c . theta_c_hat + excess."""
+    rho_c = 0.05
+    params = make_platform_params(gains=PlatformGains(rho_c=rho_c))
+    law = params
+    if flip:
+        rho = params.rho.copy()
+        rho[PLATFORM_O_C:] *= -1.0
+        law = replace(params, rho=rho)
+    checker = PlatformStability(params)
+    rng = np.random.default_rng(11)
+    theta = params.theta0.copy()
+    theta[PLATFORM_O_C:] = rng.uniform(2.0, 8.0, 8)  # inside (0, upper): no projection
+    state = PlatformState(theta=theta)
+    for _ in range(3):
+        inp = PlatformInputs(twist=rng.normal(size=3) * 0.3, wheel_angle=rng.uniform(-3, 3, 4),
+                             wheel_rate=rng.normal(size=4), xi_r=rng.normal(size=3) * 0.3, dxi_r=rng.normal(size=3),
+                             omega_r=rng.normal(size=4), domega_r=rng.normal(size=4), F_r_Pp=rng.normal(size=6) * 10)
+        theta_in = state.theta.copy()
+        state, res = platform_step(law, state, inp)
+        t = checker.update(res, inp, theta_in)
+    chi_r, chi = res.chi
+    e_c = chi_r - chi
+    s_c = np.stack([chi_r * e_c, np.sign(chi_r) * e_c], -1)
+    th_in = theta_in[PLATFORM_O_C:].reshape(4, 2)
+    for i, w in enumerate(("fl", "fr", "bl", "br")):
+        r, ex = t.residual[f"ground_{w}"], t.excess[f"ground_{w}"]
+        np.testing.assert_allclose(ex, 0.5 * rho_c * (s_c[i] ** 2).sum() * DT, rtol=1e-12)
+        # the flipped law steps by -rho s dt: r = -2 s . theta_in + excess (reference theta_c = 0)
+        want = ex + (-2.0 * s_c[i] @ th_in[i] if flip else 0.0)
+        scale = np.abs(s_c[i] @ th_in[i]) + ex
+        assert abs(r - want) < 1e-7 * scale + 1e-12, (w, r, want)

@@ -18,7 +18,7 @@ from vdc_core.adaptation import projection_step
 from vdc_core.arm import COULOMB_REST, ArmParams, ArmState
 from vdc_core.filters import derivative_initial_state
 from vdc_core.model import N_THETA
-from vdc_core.platform import PlatformControllerParams, PlatformInputs, PlatformState, planar_twist
+from vdc_core.platform import O_A, O_C, PlatformControllerParams, PlatformInputs, PlatformState, planar_twist
 from vdc_core.rigid_body import regressor_explicit, required_net_force
 from vdc_core.signals import ArmMeasurement, VelocityElement
 from vdc_core.spatial import motion_cross
@@ -139,7 +139,8 @@ def platform_tick_reference(params: PlatformControllerParams, state: PlatformSta
     """
     theta, g = state.theta, params.g6
     th_b = theta[:5 * N_THETA].reshape(5, N_THETA)  # Pc, W_fl, W_fr, W_bl, W_br
-    th_A = theta[5 * N_THETA:].reshape(4, 3)  # wheel joints: inertia, viscous, Coulomb
+    th_A = theta[O_A:O_C].reshape(4, 3)  # wheel joints: inertia, viscous, Coulomb
+    th_c = theta[O_C:].reshape(4, 2)  # contacts: the rollers' viscous and Coulomb resistance
     V_Pc, V_r_Pc, dV_r_Pc = planar_twist(inp.twist), planar_twist(inp.xi_r), planar_twist(inp.dxi_r)
     w, w_r, dw_r = inp.wheel_rate, inp.omega_r, inp.domega_r
 
@@ -154,6 +155,9 @@ def platform_tick_reference(params: PlatformControllerParams, state: PlatformSta
     V_r = np.vstack([V_r_Pc, _to_local(U_W, v_r_root)])
     a_r = np.vstack([dV_r_Pc - g, _to_local(U_W, a_root)])
     e = V_r - V
+    # eqs. (13), (42): the contact points' velocities along their free directions
+    chi_r = np.einsum("ik,ik->i", params.free_wrench, v_r_root)
+    chi = np.einsum("ik,ik->i", params.free_wrench, V_Pc + rel)
 
     # eqs. (31), (43): rigid bodies; s = Y^T e (eq. 32).
     F_star_r, s_body = required_net_force(a_r, V_r, V[:, 3:], th_b, params.K, e)
@@ -162,17 +166,25 @@ def platform_tick_reference(params: PlatformControllerParams, state: PlatformSta
     F_Pc_r = -params.K_vm * e[0]
     F_W = _to_root(U_W, F_star_r[1:])
     D = -(F_star_r[0] - F_Pc_r) - params.U_Pc_Pp @ inp.F_r_Pp - F_W.sum(0)
-    # eqs. (44), (45), docs/design.md §1.5: contact forces, linear in D; ^Pc U_Ai ^Ai F_r = F_W + contact wrench.
-    contact = (params.contact_force @ D).reshape(4, 3)
-    F_A_r = F_W + (params.contact_wrench @ D).reshape(4, 6)
+    # eq. (45): C_i F_wg,r = T_c Y_c theta_c_hat + T_f phi_d. The free-direction forces come
+    # from theta_c_hat; the constraint forces (docs/design.md §1.5, linear) carry the rest of D.
+    sg_c = np.sign(chi_r)
+    f_free = th_c[:, 0] * chi_r + th_c[:, 1] * sg_c
+    W_free = f_free[:, None] * params.free_wrench
+    D = D - W_free.sum(0)
+    # eq. (44): ^Pc U_Ai ^Ai F_r = F_W + the contact's wrench.
+    contact = (params.contact_force @ D).reshape(4, 3) + W_free[:, :3]
+    F_A_r = F_W + (params.contact_wrench @ D).reshape(4, 6) + W_free
 
     # eq. (46): wheel joints, tau = Y_A theta_A + z^T ^Ai F_r + k_A (w_r - w); eq. (47): s_A.
     e_w = w_r - w
     sg = np.sign(w_r)
     tau = (th_A[:, 0] * dw_r + th_A[:, 1] * w_r + th_A[:, 2] * sg + np.einsum("ik,ik->i", params.S, F_A_r)
            + params.gains.k_A * e_w)
-    s = np.concatenate([s_body.ravel(), np.stack([dw_r * e_w, w_r * e_w, sg * e_w], -1).ravel()])
+    e_c = chi_r - chi
+    s = np.concatenate([s_body.ravel(), np.stack([dw_r * e_w, w_r * e_w, sg * e_w], -1).ravel(),
+                        np.stack([chi_r * e_c, sg_c * e_c], -1).ravel()])  # eq. (45): s_c = Y_c^T (chi_r - chi)
     theta_new = projection_step(theta, s, params.rho, params.lower, params.upper, params.dt) if adapt else theta.copy()
     return {"tau": tau, "V": V, "V_r": V_r, "F_star_r": F_star_r, "F_A_r": F_A_r, "F_Pc_r": F_Pc_r,
-            "contact": contact, "theta": theta_new,
+            "contact": contact, "theta": theta_new, "chi": np.stack([chi_r, chi]),
             "vpf_Pc": np.array([e[0] @ F_Pc_r])}  # eq. (77): the actual force at Pc is zero
