@@ -23,7 +23,6 @@ import numpy as np
 from services.commands.common import Progress, progress_due
 from vdc_core import controllers as ctl
 from vdc_core import stability as vs
-from vdc_core.model import PLATFORM_O_C
 
 
 @dataclass
@@ -34,14 +33,11 @@ class Mutation:
         link_K_sign: index of the body (0-based link) whose K the kernel gets with a flipped sign.
         dV_r_bias: added to every component of the required acceleration at P_p the arm gets.
         contact_free: the contact map also pushes along the free directions (`_contact_free_params`).
-        theta_c_flip: the law's theta_c update runs with -rho_c (a broken eq. 45 adaptation:
-            theta_c_hat climbs away from the truth); the terms keep the design rho_c.
     """
 
     link_K_sign: int | None = None
     dV_r_bias: float = 0.0
     contact_free: float = 0.0
-    theta_c_flip: bool = False
 
 
 def _contact_free_params(params, a: float):
@@ -115,22 +111,14 @@ class StabilityRun:
 
     def _platform_step(self, inner: Callable) -> Callable:
         def step(params, state, inp, adapt=True):
-            design_rho = params.rho
-            if self.mutation.contact_free or self.mutation.theta_c_flip:
+            if self.mutation.contact_free:
                 if self._mut_params is None or self._mut_params[0] is not params:
-                    mutated = params
-                    if self.mutation.contact_free:
-                        mutated = _contact_free_params(mutated, self.mutation.contact_free)
-                    if self.mutation.theta_c_flip:
-                        rho = params.rho.copy()
-                        rho[PLATFORM_O_C:] *= -1.0
-                        mutated = replace(mutated, rho=rho)
-                    self._mut_params = (params, mutated)
+                    self._mut_params = (params, _contact_free_params(params, self.mutation.contact_free))
                 params = self._mut_params[1]
             theta_in = state.theta
             new_state, res = inner(params, state, inp, adapt)
             if self.plat is None:
-                self.plat = vs.PlatformStability(replace(params, rho=design_rho))
+                self.plat = vs.PlatformStability(params)
             F_act = self.arm.F_Pp_act if self.arm is not None else None
             t = self.plat.update(res, inp, theta_in, F_Pp_act=F_act)
             if self.trace:
