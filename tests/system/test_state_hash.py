@@ -6,7 +6,8 @@ the four service nodes in lockstep in one process (services.inprocess.run_lockst
 default scenario "realistic" (its noise on, its seed 0), its default trajectory (eq. 87),
 the default `delayed` schedule, 2 s = 2000 ticks, and hashes the plant's exact state of
 every tick (sim/truth, PlantTruth: ticks 0..2000) with sha256. The same run over zenoh in
-four processes (`separate`) must give the same hash (slow).
+four processes (`separate`) must give the same hash (slow). PINNED_DUAL1 pins the same run
+on dual scenario 1's trajectory, which goes through the task level.
 
 The hash (`truth_hash`): for every truth state in tick order, the float64 bytes
 (little-endian) of tick, t, then every array field in PlantTruth.ARRAYS order (pose, twist,
@@ -60,21 +61,21 @@ def first_difference(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> str:
     return "none"
 
 
-def inprocess_truth(duration: float = DURATION) -> dict[str, np.ndarray]:
+def inprocess_truth(duration: float = DURATION, trajectory: str | None = None) -> dict[str, np.ndarray]:
     from services.inprocess import run_lockstep
     from services.nodes import NodeConfig
 
-    r = run_lockstep(NodeConfig(scenario="realistic", duration=duration))
+    r = run_lockstep(NodeConfig(scenario="realistic", duration=duration, trajectory=trajectory))
     assert len(r["truth_states"]) == int(round(duration * 1e3)) + 1
     return truth_arrays(r["truth_states"])
 
 
-def _check_pin(h: str) -> None:
+def _check_pin(h: str, pinned: str = PINNED, what: str = "realistic") -> None:
     if os.environ.get("WMM_PRINT_HASH"):
-        print(f"\ntruth hash: {h}")
+        print(f"\ntruth hash ({what}): {h}")
     if not X86:
-        pytest.skip(f"PINNED is for x86-64; this machine ({platform.machine()}) gives {h}")
-    assert h == PINNED, (f"the 2 s realistic run's truth hash changed: {h} (pinned {PINNED}). Only a commit "
+        pytest.skip(f"the pins are for x86-64; this machine ({platform.machine()}) gives {h}")
+    assert h == pinned, (f"the 2 s {what} run's truth hash changed: {h} (pinned {pinned}). Only a commit "
                          "that changes the control law or the plant on purpose may re-pin (module doc).")
 
 
@@ -82,6 +83,17 @@ def _check_pin(h: str) -> None:
 def test_inprocess_truth_hash_is_pinned():
     """In process: the hash equals PINNED (about 3 s of run time once numba's cache is warm)."""
     _check_pin(truth_hash(inprocess_truth()))
+
+
+# The task modes: the same run on dual scenario 1's trajectory (Section V-D), whose task
+# level (vdc_core/task.py: TaskLevel, the task-priority resolution) the joint run does not
+# enter. Same rule as PINNED.
+PINNED_DUAL1 = "89eed7c7490ec41b0395da40829c58bc1081749c6449f5a41ef3e85fea5d3ef5"
+
+
+@pytest.mark.cpu
+def test_inprocess_dual1_truth_hash_is_pinned():
+    _check_pin(truth_hash(inprocess_truth(trajectory="dual1")), PINNED_DUAL1, "realistic dual1")
 
 
 # The plant alone, every shipped scenario (ideal and roller wheels, payloads, noise), 300
