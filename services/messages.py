@@ -409,6 +409,10 @@ def _field_slices(arrays: tuple[tuple[str, tuple[int, ...]], ...]) -> tuple[tupl
 
 
 _SLICES = {m: _field_slices(f) for m, f in _FLAT.items()}
+# decode's fast path for the _FLAT types (the per-tick streams): the keys as `encode` writes
+# them, and per array its shape as msgpack returns it and its byte count.
+_FAST_DECODE = {m.TYPE: (m, ("v", "type", *_HEADER, *m.ARRAYS), tuple((_SHAPE_LISTS[sh], _NBYTES[sh]) for _, sh in f))
+                for m, f in _FLAT.items()}
 
 
 # ---------------------------------------------------------------------------- encode / decode
@@ -442,6 +446,48 @@ def encode(msg: Message, stamp_ns: int | None = None) -> bytes:
     if isinstance(msg, Telemetry):
         d["arrays"] = {k: _pack_array(v) for k, v in msg.arrays.items()}
     return msgpack.packb(d, use_bin_type=True)
+
+
+def _decode_flat(d: dict, cls: type[Message], wire_keys: tuple[str, ...], arrays: tuple) -> Message | None:
+    """The message of a well-formed payload of a _FLAT type, exactly as the checks below
+    would build it (views of one read-only buffer); None for anything else, which then takes
+    those checks and their error messages."""
+    if tuple(d) != wire_keys:
+        return None
+    v, tick, t, stamp, src = d["v"], d["tick"], d["t"], d["stamp_ns"], d["src"]
+    if (type(v) is not int or v != SCHEMA_VERSION or type(tick) is not int or type(stamp) is not int
+            or type(src) is not str or not ((type(t) is float or type(t) is int) and math.isfinite(t))):
+        return None
+    chunks = []
+    for name, (shape, nbytes) in zip(wire_keys[6:], arrays, strict=True):
+        raw = d[name]
+        if (type(raw) is not list or len(raw) != 2 or raw[0] != shape or type(raw[1]) is not bytes
+                or len(raw[1]) != nbytes):
+            return None
+        chunks.append(raw[1])
+    flat = np.frombuffer(chunks[0] if len(chunks) == 1 else b"".join(chunks), dtype=_F8)
+    if not _all_finite(flat):
+        return None
+    msg = _views(cls, tick, float(t), src, flat)
+    msg.__dict__["stamp_ns"] = stamp
+    return msg
+
+
+def _all_finite(flat: np.ndarray) -> bool:
+    """Every value of a float64 vector finite, at a third of np.isfinite(x).all()'s cost on
+    the per-tick messages: x . (1e-300, ...) is finite exactly when every x is. A finite x
+    contributes at most 1.8e8 (no overflow, and no floating-point warning); an inf stays
+    inf and a NaN stays NaN (an array holding both +inf and -inf makes numpy warn once)."""
+    n = flat.size
+    tiny = _TINY.get(n)
+    if tiny is None:
+        tiny = np.full(n, 1e-300)
+        if n <= 4096:  # the schema's sizes and telemetry's: a few dozen vectors in all
+            _TINY[n] = tiny
+    return math.isfinite(flat.dot(tiny))
+
+
+_TINY: dict[int, np.ndarray] = {}
 
 
 def _unpack_array(mtype: str, name: str, raw: Any, shape: tuple[int, ...] | None) -> np.ndarray:
@@ -479,6 +525,12 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
         d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several types
         raise MessageError(f"payload is not msgpack: {exc}") from None
+    if type(d) is dict:
+        fast = _FAST_DECODE.get(d.get("type"))  # type: ignore[arg-type]
+        if fast is not None and (expect is None or fast[0] is expect):
+            msg = _decode_flat(d, *fast)
+            if msg is not None:
+                return msg
     if not isinstance(d, dict):
         raise MessageError(f"payload must be a msgpack map, got {type(d).__name__}")
     v = d.get("v")
@@ -522,7 +574,7 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
     finite = True
     if chunks:  # one read-only float64 buffer; each field a view of its slice (one finiteness test)
         flat = np.frombuffer(chunks[0] if len(chunks) == 1 else b"".join(chunks), dtype=_F8)
-        finite = bool(np.isfinite(flat).all())
+        finite = _all_finite(flat)
         if len(fast) == 1:
             name, shape, _ = fast[0]
             values[name] = flat if len(shape) == 1 else flat.reshape(shape)
@@ -557,7 +609,7 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
         arrays = list(values["arrays"].values())
         if arrays:
             flat = np.frombuffer(b"".join([a.tobytes() for a in arrays]), dtype=_F8)
-            finite = bool(np.isfinite(flat).all())
+            finite = _all_finite(flat)
     if not finite:
         names = list(cls.ARRAYS or values.get("arrays", {}))
         arrays = list(values["arrays"].values()) if cls is Telemetry else [values[n] for n in cls.ARRAYS]

@@ -12,6 +12,7 @@ import pytest
 
 from services import keys
 from services.messages import (
+    _FAST_DECODE,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     ArmTorque,
@@ -25,6 +26,7 @@ from services.messages import (
     Telemetry,
     VersionError,
     WheelTorque,
+    _all_finite,
     decode,
     encode,
 )
@@ -216,3 +218,48 @@ def test_made_arrays_are_read_only_copies_in_every_path():
             assert encode(m, stamp_ns=1) == encode(made[0], stamp_ns=1)
     with pytest.raises(ValueError, match="from_flat"):
         PlantState.from_flat(0, 0.0, "p", np.zeros(3))
+
+
+@pytest.mark.parametrize("cls", [c for c in MESSAGE_TYPES.values() if c.TYPE in _FAST_DECODE],
+                         ids=[t for t in MESSAGE_TYPES if t in _FAST_DECODE])
+def test_the_fast_decode_path_builds_what_the_checked_path_builds(cls):
+    """A payload as `encode` writes it takes decode's fast path; the same map with its keys
+    in another order takes the field-by-field checks. Both give the same message: values,
+    header, field order, read-only arrays, and arrays that share one buffer."""
+    m = sample(cls)
+    payload = encode(m, stamp_ns=77)
+    d = msgpack.unpackb(payload, raw=False)
+    reordered = msgpack.packb(dict(reversed(list(d.items()))), use_bin_type=True)
+    fast, checked = decode(payload, cls), decode(reordered, cls)
+    assert equal(fast, m) and equal(checked, m)
+    assert list(vars(fast)) == list(vars(checked)) and vars(fast)["stamp_ns"] == vars(checked)["stamp_ns"] == 77
+    for n in cls.ARRAYS:
+        a, b = getattr(fast, n), getattr(checked, n)
+        assert a.shape == b.shape and not a.flags.writeable and not b.flags.writeable
+    # and a non-finite value still gets the checked path's error, naming the field
+    name = next(iter(cls.ARRAYS))
+    bad = dict(d)
+    arr = np.frombuffer(bad[name][1], dtype="<f8").copy()
+    arr[0] = np.nan
+    bad[name] = [bad[name][0], arr.tobytes()]
+    with pytest.raises(MessageError, match=f"non-finite values in {name}"):
+        decode(msgpack.packb(bad, use_bin_type=True), cls)
+
+
+def test_the_finiteness_test_takes_huge_and_tiny_finite_values_and_rejects_inf_and_nan():
+    """x . (1e-300, ...): inf and NaN are not finite, the largest and smallest finite values
+    are, and none of it raises a floating-point warning."""
+    import warnings
+
+    big = np.finfo(np.float64).max
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not _all_finite(np.array([1.0, np.inf]))
+        assert not _all_finite(np.array([np.nan, 1.0]))
+        assert not _all_finite(np.array([1.0, -np.inf, np.nan]))
+        assert not _all_finite(np.full(5000, np.nan)) and _all_finite(np.ones(5000))
+        assert _all_finite(np.array([5e-324, -0.0, 1e150])) and _all_finite(np.zeros(0))
+        assert _all_finite(np.full(4096, big)) and _all_finite(np.full(4096, -big))
+        assert not _all_finite(np.array([big, -np.inf]))
+        m = WheelTorque.make(1, 0.001, "p", tau=np.array([big, -big, 1e-300, 0.0]))
+        assert decode(encode(m)).tau.tobytes() == m.tau.tobytes()
