@@ -191,8 +191,8 @@ PLATFORM_LAYOUT = BufferLayout.of_record(PlatformResult, n_theta=N_PLATFORM_THET
 O = field_index(PlatformResult)  # the kernel's index of each output field
 
 
-# Upper bounds of theta_c per contact: 40 N s/m viscous, 20 N Coulomb [D]: a roller
-# resistance of 20 N at 0.5 m/s, about 6 % of a wheel's share of the platform's weight.
+# Upper bounds of theta_c per contact: 40 N s/m viscous, 20 N Coulomb [D]: up to 40 N of
+# roller resistance at 0.5 m/s, 8 % of a wheel's share (494 N) of the robot's weight.
 THETA_C_UPPER = np.array([40.0, 20.0])
 
 
