@@ -525,8 +525,8 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
         d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several types
         raise MessageError(f"payload is not msgpack: {exc}") from None
-    if type(d) is dict:
-        fast = _FAST_DECODE.get(d.get("type"))  # type: ignore[arg-type]
+    if type(d) is dict and type(d.get("type")) is str:
+        fast = _FAST_DECODE.get(d["type"])
         if fast is not None and (expect is None or fast[0] is expect):
             msg = _decode_flat(d, *fast)
             if msg is not None:
@@ -537,7 +537,7 @@ def decode(payload: bytes | bytearray | memoryview, expect: type[Message] | None
     if v != SCHEMA_VERSION or isinstance(v, bool):
         raise VersionError(v, d.get("type"), d.get("src"))
     mtype = d.get("type")
-    cls = MESSAGE_TYPES.get(mtype)  # type: ignore[arg-type]
+    cls = MESSAGE_TYPES.get(mtype) if type(mtype) is str else None  # a list or map is no type (nor hashable)
     if cls is None:
         raise MessageError(f"unknown message type {mtype!r}; valid: {', '.join(MESSAGE_TYPES)}")
     if expect is not None and cls is not expect:

@@ -246,6 +246,18 @@ def test_the_fast_decode_path_builds_what_the_checked_path_builds(cls):
         decode(msgpack.packb(bad, use_bin_type=True), cls)
 
 
+def test_a_malformed_type_or_version_is_a_message_error_not_a_crash():
+    """The fast path looks at "type" first: an unhashable one, or a wrong version with it,
+    still gets the checked path's errors."""
+    d = msgpack.unpackb(encode(sample(ArmTorque)), raw=False)
+    with pytest.raises(MessageError, match="unknown message type"):
+        decode(msgpack.packb({**d, "type": ["arm_torque"]}, use_bin_type=True))
+    with pytest.raises(VersionError):
+        decode(msgpack.packb({**d, "v": SCHEMA_VERSION + 1, "type": {"a": 1}}, use_bin_type=True))
+    with pytest.raises(VersionError):
+        decode(msgpack.packb({**d, "v": True}, use_bin_type=True), ArmTorque)
+
+
 def test_the_finiteness_test_takes_huge_and_tiny_finite_values_and_rejects_inf_and_nan():
     """x . (1e-300, ...): inf and NaN are not finite, the largest and smallest finite values
     are, and none of it raises a floating-point warning."""
