@@ -23,6 +23,7 @@ import numpy as np
 from services.commands.common import Progress, progress_due
 from vdc_core import controllers as ctl
 from vdc_core import stability as vs
+from vdc_core.mecanum import N_FREE
 
 
 @dataclass
@@ -44,11 +45,10 @@ def _contact_free_params(params, a: float):
     """Platform params whose contact map also pushes each wheel along its roller's free
     direction, a [N] per [N] of the wrench's fx (a broken eq. 45: force where chi moves)."""
     cf, cw = params.contact_force.copy(), params.contact_wrench.copy()
-    n_free = vs.N_FREE
     for i in range(4):
-        cf[3 * i:3 * i + 3, 0] += a * n_free[i]
-        cw[6 * i:6 * i + 3, 0] += a * n_free[i]
-        cw[6 * i + 3:6 * i + 6, 0] += a * np.cross(params.contacts[i], n_free[i])
+        cf[3 * i:3 * i + 3, 0] += a * N_FREE[i]
+        cw[6 * i:6 * i + 3, 0] += a * N_FREE[i]
+        cw[6 * i + 3:6 * i + 6, 0] += a * np.cross(params.contacts[i], N_FREE[i])
     return replace(params, contact_force=cf, contact_wrench=cw)
 
 

@@ -332,7 +332,6 @@ class PlatformStability:
         self.M_ref = mass_matrix(self.th_b_ref)
         self.C_ref = _RefCoriolis(self.th_b_ref)
         self.U_A_inv = np.linalg.inv(params.U_Pc_A)
-        self.n_free = N_FREE  # Pc axes
         self.names = platform_subsystems()
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
@@ -397,7 +396,7 @@ class PlatformStability:
         p_C_ground = np.einsum("ij,ij->i", v_c, df_c)
         # free direction of each contact (the roller spins: perpendicular to the traction
         # (1, s_i), in the ground plane) vs the constrained ones (roller axis, normal)
-        p_C_free = np.einsum("ij,ij->i", v_c, self.n_free) * np.einsum("ij,ij->i", df_c, self.n_free)
+        p_C_free = np.einsum("ij,ij->i", v_c, N_FREE) * np.einsum("ij,ij->i", df_c, N_FREE)  # Pc axes
         nC = _norm(dF_C)
         for i, wn in enumerate(WHEELS):
             t.cancel[f"C_{wn}"] = (p_C_wheel[i], p_C_ground[i], neW[i] * nC[i])

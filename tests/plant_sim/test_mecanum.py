@@ -7,8 +7,8 @@ import pytest
 
 from plant_sim.physics import Physics
 from plant_sim.plant import Plant
-from vdc_core.mecanum import N_FREE
 from vdc_core.hold import HoldController
+from vdc_core.mecanum import N_FREE
 from vdc_core.robot_params import PLATFORM
 
 R, L = PLATFORM.wheel_radius, PLATFORM.l
@@ -116,7 +116,7 @@ def test_roller_resistance_dissipates_its_force_times_the_free_velocity():
     p_res, _ = _drive_power((f_v, f_c))
     assert chi == pytest.approx(0.3 / np.sqrt(2.0), rel=0.02)
     want = 4 * (f_v * chi + f_c) * chi
-    assert p_res - p_free == pytest.approx(want, rel=0.05), (p_res, p_free, want)
+    assert p_res - p_free == pytest.approx(want, rel=0.02), (p_res, p_free, want)  # measured 0.9 % off
 
 
 def test_roller_resistance_on_the_12_roller_wheel_is_refused():
