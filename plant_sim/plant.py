@@ -316,7 +316,13 @@ class Plant:
             raise ValueError("PlantCommand has non-finite values")
         if self.scenario.ee_force:
             self._apply_ee_wrench(self.tick * CONTROL_DT)
-        mujoco.mj_step(m, d, nstep=SUBSTEPS)
+        # The first substep is mj_step without its position and velocity stages: they are the
+        # last mj_forward's (every path that moves qpos or qvel ends in one: reset, advance),
+        # and the command enters only after them. mj_step2 is the rest of mj_step
+        # (actuation, acceleration, constraint, sensors, the implicit integrator), so the
+        # state is bit for bit mj_step's (the state-hash pins); ~12 us less per tick.
+        mujoco.mj_step2(m, d)
+        mujoco.mj_step(m, d, nstep=SUBSTEPS - 1)
         if self.wheels == "ideal":
             self._rezero_wheels()
         # Sensors and tendon forces after mj_step describe the pre-step state [docs/robot.md §4].
