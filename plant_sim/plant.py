@@ -23,7 +23,7 @@ from plant_sim.mjcf import Wheels, build_model, mat_to_quat
 from plant_sim.noise import MOTOR_TORQUE_CONSTANT, NoiseConfig
 from plant_sim.physics import Physics, spring_deflection
 from plant_sim.scenario import Scenario, ee_wrench
-from vdc_core.jit import JIT  # compiled once, cached on disk
+from vdc_core.jit import JIT, readonly  # compiled once, cached on disk
 from vdc_core.robot_params import CONTROL_DT, PLANT_DT, PLATFORM, WHEEL_RATE_LIMIT
 from vdc_core.signals import ROBOT_STATE_ARRAYS, TRUE_STATE_ARRAYS, PlantCommand, RobotState, TrueState
 
@@ -312,7 +312,8 @@ class Plant:
         if tau.shape != (7,) or wv.shape != (4,):
             raise ValueError(f"PlantCommand shapes: tau_arm {tau.shape} (want (7,)), "
                              f"wheel_velocity {wv.shape} (want (4,))")
-        if not _command_into(d.ctrl, self._arm_act, tau, self._tau_hi, self._wheel_act, wv, WHEEL_RATE_LIMIT):
+        if not _command_into(d.ctrl, self._arm_act, readonly(tau), self._tau_hi, self._wheel_act, readonly(wv),
+                             WHEEL_RATE_LIMIT):
             raise ValueError("PlantCommand has non-finite values")
         if self.scenario.ee_force:
             self._apply_ee_wrench(self.tick * CONTROL_DT)

@@ -17,6 +17,16 @@ from vdc_core.rigid_body import N_THETA
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
+def readonly(a: np.ndarray) -> np.ndarray:
+    """`a`, or a read-only view of it, for a kernel argument that is sometimes a message's
+    read-only view and sometimes a fresh array: numba compiles one signature per
+    writability, and the second cost every cold process ~4 s of compiling."""
+    if a.flags.writeable:
+        a = a.view()
+        a.flags.writeable = False
+    return a
+
+
 @njit(inline="always", **JIT)  # numba-level inlining: a call here costs ~0.1 us
 def seg(out, off, k):
     """Field k of a flat output buffer: out[off[k]:off[k + 1]] (buffers.BufferLayout.offsets)."""

@@ -38,6 +38,7 @@ from vdc_core.jit import (
     U_times_vec_add,
     clamp_step,
     motion_cross_into,
+    readonly,
     rigid_body_force_into,
     seg,
     vec_times_U_into,
@@ -378,7 +379,8 @@ def platform_step(params: PlatformControllerParams, state: PlatformState, inp: P
     buf = np.empty(lay.size)
     g = params.gains
     _platform_tick(np.array((inp.twist, inp.xi_r, inp.dxi_r)),
-                   np.array((inp.wheel_angle, inp.wheel_rate, inp.omega_r, inp.domega_r)), inp.F_r_Pp, state.theta,
+                   np.array((inp.wheel_angle, inp.wheel_rate, inp.omega_r, inp.domega_r)), readonly(inp.F_r_Pp),
+                   state.theta,
                    params.S, params.UW_c, params.UW_s, params.UW_1, params.U_Pc_Pp, params.contact_wrench,
                    params.contact_force, params.free_wrench, params.K, params.K_vm, float(g.k_A), params.g6,
                    params.rho, params.lower, params.upper, params.dt, adapt, lay.offsets, buf)
