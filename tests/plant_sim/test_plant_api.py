@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
 from plant_sim.noise import NoiseConfig
-from plant_sim.plant import Plant, PlantCommand
+from plant_sim.plant import SUBSTEPS, Plant, PlantCommand
 from vdc_core.hold import HoldController
 from vdc_core.robot_params import PAPER_FRAME_OFFSET, Q_PAPER0
 from vdc_core.signals import ROBOT_STATE_ARRAYS, TRUE_STATE_ARRAYS, RobotState, TrueState
@@ -130,3 +131,27 @@ def test_geoms_for_the_dashboard():
     assert {g["type"] for g in geoms} >= {"plane", "box", "ellipsoid", "capsule"}
     assert sum(g["type"] == "ellipsoid" for g in geoms) == 48
     assert all(np.asarray(g["quat"]).shape == (4,) for g in geoms)
+
+
+
+@pytest.mark.parametrize("wheels", ["ideal", "rollers"])
+def test_the_split_first_substep_is_bit_for_bit_mj_step(wheels, monkeypatch):
+    """Plant.advance starts a tick with mj_step2, reusing the position and velocity stages
+    of the last tick's mj_forward. The oracle is the unsplit tick: the same 100 ticks with
+    mj_step2 replaced by a whole mj_step give the same bits in every sensor reading and
+    in the simulator's state, warm start included."""
+    split = Plant(wheels, noise=True, seed=3)
+    readings = _run(split, 100)
+    nsteps = []
+    real_step = mujoco.mj_step
+
+    def counted_step(m, d, nstep=1):
+        nsteps.append(nstep)
+        real_step(m, d, nstep=nstep)
+    monkeypatch.setattr(mujoco, "mj_step", counted_step)
+    monkeypatch.setattr(mujoco, "mj_step2", lambda m, d: real_step(m, d))  # the whole first substep
+    whole = Plant(wheels, noise=True, seed=3)
+    assert _same(readings, _run(whole, 100))
+    for f in ("qpos", "qvel", "qacc_warmstart", "sensordata"):
+        assert np.array_equal(getattr(split.data, f), getattr(whole.data, f)), f
+    assert nsteps.count(SUBSTEPS - 1) == 100  # advance took the split path every tick
