@@ -145,6 +145,65 @@ def rigid_body_force_into(a, V_r, w, theta_b, K_b, e_b, Y, F_out, s_out):
 
 
 @njit(**JIT)
+def rigid_body_forces(a, V_r, w, theta, e, F, s):
+    """`rigid_body_force_into` without feedback (K = 0) for each row b of its arguments
+    ((b, 6), (b, 6), (b, 3), (b, 10), (b, 6)): F_b = Y_b theta_b, the net force
+    M a + C(w) V_r of the parameters theta_b (eq. 31), and s_b = Y_b^T e_b (eq. 32), with
+    Y_b = Y(a_b, V_r_b, w_b). The stability checker's reference world (vdc_core.stability)."""
+    Y = np.empty((6, N_THETA))
+    K0 = np.zeros(6)
+    for b in range(a.shape[0]):
+        rigid_body_force_into(a[b], V_r[b], w[b], theta[b], K0, e[b], Y, F[b], s[b])
+
+
+@njit(**JIT)
+def force_transform_inverse(U, out):
+    """The inverse of each force transform U = [[R, 0], [X, R]] of a (b, 6, 6) stack (eq. 3:
+    X = [p] R, R a rotation): [[R^T, 0], [-R^T X R^T, R^T]], exact to R's orthonormality
+    (np.linalg.inv of the stack, without LAPACK's general solve)."""
+    for b in range(U.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                rt = U[b, j, i]
+                out[b, i, j] = rt
+                out[b, 3 + i, 3 + j] = rt
+                out[b, i, 3 + j] = 0.0
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    for m in range(3):
+                        acc += U[b, k, i] * U[b, 3 + k, m] * U[b, j, m]
+                out[b, 3 + i, j] = -acc
+
+
+@njit(**JIT)
+def cross_rows(a, b, out):
+    """out[i] = a[i] x b[i] for rows of 3, in numpy's order of operations (np.cross: the
+    same bits)."""
+    for i in range(a.shape[0]):
+        out[i, 0] = a[i, 1] * b[i, 2] - a[i, 2] * b[i, 1]
+        out[i, 1] = a[i, 2] * b[i, 0] - a[i, 0] * b[i, 2]
+        out[i, 2] = a[i, 0] * b[i, 1] - a[i, 1] * b[i, 0]
+
+
+@njit(**JIT)
+def motion_cross_rows(a, b, out):
+    """out[i] = a[i] x b[i] (spatial motion cross product) for rows of 6: with a = [v; w],
+    b = [v2; w2], [w x v2 + v x w2; w x w2], each cross in numpy's order of operations and
+    the two summed last (stability._motion_cross's numpy form: the same bits)."""
+    for i in range(a.shape[0]):
+        v0, v1, v2, w0, w1, w2 = a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5]
+        x0, x1, x2, y0, y1, y2 = b[i, 0], b[i, 1], b[i, 2], b[i, 3], b[i, 4], b[i, 5]
+        out[i, 0] = (w1 * x2 - w2 * x1) + (v1 * y2 - v2 * y1)
+        out[i, 1] = (w2 * x0 - w0 * x2) + (v2 * y0 - v0 * y2)
+        out[i, 2] = (w0 * x1 - w1 * x0) + (v0 * y1 - v1 * y0)
+        out[i, 3] = w1 * y2 - w2 * y1
+        out[i, 4] = w2 * y0 - w0 * y2
+        out[i, 5] = w0 * y1 - w1 * y0
+
+
+@njit(**JIT)
 def clamp_step(theta, s, rho, lower, upper, dt):
     """Definition 2 in discrete time (adaptation.projection_step), in place."""
     for k in range(theta.shape[0]):

@@ -55,10 +55,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vdc_core.jit import cross_rows, force_transform_inverse, motion_cross_rows, rigid_body_forces
 from vdc_core.mecanum import N_FREE
 from vdc_core.model import N_THETA, PLATFORM_O_A, PLATFORM_O_C
-from vdc_core.rigid_body import _sym_apply, inertia_about_origin, mass_matrix
-from vdc_core.spatial import skew
+from vdc_core.rigid_body import mass_matrix
 
 WHEELS = ("fl", "fr", "bl", "br")
 
@@ -85,77 +85,68 @@ def platform_cuts() -> list[str]:
     return ["Pc"] + [f"A_{w}" for w in WHEELS] + [f"W_{w}" for w in WHEELS] + [f"C_{w}" for w in WHEELS]
 
 
+_TERMS = ("nu", "diss", "p_in", "p_out", "p_drive", "excess", "residual")
+
+
+def _by_name(k: int):
+    """Terms' per-subsystem dict of `arrays[k]`, built on first read (most ticks only the
+    checker reads the arrays)."""
+    def get(self) -> dict[str, float]:
+        d = self._dicts.get(k)
+        if d is None:
+            d = self._dicts[k] = ({} if self.arrays is None else
+                                  dict(zip(self.names, self.arrays[k].tolist(), strict=True)))
+        return d
+    return property(get, doc=f"{_TERMS[k]} per subsystem name")
+
+
 @dataclass
 class Terms:
     """One tick's stability terms (all float64, [W] for powers, [J] for nu).
 
     Attributes:
-        nu, diss, p_in, p_out, p_drive, excess, residual: per subsystem name.
+        names: the subsystems, in the order of `arrays`.
+        arrays: (nu, diss, p_in, p_out, p_drive, excess, residual), one value per name.
+        nu, diss, p_in, p_out, p_drive, excess, residual: the same per subsystem name.
         vpf: per cut, the VPF (driving side's view; C_i and Pp as computed).
         cancel: per cut, (driving side's value, driven side's value, |e| |F_r - F| >= |p|).
         valid: False on the first tick (no backward difference yet).
     """
 
-    nu: dict[str, float] = field(default_factory=dict)
-    diss: dict[str, float] = field(default_factory=dict)
-    p_in: dict[str, float] = field(default_factory=dict)
-    p_out: dict[str, float] = field(default_factory=dict)
-    p_drive: dict[str, float] = field(default_factory=dict)
-    excess: dict[str, float] = field(default_factory=dict)
-    residual: dict[str, float] = field(default_factory=dict)
     vpf: dict[str, float] = field(default_factory=dict)
     cancel: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     valid: bool = False
-    arrays: tuple | None = None  # (nu, diss, p_in, p_out, p_drive, excess, residual) in `nu`'s order
+    names: tuple[str, ...] = ()
+    arrays: tuple | None = None
+    _dicts: dict = field(default_factory=dict, repr=False)
+
+    nu, diss, p_in, p_out, p_drive, excess, residual = (_by_name(k) for k in range(len(_TERMS)))
 
 
-def _par_energy(theta_ref: np.ndarray, theta: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """1/2 (theta_ref - theta_hat)^2 / rho per estimate (0 where rho = 0: not adapted)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(rho > 0, 0.5 * (theta_ref - theta) ** 2 / np.where(rho > 0, rho, 1.0), 0.0)
+class _ParEnergy:
+    """1/2 (theta_ref - theta_hat)^2 / rho per estimate (0 where rho = 0: not adapted), for
+    one reference and one rho: the mask and the divisor formed once."""
+
+    def __init__(self, theta_ref: np.ndarray, rho: np.ndarray) -> None:
+        self.theta_ref, self.rho = theta_ref, rho
+        self.adapted = rho > 0
+        self.div = np.where(self.adapted, rho, 1.0)
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        return np.where(self.adapted, 0.5 * (self.theta_ref - theta) ** 2 / self.div, 0.0)
 
 
-class _RefCoriolis:
-    """rigid_body.coriolis_matrix(theta, w) for one constant theta (the reference model):
-    its theta-only parts (m, [h], I_o) computed once, then per call the same operations in
-    the same order as coriolis_matrix, so the same bits (checked in the tests)."""
-
-    def __init__(self, theta: np.ndarray) -> None:
-        self.m = theta[..., 0][..., None, None]
-        self.Sh = skew(theta[..., 1:4])
-        self.I_o = inertia_about_origin(theta)
-        self.shape = theta.shape[:-1] + (6, 6)
-
-    def __call__(self, w: np.ndarray) -> np.ndarray:
-        W, I_o = skew(w), self.I_o
-        C = np.zeros(self.shape)
-        C[..., :3, :3] = self.m * W
-        C[..., :3, 3:] = -W @ self.Sh
-        C[..., 3:, :3] = self.Sh @ W
-        C[..., 3:, 3:] = 0.5 * (W @ I_o + I_o @ W - skew(np.einsum("...ij,...j->...i", I_o, w)))
-        return C
-
-
-def _ref_net_force(M: np.ndarray, coriolis: _RefCoriolis, a: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """Reference-model net force M a + C(w) V, a = d/dt V - [g; 0] (RNEA trick), (b, 6)."""
-    C = coriolis(V[:, 3:])
-    return np.einsum("bij,bj->bi", M, a) + np.einsum("bij,bj->bi", C, V)
-
-
-def _regressor(a: np.ndarray, V_r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """rigid_body.regressor_explicit(a, V_r, w), the same operations in the same order, with
-    `_cross` for np.cross (the same products and differences, without its call overhead)
-    and skew(w) formed once: the same bits (checked in the tests)."""
-    a_v, a_w, v_r, w_r = a[..., :3], a[..., 3:], V_r[..., :3], V_r[..., 3:]
-    u = a_v + _cross(w, v_r)
-    Sw = skew(w)
-    Y = np.zeros(a.shape[:-1] + (6, N_THETA))
-    Y[..., :3, 0] = u
-    Y[..., :3, 1:4] = skew(a_w) + Sw @ skew(w_r)
-    Y[..., 3:, 1:4] = -skew(u)
-    Y[..., 3:, 4:] = (_sym_apply(a_w + 0.5 * _cross(w, w_r)) + 0.5 * Sw @ _sym_apply(w_r)
-                      + 0.5 * skew(w_r) @ _sym_apply(w))
-    return Y
+def _ref_forces(theta: np.ndarray, a: np.ndarray, V_r: np.ndarray, w: np.ndarray,
+                e: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per body (rows): the net force Y theta = M a + C(w) V_r of the parameters theta, and
+    s = Y^T e (eq. 32; e None: zeros), Y = Y(a, V_r, w) of eq. (31). The law's compiled
+    regressor (vdc_core.jit); tests/vdc_core/test_stability_checker.py holds it to
+    rigid_body's M a + C(w) V_r and regressor_explicit."""
+    b = a.shape[0]
+    F, s = np.empty((b, 6)), np.empty((b, N_THETA))
+    c = np.ascontiguousarray
+    rigid_body_forces(c(a), c(V_r), c(w), c(theta), np.zeros((b, 6)) if e is None else c(e), F, s)
+    return F, s
 
 
 class ArmStability:
@@ -179,8 +170,8 @@ class ArmStability:
         sl = params.slices
         self.th_b_ref = self.theta_ref[sl["body"]].reshape(n + 1, N_THETA)
         self.M_ref = mass_matrix(self.th_b_ref)
-        self.C_ref = _RefCoriolis(self.th_b_ref)
-        self.names = arm_subsystems(n)
+        self.par_energy = _ParEnergy(self.theta_ref, params.rho)
+        self.names = tuple(arm_subsystems(n))
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
         self.F_Pp_act = np.zeros(6)  # reference-world actual force at P_p (root = P_p coords)
@@ -212,7 +203,7 @@ class ArmStability:
         # --- reference world: actual net forces from the measured motion ---------------
         g_loc = np.einsum("k,bkj->bj", p.g6, U)  # ^B g = ^Pp U_B^T g6
         a_fd = (V - prev["V"]) / dt
-        F_act = _ref_net_force(self.M_ref, self.C_ref, a_fd - g_loc, V)
+        F_act = _ref_forces(self.th_b_ref, a_fd - g_loc, V, V[:, 3:])[0]
         R_ee = U[n, :3, :3]
         f_e_hat, f_e_ref = np.asarray(theta_in[sl["e"]]), ref[sl["e"]]
         F_env = np.concatenate([R_ee.T @ f_e_ref, np.zeros(3)])  # actual force at C, EE frame
@@ -224,7 +215,7 @@ class ArmStability:
         e_root = res.V_r_root - res.V_root
         e_Pp = vel.V_r - vel.V
         S = U[:n][:, [3, 4, 5, 0, 1, 2], 2]  # joint axes [p x a; a], P_p coordinates
-        Uinv = np.linalg.inv(U)
+        Uinv = _inverse(U)
 
         # --- VPFs (eq. 52), each cut from both sides --------------------------------------
         dF_in_loc = np.einsum("bij,bj->bi", Uinv, dF)  # at B_i (links), T_EE (EE): own frames
@@ -248,7 +239,7 @@ class ArmStability:
 
         # --- rigid bodies (eqs. 56-57, 61-63) -------------------------------------------
         th_out, rho, s = res.theta, p.rho, res.s
-        par = _par_energy(ref, th_out, rho)
+        par = self.par_energy(th_out)
         exc = 0.5 * rho * s**2 * dt
         nb = sl["body"]
         nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[nb].reshape(m, N_THETA).sum(1)
@@ -302,7 +293,7 @@ class ArmStability:
         d, u = tau_t / kf_ref, res.phi_r - vel.q_r
         self.prev = {"V": res.V.copy(), "dphi": np.array(meas.dphi, float), "dV_r": res.dV_r.copy(),
                      "ddphi_r": res.ddphi_r.copy(), "d": d}
-        par = _par_energy(ref, res.theta, p.rho)
+        par = self.par_energy(res.theta)
         e = res.e
         nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[sl["body"]].reshape(n + 1, N_THETA).sum(1)
         e_p = res.dphi_r - self.prev["dphi"]
@@ -330,9 +321,9 @@ class PlatformStability:
         self.th_A_ref = self.theta_ref[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3)
         self.th_c_ref = self.theta_ref[PLATFORM_O_C:].reshape(4, 2)
         self.M_ref = mass_matrix(self.th_b_ref)
-        self.C_ref = _RefCoriolis(self.th_b_ref)
+        self.par_energy = _ParEnergy(self.theta_ref, params.rho)
         self.U_A_inv = np.linalg.inv(params.U_Pc_A)
-        self.names = platform_subsystems()
+        self.names = tuple(platform_subsystems())
         self.prev: dict | None = None
         self._nu_prev: np.ndarray | None = None
 
@@ -354,9 +345,9 @@ class PlatformStability:
         t = Terms(valid=prev is not cur)
         c, s_ = np.cos(inp.wheel_angle), np.sin(inp.wheel_angle)
         U_W = c[:, None, None] * p.UW_c + s_[:, None, None] * p.UW_s + p.UW_1  # ^Pc U_Wi
-        U_W_inv = np.linalg.inv(U_W)
+        U_W_inv = _inverse(U_W)
         g_loc = np.vstack([p.g6, np.einsum("k,bkj->bj", p.g6, U_W)])
-        F_act = _ref_net_force(self.M_ref, self.C_ref, (V - prev["V"]) / dt - g_loc, V)
+        F_act = _ref_forces(self.th_b_ref, (V - prev["V"]) / dt - g_loc, V, V[:, 3:])[0]
         F_Pp_act = np.asarray(inp.F_r_Pp if F_Pp_act is None else F_Pp_act, float)
         F_W_act = np.einsum("bij,bj->bi", U_W, F_act[1:])
         D_act = -F_act[0] - p.U_Pc_Pp @ F_Pp_act - F_W_act.sum(0)  # ^Pc F = 0 (eq. 77's actual force)
@@ -407,10 +398,10 @@ class PlatformStability:
         a_root = (inp_planar(inp.dxi_r) - p.g6 + p.S * dw_r[:, None]
                   - _motion_cross(p.S * w[:, None], inp_planar(inp.xi_r) + p.S * w_r[:, None]))
         a_r = np.vstack([inp_planar(inp.dxi_r) - p.g6, np.einsum("bk,bkj->bj", a_root, U_W)])
-        s_b = np.einsum("brc,br->bc", _regressor(a_r, V_r, V[:, 3:]), e)
+        s_b = _ref_forces(self.th_b_ref, a_r, V_r, V[:, 3:], e)[1]
         rho = p.rho
         th_out = res.theta
-        par = _par_energy(self.theta_ref, th_out, rho)
+        par = self.par_energy(th_out)
         rho_b = rho[:5 * N_THETA].reshape(5, N_THETA)
         nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[:5 * N_THETA].reshape(5, N_THETA).sum(1)
         diss_b = np.einsum("bi,bi->b", e * self.K, e)
@@ -461,7 +452,7 @@ class PlatformStability:
                   - _motion_cross(p.S * w[:, None], inp_planar(inp.xi_r) + p.S * w_r[:, None]))
         dV_r = np.vstack([inp_planar(inp.dxi_r), np.einsum("bk,bkj->bj", a_root + p.g6, U_W)])
         self.prev = {"V": V.copy(), "w": w.copy(), "dw_r": dw_r.copy(), "dV_r": dV_r}
-        par = _par_energy(self.theta_ref, res.theta, p.rho)
+        par = self.par_energy(res.theta)
         e_w = w_r - w
         nu_b = 0.5 * np.einsum("bi,bij,bj->b", e, self.M_ref, e) + par[:5 * N_THETA].reshape(5, N_THETA).sum(1)
         nu_A = 0.5 * self.th_A_ref[:, 0] * e_w**2 + par[PLATFORM_O_A:PLATFORM_O_C].reshape(4, 3).sum(1)
@@ -479,28 +470,32 @@ def _norm(x: np.ndarray) -> np.ndarray | float:
     return np.sqrt(np.einsum("...i,...i->...", x, x))
 
 
+def _inverse(U: np.ndarray) -> np.ndarray:
+    """The inverses of a (b, 6, 6) stack of force transforms (vdc_core.jit.force_transform_inverse)."""
+    out = np.empty(U.shape)
+    force_transform_inverse(np.ascontiguousarray(U), out)
+    return out
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (numpy's cross without its call overhead), batched."""
-    a, b = np.broadcast_arrays(a, b)
-    out = np.empty(a.shape)
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    """Row-wise cross product of two (n, 3) arrays, in np.cross's order of operations (the
+    same bits, without its call overhead: vdc_core.jit.cross_rows)."""
+    out = np.empty(np.shape(a))
+    cross_rows(np.ascontiguousarray(a), np.ascontiguousarray(b), out)
     return out
 
 
 def _motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Motion cross product [v; w] x [v2; w2] = [w x v2 + v x w2; w x w2], batched."""
-    v, w, v2, w2 = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
-    return np.concatenate([_cross(w, v2) + _cross(v, w2), _cross(w, w2)], -1)
+    """Row-wise motion cross product of two (n, 6) arrays: [v; w] x [v2; w2] =
+    [w x v2 + v x w2; w x w2] (vdc_core.jit.motion_cross_rows)."""
+    out = np.empty(np.shape(a))
+    motion_cross_rows(np.ascontiguousarray(a), np.ascontiguousarray(b), out)
+    return out
 
 
 def _fill(t: Terms, names, nu, diss, p_in, p_out, drv, ex, nu_prev, dt) -> None:
     r = (nu - nu_prev) / dt + diss - (p_in - p_out) - drv if t.valid else np.zeros(len(names))
-    t.arrays = (nu, diss, p_in, p_out, drv, ex, r)
-    t.nu, t.diss = dict(zip(names, nu.tolist(), strict=True)), dict(zip(names, diss.tolist(), strict=True))
-    t.p_in, t.p_out, t.p_drive = (dict(zip(names, a.tolist(), strict=True)) for a in (p_in, p_out, drv))
-    t.excess, t.residual = dict(zip(names, ex.tolist(), strict=True)), dict(zip(names, r.tolist(), strict=True))
+    t.names, t.arrays = names, (nu, diss, p_in, p_out, drv, ex, r)
 
 
 class StabilityChecker:
@@ -554,7 +549,7 @@ class StabilityChecker:
         """Add one tick's terms (a Terms from either side; call once per side per tick)."""
         if not t.valid or (tick is not None and tick < self.warmup):
             return
-        names = tuple(t.residual)
+        names = t.names
         g = self.buf.get(names)
         if g is None:  # one ring per side (its subsystems, in order): [r dt, excess dt, |terms|]
             g = self.buf[names] = deque()
@@ -562,11 +557,7 @@ class StabilityChecker:
             n = len(names)
             self._subs[names] = (np.zeros(n, np.int64), np.full(n, np.inf), np.full(n, -np.inf),
                                  np.full(n, -1, np.int64))
-        if t.arrays is not None:
-            nu, diss, p_in, p_out, drv, ex, r = t.arrays
-        else:
-            nu, diss, p_in, p_out, drv, ex, r = (np.array([d[k] for k in names]) for d in (
-                t.nu, t.diss, t.p_in, t.p_out, t.p_drive, t.excess, t.residual))
+        nu, diss, p_in, p_out, drv, ex, r = t.arrays
         row = np.stack([r * dt, ex * dt, np.abs(nu) + (np.abs(diss) + np.abs(p_in) + np.abs(p_out)
                                                         + np.abs(drv)) * dt])
         sums = self.sums[names]
@@ -593,8 +584,7 @@ class StabilityChecker:
                 c = self._cuts[cuts] = np.zeros((2, len(cuts)))
             a, b, scale = np.array(list(t.cancel.values()), dtype=float).T
             d = np.abs(a - b)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                err = np.where(scale > 0, d / (scale + 1e-300), d)
+            err = d / np.where(scale > 0, scale + 1e-300, 1.0)  # d where the scale is 0
             np.fmax(c[0], err, out=c[0])
             np.fmax(c[1], np.abs(a), out=c[1])
         self.ticks += 1
@@ -700,7 +690,7 @@ def stability_telemetry(st: StabilityTelemetry, params, prev: tuple | None, cur:
     names = st.names.get(id(params))
     if names is None:  # the names of this side, in a fixed order (once per parameter set)
         groups = theta_groups(st.side, len(cur[0].theta), getattr(params, "slices", None))
-        names = (list(t.vpf), list(t.nu), groups)
+        names = (list(t.vpf), list(t.names), groups)
         st.names = {id(params): names}
     cuts, subs, groups = names
     vpf = np.array([t.vpf[k] for k in cuts])

@@ -160,20 +160,36 @@ def test_ten_second_payload_run_holds_the_flexible_joints_inequality():
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
 
 
-def test_the_checkers_reference_model_is_rigid_bodys_bit_for_bit():
-    """The checker's cached forms (vdc_core.stability._RefCoriolis, _regressor) give the
-    same bits as rigid_body's readable definitions, on random bodies and motions."""
-    from vdc_core.rigid_body import coriolis_matrix, regressor_explicit
-    from vdc_core.stability import _RefCoriolis, _regressor
+def test_the_checkers_reference_model_is_rigid_bodys():
+    """The checker's reference world (vdc_core.stability._ref_forces, the law's compiled
+    regressor) gives rigid_body's readable definitions on random bodies and motions: the
+    net force M a + C(w) V_r and s = Y^T e with regressor_explicit, to round-off; its
+    row-wise cross products give np.cross's bits; its closed-form inverses of force
+    transforms give np.linalg.inv's to round-off."""
+    from vdc_core.rigid_body import coriolis_matrix, mass_matrix, regressor_explicit
+    from vdc_core.spatial import motion_cross
+    from vdc_core.stability import _cross, _motion_cross, _ref_forces
 
     rng = np.random.default_rng(7)
     for b in (5, 8):
         theta = rng.normal(size=(b, 10))
-        C = _RefCoriolis(theta)
         for _ in range(20):
-            w, a, V_r = rng.normal(size=(b, 3)), rng.normal(size=(b, 6)), rng.normal(size=(b, 6))
-            assert np.array_equal(C(w), coriolis_matrix(theta, w))
-            assert np.array_equal(_regressor(a, V_r, w), regressor_explicit(a, V_r, w))
+            w, (a, V_r, e) = rng.normal(size=(b, 3)), rng.normal(size=(3, b, 6))
+            F, s = _ref_forces(theta, a, V_r, w, e)
+            F_ref = (np.einsum("bij,bj->bi", mass_matrix(theta), a)
+                     + np.einsum("bij,bj->bi", coriolis_matrix(theta, w), V_r))
+            np.testing.assert_allclose(F, F_ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(s, np.einsum("brc,br->bc", regressor_explicit(a, V_r, w), e),
+                                       rtol=1e-12, atol=1e-12)
+            assert np.array_equal(_cross(w, a[:, :3]), np.cross(w, a[:, :3]))
+            np.testing.assert_allclose(_motion_cross(a, V_r), motion_cross(a, V_r), rtol=1e-14, atol=1e-14)
+    # the force transforms' inverses in closed form, against LAPACK's
+    import pinocchio as pin
+
+    from vdc_core.stability import _inverse
+    pin.seed(3)
+    U = np.array([pin.SE3.Random().dualAction for _ in range(50)])
+    np.testing.assert_allclose(_inverse(U), np.linalg.inv(U), rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("flip", [False, True])
