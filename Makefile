@@ -3,7 +3,10 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: up test lint bench chromium clean
+.PHONY: up test lint bench chromium bytecode clean
+
+# The project's packages (what `bytecode` compiles and `lint` checks, with the tests).
+PACKAGES := vdc_core plant_sim services dashboard benchmarks scenarios experiments faultsuite bridgecheck record_replay
 
 $(STAMP): pyproject.toml deploy/requirements.lock
 	python3 -m venv $(VENV)
@@ -12,8 +15,14 @@ $(STAMP): pyproject.toml deploy/requirements.lock
 	$(PY) -m pip install -q --no-deps --upgrade --target $(VENV)/oracles 'scipy>=1.11'  # the tests' oracle (pyproject.toml)
 	touch $(STAMP)
 
+# The project's bytecode, written once: where PYTHONDONTWRITEBYTECODE is set (CI, many container
+# images) Python never writes it, and every process the tests or `wmm up` start would compile
+# the sources again (~0.4 s of CPU each; docs/verification.md "The test suite").
+bytecode: $(STAMP)
+	$(PY) -m compileall -q -j 0 $(PACKAGES) >/dev/null
+
 # Every service plus the dashboard on localhost (Ctrl-C stops them all).
-up: $(STAMP)
+up: $(STAMP) bytecode
 	$(VENV)/bin/wmm up
 
 # Debian's chromium for the dashboard's browser tests, and node for the one test that runs
@@ -31,13 +40,13 @@ chromium:
 # in-process runs first, tests/conftest.py; the tests of an xdist group, or of a lockstep
 # file, on one worker), then the real-time ones (marker realtime: wall-clock rates and
 # latencies) one at a time.
-test: $(STAMP) chromium
+test: $(STAMP) chromium bytecode
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not realtime" -n 2 --dist loadgroup --no-loadscope-reorder --durations=15
 	$(PY) -m pytest -q -m realtime --durations=10
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check vdc_core plant_sim services dashboard benchmarks scenarios experiments faultsuite bridgecheck record_replay tests
+	$(VENV)/bin/ruff check $(PACKAGES) tests
 	$(VENV)/bin/lint-imports
 
 bench: $(STAMP)
