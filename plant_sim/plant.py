@@ -321,7 +321,7 @@ class Plant:
         # last mj_forward's (every path that moves qpos or qvel ends in one: reset, advance),
         # and the command enters only after them. mj_step2 is the rest of mj_step
         # (actuation, acceleration, constraint, sensors, the implicit integrator), so the
-        # state is bit for bit mj_step's (the state-hash pins); ~12 us less per tick.
+        # state is bit for bit mj_step's (the state-hash pins; tests/plant_sim/test_plant_api.py).
         mujoco.mj_step2(m, d)
         mujoco.mj_step(m, d, nstep=SUBSTEPS - 1)
         if self.wheels == "ideal":

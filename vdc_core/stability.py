@@ -128,7 +128,7 @@ class _ParEnergy:
     one reference and one rho: the mask and the divisor formed once."""
 
     def __init__(self, theta_ref: np.ndarray, rho: np.ndarray) -> None:
-        self.theta_ref, self.rho = theta_ref, rho
+        self.theta_ref = theta_ref
         self.adapted = rho > 0
         self.div = np.where(self.adapted, rho, 1.0)
 
