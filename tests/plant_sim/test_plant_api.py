@@ -133,7 +133,6 @@ def test_geoms_for_the_dashboard():
     assert all(np.asarray(g["quat"]).shape == (4,) for g in geoms)
 
 
-
 @pytest.mark.parametrize("wheels", ["ideal", "rollers"])
 def test_the_split_first_substep_is_bit_for_bit_mj_step(wheels, monkeypatch):
     """Plant.advance starts a tick with mj_step2, reusing the position and velocity stages
