@@ -189,18 +189,9 @@ def cross_rows(a, b, out):
 
 @njit(**JIT)
 def motion_cross_rows(a, b, out):
-    """out[i] = a[i] x b[i] (spatial motion cross product) for rows of 6: with a = [v; w],
-    b = [v2; w2], [w x v2 + v x w2; w x w2], each cross in numpy's order of operations and
-    the two summed last: the bits of np.cross(w, v2) + np.cross(v, w2), np.cross(w, w2)."""
+    """out[i] = a[i] x b[i] (`motion_cross_into`) for rows of 6."""
     for i in range(a.shape[0]):
-        v0, v1, v2, w0, w1, w2 = a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5]
-        x0, x1, x2, y0, y1, y2 = b[i, 0], b[i, 1], b[i, 2], b[i, 3], b[i, 4], b[i, 5]
-        out[i, 0] = (w1 * x2 - w2 * x1) + (v1 * y2 - v2 * y1)
-        out[i, 1] = (w2 * x0 - w0 * x2) + (v2 * y0 - v0 * y2)
-        out[i, 2] = (w0 * x1 - w1 * x0) + (v0 * y1 - v1 * y0)
-        out[i, 3] = w1 * y2 - w2 * y1
-        out[i, 4] = w2 * y0 - w0 * y2
-        out[i, 5] = w0 * y1 - w1 * y0
+        motion_cross_into(a[i], b[i], out[i])
 
 
 @njit(**JIT)
