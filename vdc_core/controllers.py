@@ -206,9 +206,9 @@ class PlatformController:
         xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
         if self._x_diff is None and self._start_from_the_robot(meas, d, x_ee):  # the first step
             xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
-        c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
-        RzT = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
         if d.mode == "joint":
+            c, s = math.cos(meas.pose[2]), math.sin(meas.pose[2])
+            RzT = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
             wz = meas.twist[2]
             dRzT = wz * np.array([[-s, c, 0.0], [-c, -s, 0.0], [0.0, 0.0, 0.0]])
             xi_ff, a_xi_ff = RzT @ d.dq_p, RzT @ d.ddq_p + dRzT @ d.dq_p

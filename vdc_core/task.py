@@ -352,6 +352,9 @@ class TaskLevel:
         # (a wheel-rate to platform-velocity scale). Below 90 % of it a singularity is near;
         # dual scenario 1 stays above 98 %, scenario 2 falls to 5 %.
         self._sigma_floor = 0.9 * float(np.linalg.svd(self.F[:2], compute_uv=False).min())
+        self._sigma_floor2 = self._sigma_floor**2
+        self._eye = np.eye(11)  # read only, for N1 = I - J^+ J
+        self._eye.setflags(write=False)
 
     def rebase(self, ref: Reference) -> None:
         """Follow `ref` from now on (its start posture is the null space's pull and its start
@@ -364,7 +367,9 @@ class TaskLevel:
         qq = WmmModel.q_of(pose[0], pose[1], pose[2], q)
         J6 = pin.computeFrameJacobian(self.wmm.model, self.data, qq, self.wmm.ee_frame, pin.LOCAL_WORLD_ALIGNED)
         M = self.data.oMf[self.wmm.ee_frame]
-        J = np.hstack([J6[:, :3] @ self.F, J6[:, 3:]])
+        J = np.empty((6, 11))  # [J6's linear part times F, J6's angular part], as np.hstack would
+        J[:, :4] = J6[:, :3] @ self.F
+        J[:, 4:] = J6[:, 3:]
         return M.translation.copy(), M.rotation.copy(), J
 
     def desired(self, t: float) -> Desired:
@@ -383,8 +388,9 @@ class TaskLevel:
         (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
         """
         d = self.desired(t)
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        if d.mode != "ee":  # the platform's yaw, world from body (the EE task needs none)
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         if d.mode == "joint":
             e_p = d.q_p - pose
             e_p[2] = (e_p[2] + math.pi) % (2 * math.pi) - math.pi
@@ -406,10 +412,11 @@ class TaskLevel:
         if d.mode == "dual":  # Section V-D: platform (x, y) in the null space of the EE task
             J2 = np.zeros((2, 11))
             J2[:, :4] = (Rz @ self.F)[:2]
-            N1 = np.eye(11) - Jp @ J
+            N1 = self._eye - Jp @ J
             dx_mp = d.dq_p[:2] + self.lambda_x * (d.q_p[:2] - pose[:2])
             v_r = v_r + N1 @ self._secondary_inverse(J2 @ N1) @ (dx_mp - J2 @ v_r)
-            J_all = np.vstack([J, J2])
+            J_all = np.empty((5, 11))  # [J; J2], as np.vstack would
+            J_all[:3], J_all[3:] = J, J2
         z = self._null_space_motion(q)
         if z is not None:
             # Lowest priority, in the null space of every task above (J N = 0).
@@ -432,9 +439,9 @@ class TaskLevel:
         of error against 38.7 mm, integrating the required velocities exactly).
         """
         G = A @ A.T  # the Gram matrix; sigma_min^2 is its smaller eigenvalue
-        (a, b), (_, c) = G
+        (a, b), (_, c) = G.tolist()  # Python floats: the same double arithmetic, cheaper
         sigma2 = max(0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b), 0.0)
-        ratio2 = sigma2 / self._sigma_floor**2
+        ratio2 = sigma2 / self._sigma_floor2
         if ratio2 >= 1.0:  # far from the singularity (all of dual scenario 1)
             return dls(A, self.damping)
         lam2 = SECONDARY_DAMPING**2 * (1.0 - ratio2)
@@ -461,8 +468,10 @@ class TaskLevel:
         z[4:] = self.lambda_posture * (self.ref.q0 - q)
         if self.lambda_limit > 0.0:
             u = q * self._inv_limit  # q / q_limit
-            depth = np.abs(u) - LIMIT_MARGIN
-            if depth.max() > 0.0:
-                depth = np.maximum(depth, 0.0) / (1.0 - LIMIT_MARGIN)
+            # (|u| - margin).max() > 0 in Python floats: some |u| beyond the margin and none
+            # NaN (numpy's max is NaN then, and pushes nothing); cheaper on 7 values
+            au = np.abs(u).tolist()
+            if max(au) > LIMIT_MARGIN and not math.isnan(sum(au)):
+                depth = np.maximum(np.abs(u) - LIMIT_MARGIN, 0.0) / (1.0 - LIMIT_MARGIN)
                 z[4:] -= self.lambda_limit * np.sign(u) * depth**2
         return z
