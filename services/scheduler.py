@@ -13,6 +13,9 @@ from services.nodes.base import Node
 # the state), so a message further ahead than this is refused, not buffered.
 LOCKSTEP_WINDOW = 16
 RESEND_DEPTH = 4  # lockstep: the outputs of this many last steps are kept to answer a re-sent trigger
+# Lockstep join: re-sent states (RESEND_DEPTH per stall) a joining node takes in without any
+# message on its bootstrap input before it concludes that input's producer joins too.
+JOIN_PATIENCE = 3 * RESEND_DEPTH
 REALTIME_WINDOW = 64  # real time: ticks a command or input may run ahead of the trigger
 REANCHOR_RUN = 10  # consecutive far-ahead trigger ticks after which a real-time node follows them again
 
@@ -61,6 +64,8 @@ class LockstepScheduler:
         # done: paused and not stepping means no step is under way or can start (status).
         self.stepping = False
         self.joining: int | None = None  # joining a running set near this tick (`join`)
+        self.origin = 0  # the tick the node started from: 0, or where a whole set joined
+        self._join_triggers = 0  # trigger messages taken in while joining
 
     @property
     def steps(self) -> int:
@@ -70,15 +75,34 @@ class LockstepScheduler:
         """This node (re)started while the set runs at `tick` (a supervisor's restart): it
         cannot start at tick 0. It steps first at the earliest tick near `tick` for which
         every input is there (the clock master re-sends its last states when the loop
-        stalls, and the other nodes answer them again), and goes on from there."""
+        stalls, and the other nodes answer them again), and goes on from there.
+
+        When the whole controller set restarted, no such tick comes: the nodes wait on each
+        other's answers. The node with a `bootstrap` input (the platform) then starts as at
+        tick 0, without it, at the tick whose answers the stalled master waits for, and the
+        others join on its outputs (`_bootstrap_tick`)."""
         if self.node.steps == 0 and tick > 0:
             self.joining = int(tick)
+            self._join_triggers = 0
 
     def _join_tick(self) -> int | None:
         for k in sorted(m + self.ports[self.trigger].lag for m in self.buf[self.trigger]):
             if all(k - p.lag in self.buf[s] for s, p in self.ports.items()):
                 return k
         return None
+
+    def _bootstrap_tick(self, stream: str) -> int | None:
+        """Where a node whose `bootstrap` input never came starts: after JOIN_PATIENCE re-sent
+        states without one (a live producer answers the first), at the newest state's tick
+        less `bootstrap_lead`, with every other input there. None: not (yet)."""
+        b = self.node.bootstrap
+        if b is None or stream != self.trigger:
+            return None
+        self._join_triggers += 1
+        if self._join_triggers < JOIN_PATIENCE or self.buf[b]:
+            return None
+        k = max(self.buf[self.trigger]) + self.ports[self.trigger].lag - self.node.bootstrap_lead
+        return k if all(k - p.lag in self.buf[s] for s, p in self.ports.items() if s != b) else None
 
     def offer(self, stream: str, msg: Message, now_ns: int | None = None) -> list[tuple[str, Message]]:
         port = self.ports.get(stream)
@@ -111,7 +135,10 @@ class LockstepScheduler:
         self.buf[stream][msg.tick] = msg
         k = self._join_tick()
         if k is None:
-            return []
+            k = self._bootstrap_tick(stream)
+            if k is None:
+                return []
+            self.origin = k  # its inputs before k are None, as a set's before tick 0
         self.joining, self.next_k = None, k
         for st, p in self.ports.items():  # what came before the join tick is never consumed
             for j in [j for j in self.buf[st] if j < k - p.lag]:
@@ -138,7 +165,7 @@ class LockstepScheduler:
             inputs: dict[str, Message | None] = {}
             for s, p in self.ports.items():
                 tick = k - p.lag
-                inputs[s] = None if tick < p.first else self.buf[s].pop(tick)
+                inputs[s] = None if tick < p.first + self.origin else self.buf[s].pop(tick)
             try:
                 o = self.node.run(k, inputs)
                 self.sent[k] = o
@@ -157,7 +184,7 @@ class LockstepScheduler:
         k = self.next_k
         for s, p in self.ports.items():
             tick = k - p.lag
-            if tick >= p.first and tick not in self.buf[s]:
+            if tick >= p.first + self.origin and tick not in self.buf[s]:
                 return False
         return True
 
@@ -166,7 +193,7 @@ class LockstepScheduler:
         if self.paused or self.node.done:
             return []
         k = self.next_k
-        return [s for s, p in self.ports.items() if k - p.lag >= p.first and k - p.lag not in self.buf[s]]
+        return [s for s, p in self.ports.items() if k - p.lag >= p.first + self.origin and k - p.lag not in self.buf[s]]
 
     def waiting_for(self) -> list[str]:
         """Streams (with tick) the next step still waits for: for watchdog logs."""

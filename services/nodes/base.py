@@ -112,6 +112,12 @@ class Node(ABC):
     # The input whose arrival wakes the node's process in lockstep (the one that usually
     # comes last); the other remote inputs wait in zenoh FIFO channels (services.host).
     wake_on: ClassVar[str | None] = None  # None: the first port
+    # The lagged input a first step may go without, as at tick 0 (the platform's force
+    # element: its producer answers this node's outputs). With it a whole controller set
+    # can join a running lockstep master (services.scheduler.LockstepScheduler.join), and
+    # `bootstrap_lead` is how many ticks before the master's next step that first step is.
+    bootstrap: ClassVar[str | None] = None
+    bootstrap_lead: int = 0
     ports: tuple[Port, ...] = ()
     controller: Any = None  # object with get_gains/set_gains, if any
 

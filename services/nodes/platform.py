@@ -19,11 +19,13 @@ log = logging.getLogger("wmm.platform")
 
 
 class PlatformNode(Node):
-    """Consumes plant/state@k and vcp/Pp/force@k-1; produces vcp/Pp/velocity@k (plus @-1 at
-    tick 0 when pipelined) and cmd/wheels/torque@k."""
+    """Consumes plant/state@k and vcp/Pp/force@k-1; produces vcp/Pp/velocity@k (plus @k-1 at
+    its first step without a force element, tick 0 or a whole set's join, when pipelined)
+    and cmd/wheels/torque@k."""
 
     name = "platform"
     outputs = (keys.VELOCITY, keys.WHEEL_TORQUE)
+    bootstrap = keys.FORCE
 
     def __init__(self, cfg: NodeConfig = DEFAULT_CONFIG, controller: Any = None) -> None:
         super().__init__()
@@ -40,6 +42,9 @@ class PlatformNode(Node):
             )
         self.controller = controller
         self._zero_force = np.zeros(6)
+        # Joining a running master, the first step answers the state before its next step
+        # when pipelined: that step's wheel velocity and torque come from the answers to it.
+        self.bootstrap_lead = 1 if cfg.pipeline else 0
 
     def _warmup_step(self, c: Any) -> None:
         meas = platform_measurement(rest_state())
@@ -51,9 +56,9 @@ class PlatformNode(Node):
         f = inputs[keys.FORCE]
         meas = platform_measurement(s)
         out: list[tuple[str, Message]] = []
-        if k == 0 and self.cfg.pipeline:
+        if self.steps == 0 and f is None and self.cfg.pipeline:  # the arm's input of this tick
             ve0 = self.controller.initial_velocity_element(meas)
-            out.append((keys.VELOCITY, velocity_msg(-1, s.t, self.name, ve0)))
+            out.append((keys.VELOCITY, velocity_msg(k - 1, s.t, self.name, ve0)))
         res = self.controller.step(meas, f.F_r if f is not None else self._zero_force,  # type: ignore[union-attr]
                                    telemetry=self.telemetry_due(k))
         if self.steps == 0 and getattr(self.controller, "start_refused", None):  # once, at the first step

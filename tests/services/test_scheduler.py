@@ -302,3 +302,54 @@ def test_lockstep_scheduler_joins_a_running_set_at_the_first_complete_tick():
     assert {m.tick for _, m in out} == {1502, 1503}  # force@1502, torque@1503 (one-tick delay)
     sched.offer(keys.VELOCITY, vel(1502))
     assert sched.offer(keys.STATE, st(1503)) and sched.steps == 2 and not sched.buf[keys.STATE]
+
+
+def _restart_controllers(kill: tuple[str, ...], rounds: int = 6):
+    """A lockstep set (doubles) runs to tick 300; the nodes `kill` die with whatever was in
+    flight, fresh ones join at the plant's tick, and the stalled master re-sends its recent
+    states (services.clock.LockstepMaster) up to `rounds` times. Returns the plant node, the
+    plant's tick at the restart, the new schedulers and the rounds the set needed."""
+    from services.clock import states_to_resend
+    from services.routing import Router
+
+    cfg = NodeConfig(duration=0)
+    nodes = _nodes(cfg)
+    bus = InProcessBus(nodes)
+    bus.publish(nodes[0].start())
+    bus.run(until=lambda: nodes[0].tick >= 300)
+    bus.queue.clear()  # the dead nodes' messages in flight are lost
+    master = bus.scheds["plant"]
+    T = master.next_k  # the plant's newest state: the tick it steps next (status `tick`)
+    fresh = {n: LockstepScheduler(make_node(n, cfg)) for n in kill}
+    for s in fresh.values():
+        s.join(T)
+    router = Router([bus.scheds[n] for n in bus.scheds if n not in fresh] + list(fresh.values()))
+    for r in range(1, rounds + 1):
+        router.put([(keys.STATE, m) for m in states_to_resend(master, [])])
+        router.drain(until=lambda: nodes[0].tick >= T + 200)
+        if nodes[0].tick >= T + 200:
+            return nodes[0], T, fresh, r
+    return nodes[0], T, fresh, None
+
+
+def test_a_whole_controller_set_restarted_joins_the_running_master():
+    """All three controllers restart while the master waits at tick T. Each joins, but no
+    tick is complete for any: the arm waits on the platform's velocity element, the
+    platform on the arm's force element (before, the set waited on itself for good). After
+    JOIN_PATIENCE re-sent states with no force element, the platform starts as at tick 0,
+    without one, at T - 1, the tick whose answers the master waits for; the arm and the
+    admittance join on its outputs, and the plant steps on from T."""
+    from services.scheduler import JOIN_PATIENCE, RESEND_DEPTH
+
+    plant, T, fresh, rounds = _restart_controllers(("platform", "arm", "admittance"))
+    assert rounds == -(-JOIN_PATIENCE // RESEND_DEPTH), (rounds, plant.tick, T)  # then it runs on
+    assert fresh["platform"].origin == T - 1 and fresh["platform"].node.steps >= 200
+    assert fresh["arm"].origin == 0 and fresh["arm"].steps >= 200 and fresh["admittance"].steps >= 200
+    assert min(fresh["arm"].sent) > T  # the arm stepped every tick from T - 1 on (its last kept)
+
+
+def test_a_lone_restarted_platform_joins_on_the_arms_answers_without_a_bootstrap():
+    """Only the platform restarts: the live arm answers the re-sent states with its force
+    elements, so the platform joins at a complete tick in the first round (no bootstrap)."""
+    plant, T, fresh, rounds = _restart_controllers(("platform",))
+    assert rounds == 1 and fresh["platform"].origin == 0, (rounds, plant.tick, T)
