@@ -64,12 +64,16 @@ class LockstepScheduler:
         # done: paused and not stepping means no step is under way or can start (status).
         self.stepping = False
         self.joining: int | None = None  # joining a running set near this tick (`join`)
-        self.origin = 0  # the tick the node started from: 0, or where a whole set joined
         self._join_triggers = 0  # trigger messages taken in while joining
 
     @property
     def steps(self) -> int:
         return self.node.steps
+
+    @property
+    def origin(self) -> int:
+        """The tick the node's inputs start from (Node.origin): 0, or where a whole set joined."""
+        return self.node.origin
 
     def join(self, tick: int) -> None:
         """This node (re)started while the set runs at `tick` (a supervisor's restart): it
@@ -138,7 +142,7 @@ class LockstepScheduler:
             k = self._bootstrap_tick(stream)
             if k is None:
                 return []
-            self.origin = k  # its inputs before k are None, as a set's before tick 0
+            self.node.origin = k  # its inputs before k are None, as a set's before tick 0
         self.joining, self.next_k = None, k
         for st, p in self.ports.items():  # what came before the join tick is never consumed
             for j in [j for j in self.buf[st] if j < k - p.lag]:

@@ -125,6 +125,9 @@ class Node(ABC):
         self.telemetry: dict[str, np.ndarray] = {}
         self.step_us = 0.0
         self.steps = 0
+        # The tick the node's inputs start from: 0, or where a whole controller set joined a
+        # running lockstep master (LockstepScheduler); its earlier inputs are None.
+        self.origin = 0
         self.tel_every = 0  # set by the host: build telemetry on ticks k % tel_every == 0 (0: never)
         self.after_step: Callable[[Node, int], None] | None = None
         self.before_step: Callable[[Node], None] | None = None  # e.g. apply queued gain edits

@@ -20,8 +20,7 @@ log = logging.getLogger("wmm.platform")
 
 class PlatformNode(Node):
     """Consumes plant/state@k and vcp/Pp/force@k-1; produces vcp/Pp/velocity@k (plus @k-1 at
-    its first step without a force element, tick 0 or a whole set's join, when pipelined)
-    and cmd/wheels/torque@k."""
+    its origin, tick 0 or where a whole set joined, when pipelined) and cmd/wheels/torque@k."""
 
     name = "platform"
     outputs = (keys.VELOCITY, keys.WHEEL_TORQUE)
@@ -56,7 +55,7 @@ class PlatformNode(Node):
         f = inputs[keys.FORCE]
         meas = platform_measurement(s)
         out: list[tuple[str, Message]] = []
-        if self.steps == 0 and f is None and self.cfg.pipeline:  # the arm's input of this tick
+        if k == self.origin and self.cfg.pipeline:  # the arm's input of this tick
             ve0 = self.controller.initial_velocity_element(meas)
             out.append((keys.VELOCITY, velocity_msg(k - 1, s.t, self.name, ve0)))
         res = self.controller.step(meas, f.F_r if f is not None else self._zero_force,  # type: ignore[union-attr]
