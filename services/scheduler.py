@@ -5,9 +5,13 @@ returns the messages to publish. (The real-time plant's clock is `services.clock
 
 from __future__ import annotations
 
+import logging
+
 from services import keys
 from services.messages import Message
 from services.nodes.base import Node
+
+log = logging.getLogger("wmm.scheduler")
 
 # Lockstep: a producer is at most a few ticks ahead of its consumer (every node waits on
 # the state), so a message further ahead than this is refused, not buffered.
@@ -143,6 +147,8 @@ class LockstepScheduler:
             if k is None:
                 return []
             self.node.origin = k  # its inputs before k are None, as a set's before tick 0
+            log.warning("no live producer of a lagged input: starting as at tick 0",
+                        extra={"fields": {"node": self.node.name, "tick": k, "without": self.node.bootstrap}})
         self.joining, self.next_k = None, k
         for st, p in self.ports.items():  # what came before the join tick is never consumed
             for j in [j for j in self.buf[st] if j < k - p.lag]:
