@@ -26,6 +26,7 @@ from services.messages import GainsAck, GainsUpdate, MessageError, NodeStatus, R
 from services.nodes.base import DT, Node
 from services.safe_stop import PLANT, SafeStopFollower
 from services.scheduler import LockstepScheduler
+from services.session import plant_status
 from vdc_core.task import TRAJECTORIES
 
 log = logging.getLogger("wmm.control")
@@ -121,12 +122,11 @@ class ControlPlane:
     def plant_status(self, session: zenoh.Session, timeout: float = 1.0) -> dict:
         """The clock master's status counters ({} when it does not answer)."""
         try:
-            for r in session.get(keys.status(self.robot, PLANT), timeout=timeout):
-                if r.ok is not None:
-                    return decode(r.ok.payload.to_bytes(), NodeStatus).counters
-        except (MessageError, zenoh.ZError) as e:
+            counters = plant_status(session, self.robot, timeout)
+        except zenoh.ZError as e:
             log.info("plant status not available", extra={"fields": {"error": str(e)}})
-        return {}
+            return {}
+        return counters if counters is not None else {}
 
     def join_running_set(self, session: zenoh.Session) -> None:
         """A node that starts (a supervisor's restart) while the set runs joins it: in

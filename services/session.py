@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import zenoh
 
 from services import keys
+from services.messages import MessageError, NodeStatus, decode
+from services.safe_stop import PLANT
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,19 @@ def wait_connected(session: zenoh.Session, peers: int, timeout: float = 1.0) -> 
         if n >= peers or time.monotonic() >= deadline:
             return n
         time.sleep(0.01)
+
+
+def plant_status(session: zenoh.Session, robot: str, timeout: float = 1.0) -> dict | None:
+    """The clock master's status counters (tick, paused, estop_latched, latched_at...), or
+    None when no reply decodes (a reply that does not is skipped)."""
+    for r in session.get(keys.status(robot, PLANT), timeout=timeout):
+        if r.ok is None:
+            continue
+        try:
+            return dict(decode(r.ok.payload.to_bytes(), NodeStatus).counters)
+        except MessageError:
+            continue
+    return None
 
 
 def live_nodes(session: zenoh.Session, robot: str, timeout: float = 0.5) -> list[str]:

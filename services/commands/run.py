@@ -31,9 +31,9 @@ from services.commands.common import (
     one_line_errors,
     positive,
 )
-from services.messages import MessageError, NodeStatus, RunControl, decode, encode
+from services.messages import MessageError, RunControl, decode, encode
 from services.safe_stop import PLANT
-from services.session import live_nodes
+from services.session import live_nodes, plant_status
 
 ANNOUNCED = ("estop", "reset")  # the commands the clock master announces on ctl/run
 RELATCH_WAIT_S = 0.5  # after a reset's announcement: a re-latch is announced within one step
@@ -92,18 +92,6 @@ class Announcements:
         with self.cond:
             i = next(i for i, m in enumerate(self.got) if m is first) + 1
         return self.wait(command, i, deadline)
-
-
-def plant_status(session, robot: str, timeout: float = 1.0) -> dict | None:
-    """The plant's status counters (tick, paused, estop_latched, latched_at), or None."""
-    for r in session.get(keys.status(robot, PLANT), timeout=timeout):
-        if r.ok is None:
-            continue
-        try:
-            return dict(decode(r.ok.payload.to_bytes(), NodeStatus).counters)
-        except MessageError:
-            continue
-    return None
 
 
 def live_robots(session, timeout: float = 0.5) -> list[str]:
