@@ -343,9 +343,9 @@ def test_a_whole_controller_set_restarted_joins_the_running_master():
 
     plant, T, fresh, rounds = _restart_controllers(("platform", "arm", "admittance"))
     assert rounds == -(-JOIN_PATIENCE // RESEND_DEPTH), (rounds, plant.tick, T)  # then it runs on
-    assert fresh["platform"].origin == T - 1 and fresh["platform"].node.steps >= 200
-    assert fresh["arm"].origin == 0 and fresh["arm"].steps >= 200 and fresh["admittance"].steps >= 200
-    assert min(fresh["arm"].sent) > T  # the arm stepped every tick from T - 1 on (its last kept)
+    assert fresh["platform"].origin == T - 1 and fresh["arm"].origin == fresh["admittance"].origin == 0
+    for name, s in fresh.items():  # each stepped every tick from T - 1 on (next_k counts from there)
+        assert s.steps >= 200 and s.next_k - s.steps == T - 1, (name, s.next_k, s.steps, T)
 
 
 def test_a_lone_restarted_platform_joins_on_the_arms_answers_without_a_bootstrap():
