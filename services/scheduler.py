@@ -171,11 +171,11 @@ class LockstepScheduler:
             if self.node.done or self.paused or not self._ready():
                 self.stepping = False
                 return out
-            k = self.next_k
+            k, origin = self.next_k, self.node.origin
             inputs: dict[str, Message | None] = {}
             for s, p in self.ports.items():
                 tick = k - p.lag
-                inputs[s] = None if tick < p.first + self.origin else self.buf[s].pop(tick)
+                inputs[s] = None if tick < p.first + origin else self.buf[s].pop(tick)
             try:
                 o = self.node.run(k, inputs)
                 self.sent[k] = o
@@ -191,10 +191,10 @@ class LockstepScheduler:
         return [m for k in sorted(self.sent) for s, m in self.sent[k] if s == stream]
 
     def _ready(self) -> bool:
-        k = self.next_k
+        k, origin = self.next_k, self.node.origin
         for s, p in self.ports.items():
             tick = k - p.lag
-            if tick >= p.first + self.origin and tick not in self.buf[s]:
+            if tick >= p.first + origin and tick not in self.buf[s]:
                 return False
         return True
 
@@ -202,8 +202,8 @@ class LockstepScheduler:
         """Streams whose message for the next step has not arrived (empty while paused or done)."""
         if self.paused or self.node.done:
             return []
-        k = self.next_k
-        return [s for s, p in self.ports.items() if k - p.lag >= p.first + self.origin and k - p.lag not in self.buf[s]]
+        k, origin = self.next_k, self.node.origin
+        return [s for s, p in self.ports.items() if k - p.lag >= p.first + origin and k - p.lag not in self.buf[s]]
 
     def waiting_for(self) -> list[str]:
         """Streams (with tick) the next step still waits for: for watchdog logs."""
