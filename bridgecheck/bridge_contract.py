@@ -140,7 +140,7 @@ def example_messages() -> dict[str, m.Message]:
     """One message of each bridge-facing type, with fixed values (docs/bridge.md hex dumps)."""
     ini = schema()["initial_state"]
     values = {n: np.zeros(sh) for n, sh in m.PlantState.ARRAYS.items()}
-    values.update(q=ini["q"], ee_pose=[0.6, 0.0, 0.9, 1.0, 0.0, 0.0, 0.0])
+    values.update(theta=ini["q"], ee_pose=[0.6, 0.0, 0.9, 1.0, 0.0, 0.0, 0.0])
     if "pose_stamp" in values:
         values["pose_stamp"] = [-1.0]
     state = m.PlantState.make(0, 0.0, "plant", **values)

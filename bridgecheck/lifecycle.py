@@ -93,12 +93,13 @@ class LifecycleChecks(Requirements):
         s0 = si.states.get(0)
         if s0 is None:
             return
-        dq = float(np.max(np.abs(np.asarray(s0.q) - ini["q"])))
+        # theta starts at the link angle (the actuators initialise on their output sensors)
+        dq = float(np.max(np.abs(np.asarray(s0.theta) - ini["q"])))
         dp = float(np.max(np.abs(np.asarray(s0.pose) - ini["pose"])))
         ok = dq < START_TOLERANCE and dp < START_TOLERANCE
         self.add(Result("initial state matches the controllers' scenario", ok,
-                        f"max |q0 - q_initial| {dq:.4f} rad, max |pose0 - pose_initial| {dp:.4f}",
-                        "" if ok else f"expected q {ini['q']}, pose {ini['pose']} "
+                        f"max |theta0 - q_initial| {dq:.4f} rad, max |pose0 - pose_initial| {dp:.4f}",
+                        "" if ok else f"expected theta {ini['q']}, pose {ini['pose']} "
                         f"({ini['scenario']}); run the controllers with a matching --scenario"))
 
     def stop(self, si: StandIn) -> None:

@@ -47,8 +47,9 @@ def raw_version(raw: bytes) -> object:
 
 
 def phi_of(s: PlantState) -> np.ndarray:
-    """Motor side from the sensors, q + tau_t / k_f (docs/bridge.md, the hold law)."""
-    return np.asarray(s.q) + np.asarray(s.tau_t) / K_F
+    """Motor side from the sensors: the joint position theta the robot reports (docs/bridge.md,
+    the hold law)."""
+    return np.asarray(s.theta)
 
 
 class StandIn:
@@ -151,7 +152,7 @@ class StandIn:
             return
         if self.phi0 is None:
             self.phi0, self.tau0 = phi_of(st), np.array(st.tau_t)
-        tau = self.tau0 + HOLD_KP * (self.phi0 - phi_of(st)) - HOLD_KD * np.asarray(st.dq)
+        tau = self.tau0 + HOLD_KP * (self.phi0 - phi_of(st)) - HOLD_KD * np.asarray(st.dtheta)
         ticks = [0, 1] if k == 0 else [k - 1] if self.late_ticks[0] <= k < self.late_ticks[1] else [k + 1]
         for j in ticks:
             t = tau.copy()

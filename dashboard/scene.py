@@ -41,6 +41,13 @@ def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
     return tuple(int(round(255 * c)) for c in rgba[:3])
 
 
+def _link_q(st) -> np.ndarray:
+    """The link angles to draw: the exact ones (sim/truth), or the sensors' estimate from the
+    motor side (RobotState.q_est) for a robot's state."""
+    q = getattr(st, "q", None)
+    return np.asarray(q if q is not None else st.q_est)
+
+
 class RobotScene:
     """Scene handles and the MjData they are posed from.
 
@@ -204,7 +211,8 @@ class RobotScene:
         if "e_ee" in tel and np.size(tel["e_ee"]) >= 3:
             return st.ee_pose[:3] + np.ravel(tel["e_ee"])[:3]
         if "e_q" in tel and "e_pose" in tel:
-            self._set_qpos(self._desired, st.pose + np.ravel(tel["e_pose"])[:3], st.q + np.ravel(tel["e_q"])[:7], None)
+            self._set_qpos(self._desired, st.pose + np.ravel(tel["e_pose"])[:3], _link_q(st) + np.ravel(tel["e_q"])[:7],
+                           None)
             return self._desired.site_xpos[self.index.ee_site].copy()
         return None
 
@@ -216,7 +224,7 @@ class RobotScene:
             if st is None:
                 mujoco.mj_kinematics(m, d)
             else:
-                self._set_qpos(d, st.pose, st.q, getattr(st, "phi", None))  # the truth has the rotors
+                self._set_qpos(d, st.pose, _link_q(st), st.phi)  # the rotors: exact (truth) or measured
                 self.tick = st.tick
                 self.paths["ee"].append(st.ee_pose[:3].copy())
                 self.paths["mp"].append(np.array([st.pose[0], st.pose[1], 0.01]))

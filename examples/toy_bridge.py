@@ -55,7 +55,7 @@ J = np.array([1.0] * 4 + [0.3] * 3)  # toy link inertia [kg m^2]
 C = np.array([100.0] * 4 + [40.0] * 3)  # toy link damping [N m s/rad] (well damped)
 F_V = np.array([3.7] * 4 + [4.35] * 3)  # motor viscous friction [N m s/rad] (Gen3)
 WHEEL_TAU = 0.01  # wheel servo time constant [s]
-FIELDS = {"pose": 3, "pose_stamp": 1, "wheel_angle": 4, "wheel_rate": 4, "q": 7, "dq": 7, "tau_t": 7,
+FIELDS = {"pose": 3, "pose_stamp": 1, "wheel_angle": 4, "wheel_rate": 4, "theta": 7, "dtheta": 7, "tau_t": 7,
           "motor_current": 7, "ft_pp": 6, "ee_pose": 7}
 
 
@@ -172,8 +172,9 @@ class Bridge:
         if self.brk == "skip-ticks" and tick > 0 and tick % 100 == 0:
             tick += 1
         tau_t = K_F * (t.phi - t.q)
-        vals = {"pose": np.zeros(3), "pose_stamp": [-1.0], "wheel_angle": t.wa, "wheel_rate": t.w, "q": t.q,
-                "dq": t.dq, "tau_t": tau_t, "motor_current": np.zeros(7), "ft_pp": np.zeros(6),
+        # theta: the motor side, zeroed on the link angle at start (the toy starts unloaded, phi = q)
+        vals = {"pose": np.zeros(3), "pose_stamp": [-1.0], "wheel_angle": t.wa, "wheel_rate": t.w, "theta": t.phi,
+                "dtheta": t.dphi, "tau_t": tau_t, "motor_current": np.zeros(7), "ft_pp": np.zeros(6),
                 "ee_pose": [0.6, 0.0, 0.9, 1.0, 0.0, 0.0, 0.0]}
         bad = self.brk == "bad-encoding"
         msg = {"v": self.v, "type": "plant_state", "tick": tick, "t": tick if bad else tick * DT,
@@ -219,7 +220,7 @@ class Bridge:
     def hold_tau(self) -> np.ndarray:
         t = self.toy
         phi0, tau0 = self.hold
-        return tau0 + KP * (phi0 - t.phi) - KD * t.dq
+        return tau0 + KP * (phi0 - t.phi) - KD * t.dphi
 
     def newest(self, stream: str, k: int):
         due = [j for j in self.cmds[stream] if j <= k]
@@ -336,7 +337,7 @@ def main() -> None:
                    help="the controllers' --mode (default %(default)s)")
     p.add_argument("--schedule", default="delayed", help="the controllers' --schedule (default %(default)s)")
     p.add_argument("--break", dest="brk", default="", help="break the contract on purpose (tests only; see above)")
-    p.add_argument("--version", type=int, default=1, help="the contract version spoken (v)")
+    p.add_argument("--version", type=int, default=2, help="the contract version spoken (v)")
     p.add_argument("--relatch-resets", type=int, default=0, help="latch again at the tick of the first N resets")
     b = Bridge(p.parse_args())
     try:

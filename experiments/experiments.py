@@ -335,7 +335,8 @@ def run_experiment(name: str, controller: str = "vdc", scenario: str | None = No
         bar.close()
     st = run["states"]
     t = np.array([s.t for s in st])
-    q = np.array([s.q for s in st])
+    # the sensors' states (no truth: a distributed run) give the link side estimated from theta
+    q = np.array([s.q_est if run["errors"] == "measured" else s.q for s in st])
     pose = np.array([s.pose for s in st])
     ee = np.array([s.ee_pose[:3] for s in st])
     E = errors(exp, ref, t, q, pose, ee)

@@ -14,12 +14,13 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-# Gen3 joint (link side) absolute position: an 18-bit absolute magnetic encoder class
-# resolution, 2 pi / 2^18 = 24 urad, plus 20 urad white noise [D].
+# Gen3 joint position as the robot reports it (motor side, the rotor encoder in link-side
+# units, docs/robot.md §5): Kinova publishes no resolution; an 18-bit class quantum,
+# 2 pi / 2^18 = 24 urad, plus 20 urad white noise [D].
 Q_QUANTUM = 2 * math.pi / 2**18
 Q_STD = 2e-5
 # Joint rates are not a separate sensor: the robot differences the position over one
-# tick, dq = (q_k - q_k-1) / dt, so their noise follows from the position's:
+# tick, dtheta = (theta_k - theta_k-1) / dt, so their noise follows from the position's:
 # sqrt(2 (Q_STD^2 + Q_QUANTUM^2 / 12)) / 1 ms = 3.0e-2 rad/s (DQ_STD_IMPLIED, not a knob).
 DQ_STD_IMPLIED = math.sqrt(2 * (Q_STD**2 + Q_QUANTUM**2 / 12)) / 1e-3
 # Joint torque sensor: 0.05 N m white noise, 0.01 N m quantum (about 0.05 % of the
@@ -56,7 +57,7 @@ class NoiseConfig:
 
     Attributes mirror the sensor fields of vdc_core.signals.RobotState: `<field>_std` is
     a Gaussian standard deviation in the field's units, `<field>_quantum` a rounding
-    step. Rates (dq, wheel_rate) are positions differenced over one tick, so they have
+    step. Rates (dtheta, wheel_rate) are positions differenced over one tick, so they have
     no noise of their own. `localisation_hz` > 0 adds the external localisation
     (`pose`, `pose_stamp`): a fix every 1 / localisation_hz s with noise `pose_std`,
     delivered `localisation_latency` s late. The EE pose (monitoring only) is exact.
@@ -64,8 +65,8 @@ class NoiseConfig:
     """
 
     enabled: bool = True
-    q_std: float = Q_STD
-    q_quantum: float = Q_QUANTUM
+    theta_std: float = Q_STD
+    theta_quantum: float = Q_QUANTUM
     tau_t_std: float = TAU_STD
     tau_t_quantum: float = TAU_QUANTUM
     tau_t_offset_std: float = TAU_OFFSET_STD

@@ -54,19 +54,24 @@ def yaw_of_quat(quat: np.ndarray) -> float:
 _EXACT_SL, _MEAS_SL = dict(_field_slices(TRUE_STATE_ARRAYS)), dict(_field_slices(ROBOT_STATE_ARRAYS))
 _EXACT_AT = np.array([sl.start for sl in _EXACT_SL.values()], dtype=np.intp)  # TrueState order
 _EE_QUAT = slice(_EXACT_SL["ee_pose"].start + 3, _EXACT_SL["ee_pose"].stop)
-_SENSE_AT = np.array([_MEAS_SL[n].start for n in ("motor_current", "ft_pp", "tau_t", "q", "dq", "wheel_angle",
+_SENSE_AT = np.array([_MEAS_SL[n].start for n in ("motor_current", "ft_pp", "tau_t", "theta", "dtheta", "wheel_angle",
                                                   "wheel_rate")], dtype=np.intp)
 
 
-def _copies(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """(indices into the reading, indices into the exact state) of fields the sensors read exactly."""
-    to = np.concatenate([np.arange(_MEAS_SL[n].start, _MEAS_SL[n].stop) for n in names]).astype(np.intp)
-    fr = np.concatenate([np.arange(_EXACT_SL[n].start, _EXACT_SL[n].stop) for n in names]).astype(np.intp)
+def _copies(pairs: tuple[tuple[str, str], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(indices into the reading, indices into the exact state) of fields the sensors read
+    exactly, per (reading's field, exact state's field)."""
+    to = np.concatenate([np.arange(_MEAS_SL[m].start, _MEAS_SL[m].stop) for m, _ in pairs]).astype(np.intp)
+    fr = np.concatenate([np.arange(_EXACT_SL[e].start, _EXACT_SL[e].stop) for _, e in pairs]).astype(np.intp)
     return to, fr
 
 
-_COPY_NOISY = _copies(("q", "tau_t", "wheel_angle", "ee_pose"))  # before their noise
-_COPY_EXACT = _copies(("q", "tau_t", "wheel_angle", "ee_pose", "dq", "wheel_rate"))  # noise off
+# The joint position the Gen3 reports is its motor side (docs/robot.md §5): theta reads phi, less
+# the offset set at reset (Plant._reset_sensors), before its noise.
+_COPY_NOISY = _copies((("theta", "phi"), ("tau_t", "tau_t"), ("wheel_angle", "wheel_angle"),
+                       ("ee_pose", "ee_pose")))  # before their noise
+_COPY_EXACT = _copies((("theta", "phi"), ("tau_t", "tau_t"), ("wheel_angle", "wheel_angle"), ("ee_pose", "ee_pose"),
+                       ("dtheta", "dphi"), ("wheel_rate", "wheel_rate")))  # noise off
 
 
 @njit(**JIT)
@@ -134,16 +139,19 @@ def _exact_into(out, qpos, qvel, xmat, a, v, arm_qpos, arm_dof, k_f, wheel_angle
 
 
 @njit(**JIT)
-def _sense_into(out, exact, copy_to, copy_from, ctrl, arm_act, kt, sensordata, ix_ft, at, tau_offset, noisy, std,
-                normals, qidx, qval, prev_q, prev_w, first, dt):
+def _sense_into(out, exact, copy_to, copy_from, theta_offset, ctrl, arm_act, kt, sensordata, ix_ft, at, tau_offset,
+                noisy, std, normals, qidx, qval, prev_q, prev_w, first, dt):
     """The sensor reading `out` (RobotState order) from the exact state `exact` (TrueState
     order), in Plant._measure's order of operations: the exact copies (copy_to <- copy_from),
-    motor current ctrl / kt, the base F/T; with noise (noisy.size > 0) the torque offset,
-    x + std * normal on the noisy entries, rounding to the quantum on qidx, and the rates
-    as the positions differenced over dt (0 on the first tick), prev_q / prev_w updated.
-    at: out offsets of motor_current, ft_pp, tau_t, q, dq, wheel_angle, wheel_rate."""
+    the joint positions' offset set at reset (theta = phi - theta_offset), motor current
+    ctrl / kt, the base F/T; with noise (noisy.size > 0) the torque offset, x + std * normal
+    on the noisy entries, rounding to the quantum on qidx, and the rates as the positions
+    differenced over dt (0 on the first tick), prev_q / prev_w updated.
+    at: out offsets of motor_current, ft_pp, tau_t, theta, dtheta, wheel_angle, wheel_rate."""
     for i in range(copy_to.size):
         out[copy_to[i]] = exact[copy_from[i]]
+    for j in range(theta_offset.size):
+        out[at[3] + j] -= theta_offset[j]
     for j in range(arm_act.size):
         out[at[0] + j] = ctrl[arm_act[j]] / kt[j]
     for j in range(ix_ft.size):
@@ -372,7 +380,7 @@ class Plant:
                                                                 _COPY_EXACT)  # module level
     _NONE_I, _NONE_F = np.zeros(0, dtype=np.intp), np.zeros(0)
     # Direct sensors that get noise and quantisation (in this order, one rng call per tick).
-    _NOISY = ("q", "tau_t", "motor_current", "ft_pp", "wheel_angle")
+    _NOISY = ("theta", "tau_t", "motor_current", "ft_pp", "wheel_angle")
 
     def _exact_flat(self) -> np.ndarray:
         """Every TrueState field, exact, in `_SLICES` order (one fresh float64 vector)."""
@@ -403,9 +411,15 @@ class Plant:
         return self._truth
 
     def _reset_sensors(self) -> None:
-        """Sensor state at reset: torque offsets, the previous readings the rates difference,
-        the localisation queue (fixes in flight) and the held fix."""
+        """Sensor state at reset: the joint positions' zero, torque offsets, the previous
+        readings the rates difference, the localisation queue (fixes in flight) and the held fix.
+
+        The joints' motor-side count starts at the link angle, as a Gen3 actuator initialises
+        its rotor encoder on the output's absolute sensor (docs/robot.md §5): theta = phi -
+        (phi_0 - q_0), so the spring's torsion at reset stays in theta for the whole run."""
         nz = self.noise
+        ix = self.index
+        self._theta_offset = self.data.qpos[ix.phi_qpos] - self.data.qpos[ix.q_qpos]
         self._tau_offset = (nz.tau_t_offset_std * self.rng.standard_normal(7) if nz.enabled
                             else np.zeros(7))
         self._prev_q, self._prev_wheel = np.zeros(7), np.zeros(4)  # the last measured positions
@@ -456,15 +470,16 @@ class Plant:
                 self._qval = quantum[self._qidx]
             # The readings plus noise (one rng call per tick) and rounding, then the rates:
             # the measured positions differenced over one tick (0 at reset: at rest).
-            _sense_into(out, flat, *self._COPY_NOISY, self.data.ctrl, self._arm_act, self._KT, self.data.sensordata,
-                        self._ix_ft, self._SENSE_AT, self._tau_offset, self._noisy_idx, self._std,
+            _sense_into(out, flat, *self._COPY_NOISY, self._theta_offset, self.data.ctrl, self._arm_act, self._KT,
+                        self.data.sensordata, self._ix_ft, self._SENSE_AT, self._tau_offset, self._noisy_idx, self._std,
                         self.rng.standard_normal(self._std.size), self._qidx, self._qval, self._prev_q,
                         self._prev_wheel, self._first, CONTROL_DT)
             self._first = False
         else:
-            _sense_into(out, flat, *self._COPY_EXACT, self.data.ctrl, self._arm_act, self._KT, self.data.sensordata,
-                        self._ix_ft, self._SENSE_AT, self._tau_offset, self._NONE_I, self._NONE_F, self._NONE_F,
-                        self._NONE_I, self._NONE_F, self._prev_q, self._prev_wheel, self._first, CONTROL_DT)
+            _sense_into(out, flat, *self._COPY_EXACT, self._theta_offset, self.data.ctrl, self._arm_act, self._KT,
+                        self.data.sensordata, self._ix_ft, self._SENSE_AT, self._tau_offset, self._NONE_I, self._NONE_F,
+                        self._NONE_F, self._NONE_I, self._NONE_F, self._prev_q, self._prev_wheel, self._first,
+                        CONTROL_DT)
         self._localisation(flat[t["pose"]])
         out[f["pose"]] = self._loc_pose
         out[f["pose_stamp"].start] = self._loc_stamp

@@ -112,6 +112,13 @@ class Scenario:
 
 # --- parsing helpers ------------------------------------------------------------------
 
+# Keys that were renamed: the old name gets the new one in its error.
+RENAMED_KEYS = {
+    "noise.q_std": ("noise.theta_std", "the joint position sensed is the motor side (docs/robot.md §5)"),
+    "noise.q_quantum": ("noise.theta_quantum", "the joint position sensed is the motor side (docs/robot.md §5)"),
+}
+
+
 class _Ctx:
     def __init__(self, path: str) -> None:
         self.path = path
@@ -125,6 +132,9 @@ class _Ctx:
         unknown = sorted(set(raw) - set(valid))
         if unknown:
             where = f"{key}." if key else ""
+            if f"{where}{unknown[0]}" in RENAMED_KEYS:
+                new, why = RENAMED_KEYS[f"{where}{unknown[0]}"]
+                raise self.err(f"{where}{unknown[0]}", f"renamed {new}: {why}")
             raise self.err(f"{where}{unknown[0]}", f"unknown key; valid keys here: {', '.join(valid)}")
         return dict(raw)
 

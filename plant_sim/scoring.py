@@ -25,14 +25,15 @@ def tracking_errors(ref: Reference, states: Sequence[Any], measured: bool = Fals
     Args:
         ref: the reference the controllers tracked.
         states: exact states (`plant.truth`, `sim/truth` messages); or, with measured=True,
-            sensor states, whose pose is the localisation fix (joint errors only then).
+            sensor states, whose pose is the localisation fix and whose link angle is the
+            estimate from the motor side (RobotState.q_est; joint errors only then).
     """
     rows = []
     for s in states:
         d = ref.desired(s.t)
         e_pose = d.q_p - np.asarray(s.pose)
         if d.mode == "joint":
-            rows.append(np.concatenate([d.q - np.asarray(s.q), e_pose]))
+            rows.append(np.concatenate([d.q - np.asarray(s.q_est if measured else s.q), e_pose]))
         else:
             if d.mode == "ee":
                 e_pose = np.zeros(3)

@@ -48,7 +48,7 @@ from vdc_core.signals import (
     array_fields,
 )
 
-SCHEMA_VERSION = 1  # the contract version `v`; what each version changed: docs/bridge.md, "Contract versions"
+SCHEMA_VERSION = 2  # the contract version `v`; what each version changed: docs/bridge.md, "Contract versions"
 CHANGES_DOC = 'docs/bridge.md, section "Contract versions"'
 _HEADER = ("tick", "t", "stamp_ns", "src")
 
@@ -226,7 +226,7 @@ def _record_message(record: type, name: str, tag: str, doc: str, optional: dict[
     return cls
 
 
-# The sensors' state; `phi` / `dphi` are RobotState's documented estimates (hold law, displays).
+# The sensors' state; `phi` / `dphi` / `q_est` are RobotState's documented readings and estimate.
 # pose_stamp came after version 1's first text: optional, default -1 = "no localisation fix",
 # on which every consumer (vdc_core.controllers and the baselines' estimate()) ignores `pose`
 # and runs on wheel odometry from the scenario's start pose, as the simulated plant without
@@ -236,7 +236,7 @@ PlantState = _record_message(
     "Plant (or robot bridge) state at one tick, key ``plant/state``: the arrays of "
     "vdc_core.signals.RobotState (names, shapes, units and frames declared there).",
     optional={"pose_stamp": [-1.0]},
-    phi=RobotState.phi, dphi=RobotState.dphi)
+    phi=RobotState.phi, dphi=RobotState.dphi, q_est=RobotState.q_est)
 assert PlantState.ARRAYS == ROBOT_STATE_ARRAYS
 # The exact state, for scoring only (the simulated plant publishes it; no controller reads it).
 PlantTruth = _record_message(

@@ -22,7 +22,7 @@ import numpy as np
 
 from vdc_core.admittance import AdmittanceConfig, admittance_step
 from vdc_core.arm import ArmParams, ArmResult, arm_step, initial_arm_state, make_arm_params
-from vdc_core.estimation import MotorSideEstimator, Odometry
+from vdc_core.estimation import LinkSideEstimator, Odometry, motor_side
 from vdc_core.filters import filtered_derivative
 from vdc_core.gains import ArmGains, PlatformGains, apply_overrides, gains_to_dict
 from vdc_core.mecanum import inverse_matrix
@@ -60,7 +60,8 @@ class ArmController:
         self.params = make_arm_params(self.chain, self._gains, dt)
         self.state = initial_arm_state(self.params)
         self.data = self.chain.pin_model.createData()
-        self.motor = MotorSideEstimator(dt)
+        self.link = LinkSideEstimator(dt)  # q_hat with the table's stiffness, as the platform's (RobotState.q_est)
+        self.k_f_table = np.asarray(self.chain.k_f, dtype=float)
         # The law's rates (vdc_core.observers, docs/decisions.md 35-36): not the 1 ms differences.
         self.motor_rate = MotorRateObserver(self.chain.n, dt, self._gains.omega_motor)
         self.link_rate = RateTracker(self.chain.n, dt, self._gains.omega_link)
@@ -100,16 +101,17 @@ class ArmController:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
         t0 = time.perf_counter()
         tau_t = getattr(meas, "tau_t", None)
-        if isinstance(meas, ArmSensors):  # estimate the motor side (vdc_core.estimation)
-            tau_t_prev = self.motor.tau_prev  # last tick's, kept by the estimator (None at the first)
-            phi = self.motor.angle(meas.q, meas.tau_t, self.state.theta[self.params.slices["kf"]])  # rate: below
+        if isinstance(meas, ArmSensors):  # estimate the link side, then the motor side (vdc_core.estimation)
+            tau_t_prev = self.link.tau_prev  # last tick's, kept by the estimator (None at the first)
+            q, dq_frame = self.link.step(meas.theta, meas.tau_t, self.k_f_table)
             if tau_t_prev is None:
-                tau_t_prev = self.motor.tau_prev  # this tick's: the observer starts from it
+                tau_t_prev = self.link.tau_prev  # this tick's: the observer starts from it
             tau_prev = tau_t_prev if self.last is None else self.last.tau
             th_phi = self.state.theta[self.params.slices["phi"]].reshape(-1, 3)
-            dphi = self.motor_rate.step(phi, meas.dq, tau_prev, tau_t_prev, th_phi[:, 0], th_phi[:, 1], th_phi[:, 2])
-            dq = self.link_rate.step(meas.q, meas.dq)
-            meas = ArmMeasurement(q=meas.q, dq=dq, phi=phi, dphi=dphi, dq_frame=meas.dq)
+            phi = motor_side(q, self.link.tau_prev, self.state.theta[self.params.slices["kf"]])  # rate: below
+            dphi = self.motor_rate.step(phi, dq_frame, tau_prev, tau_t_prev, th_phi[:, 0], th_phi[:, 1], th_phi[:, 2])
+            dq = self.link_rate.step(q, dq_frame)
+            meas = ArmMeasurement(q=q, dq=dq, phi=phi, dphi=dphi, dq_frame=dq_frame)
         theta_in = self.state.theta
         params = self._frozen if self._frozen is not None else self.params
         self.state, res = arm_step(params, self.state, meas, vel, self.data)

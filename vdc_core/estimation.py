@@ -1,13 +1,18 @@
 """What the controllers estimate from the sensors a real robot has (docs/design.md §1.9).
 
-The Gen3 measures link-side position, velocity (the position differenced over a tick),
-joint torque and motor current; the Ridgeback, wheel encoder counts; optionally an
+The Gen3 reports per joint a motor-side position theta and its rate (the rotor encoder in
+link-side units, zeroed on the link angle when the actuator initialised; docs/robot.md §5),
+the joint torque and the motor current; the Ridgeback, wheel encoder counts; optionally an
 external localisation gives a low-rate, delayed platform pose fix. The law needs more:
 
-* Motor side (eq. 10's spring, tau_t = k_f (phi - q)): phi_hat = q + tau_t / k_f_hat,
-  with the arm's own stiffness estimate k_f_hat, and dphi_hat = dq + d/dt (tau_t / k_f_hat)
-  as the same one-tick difference the robot uses for dq (so dphi_hat is the derivative
-  of phi_hat at the resolution of the sensors).
+* Link side: q_hat = theta - tau_t / k_f, eq. (10)'s spring read the other way with the
+  table's stiffness k_f (the same estimate for the arm, the platform's task level and the
+  baselines: RobotState.q_est), and dq_hat its one-tick difference. theta carries the
+  torsion at initialisation, phi_0 - q_0, as a constant offset that no sensor the robot
+  reports can remove, so q_hat does too (decision 45).
+* Motor side, for the law: phi_hat = q_hat + tau_t / k_f_hat, with the arm's own stiffness
+  estimate k_f_hat (decision 27), so that the law's spring phi_hat - q_hat = tau_t / k_f_hat
+  as before; its rate comes from vdc_core.observers.
 * Platform pose and twist: wheel odometry, twist = Psi omega (eq. 2, nominal wheel
   radius) with omega the differenced encoder angles, pose integrated with the midpoint
   yaw; a localisation fix, when there is one, corrects the pose towards the fix against
@@ -22,7 +27,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from vdc_core.jit import JIT
 from vdc_core.mecanum import forward_matrix
 from vdc_core.robot_params import ARM_JOINTS, ROBOT, RobotParams
 
@@ -33,31 +40,60 @@ LOCALISATION_GAIN = 0.5
 HISTORY_S = 1.0  # odometry history kept for latency compensation [s]
 
 
+def link_side(theta: np.ndarray, tau_t: np.ndarray, k_f: np.ndarray) -> np.ndarray:
+    """q_hat = theta - tau_t / k_f [rad], shape (n,): the link angle behind the motor-side reading."""
+    return theta - tau_t / k_f
+
+
+def motor_side(q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndarray:
+    """phi_hat = q + tau_t / k_f_hat [rad], shape (n,): the law's motor angle (decision 27)."""
+    return q + tau_t / k_f_hat
+
+
 @dataclass
-class MotorSideEstimator:
-    """phi_hat = q + tau_t / k_f_hat, dphi_hat = dq + (u_k - u_k-1) / dt, u = tau_t / k_f_hat."""
+class LinkSideEstimator:
+    """q_hat = theta - tau_t / k_f and dq_hat = (q_hat_k - q_hat_k-1) / dt (0 at the first).
+
+    A joint whose torque reading is not finite uses its last finite one (0 before any), so
+    one bad sample does not reach the law (the wire refuses such states; a caller in process
+    may not)."""
 
     dt: float
     _tau_prev: np.ndarray | None = None
+    _q_prev: np.ndarray | None = None
 
     @property
     def tau_prev(self) -> np.ndarray | None:
-        """The joint torques of the last step (a copy it keeps; None before the first)."""
+        """The joint torques of the last step (an array it keeps; None before the first)."""
         return self._tau_prev
 
-    def step(self, q: np.ndarray, dq: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> tuple[np.ndarray,
-                                                                                                     np.ndarray]:
-        """Motor-side angle and rate in link-side units [rad], [rad/s], shape (n,) each."""
-        tau_t = np.asarray(tau_t, dtype=float)
-        prev = tau_t if self._tau_prev is None else self._tau_prev
-        return self.angle(q, tau_t, k_f_hat), dq + (tau_t - prev) / (k_f_hat * self.dt)
+    def step(self, theta: np.ndarray, tau_t: np.ndarray, k_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Link-side angle and its one-tick rate [rad], [rad/s], shape (n,) each (fresh arrays)."""
+        theta = np.asarray(theta, dtype=float)
+        n = theta.size
+        q, dq, tau = np.empty(n), np.empty(n), np.empty(n)
+        first = self._q_prev is None
+        _link_step(theta, np.asarray(tau_t, dtype=float), np.asarray(k_f, dtype=float),
+                   self._tau_prev if not first else _ZERO7[:n], self._q_prev if not first else _ZERO7[:n],
+                   first, self.dt, q, dq, tau)
+        self._tau_prev, self._q_prev = tau, q
+        return q, dq
 
-    def angle(self, q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndarray:
-        """`step`'s motor-side angle alone, the same value and the same kept torques, for a
-        caller that takes its rate elsewhere (vdc_core.observers): its rate is not computed."""
-        tau_t = np.asarray(tau_t, dtype=float)
-        self._tau_prev = tau_t.copy()
-        return q + tau_t / k_f_hat
+
+_ZERO7 = np.zeros(7)
+
+
+@njit(**JIT)
+def _link_step(theta, tau_t, k_f, tau_last, q_last, first, dt, q, dq, tau):
+    """LinkSideEstimator.step's arithmetic, element by element as numpy's theta - tau / k_f and
+    (q - q_last) / dt: tau = tau_t where finite, else tau_last."""
+    for j in range(theta.size):
+        t = tau_t[j]
+        if not math.isfinite(t):
+            t = tau_last[j]
+        tau[j] = t
+        q[j] = theta[j] - t / k_f[j]
+        dq[j] = 0.0 if first else (q[j] - q_last[j]) / dt
 
 
 class Odometry:

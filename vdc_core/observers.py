@@ -1,17 +1,17 @@
 """Velocity observers for the arm law: rates whose content above the loops is bounded.
 
-The Gen3 reports a joint rate that is the position differenced over the 1 ms tick, and the
-motor rate estimate dphi_hat = dq + d/dt (tau_t / k_f_hat) differences it again: white
-noise of 3e-2 rad/s over the whole 0-500 Hz band, which the law multiplies by k_vphi and
-k_vq (docs/decisions.md 26, 27, 29). Two observers replace them in the law:
+The Gen3 reports a joint rate that is its (motor-side) position differenced over the 1 ms
+tick: white noise of 3e-2 rad/s over the whole 0-500 Hz band, which the law would multiply
+by k_vphi and k_vq (docs/decisions.md 26, 27, 29). Two observers replace the one-tick
+differences in the law:
 
 * `MotorRateObserver`: the motor side of eq. (10), B ddphi = tau - tau_t - f_phi(dphi),
   driven by the command the law sent and the measured spring torque, corrected by the
-  motor angle phi_hat = q + tau_t / k_f_hat, with a third state that absorbs what the
+  motor angle phi_hat = q_hat + tau_t / k_f_hat (vdc_core.estimation), with a third state that absorbs what the
   model misses (a constant acceleration: friction, rotor inertia and stiffness errors).
   What the model predicts passes without delay; only the model's error and the angle's
   noise go through the observer's band (decision 35).
-* `RateTracker`: a second-order tracking differentiator of the link angle q (no model),
+* `RateTracker`: a second-order tracking differentiator of the link angle q_hat (no model),
   for the link-side rate (decision 36).
 
 Both are "current" estimators (the correction uses this tick's measurement), with every
@@ -61,7 +61,7 @@ class MotorRateObserver:
 
     def step(self, phi_meas: np.ndarray, dphi_start: np.ndarray, tau_prev: np.ndarray, tau_t_prev: np.ndarray,
              rotor: np.ndarray, f_v: np.ndarray, f_c: np.ndarray) -> np.ndarray:
-        """The motor rate [rad/s] (n,) after this tick's angle phi_meas = q + tau_t / k_f_hat.
+        """The motor rate [rad/s] (n,) after this tick's angle phi_meas = q_hat + tau_t / k_f_hat.
 
         tau_prev: the motor torque commanded last tick (applied over the tick);
         tau_t_prev: last tick's measured spring torque; rotor, f_v, f_c: the law's

@@ -11,6 +11,8 @@ from typing import Annotated, get_args, get_origin, get_type_hints
 
 import numpy as np
 
+from vdc_core.estimation import NOMINAL_K_F, link_side
+
 # Arrays with their shape in the type: one declaration that the plant, its noise model
 # and the wire message (services.messages.PlantState) all derive their layout from.
 Vec3 = Annotated[np.ndarray, (3,)]
@@ -48,8 +50,12 @@ class RobotState:
         pose_stamp: time at which `pose` was measured [s] (-1: no fix yet / no localisation).
         wheel_angle: wheel encoder angles [rad] (0 at reset, quantised to counts); fl, fr, bl, br.
         wheel_rate: the drives' rate, encoder angle differenced over one tick [rad/s].
-        q: link-side joint positions (Gen3 joint encoders) [rad].
-        dq: link-side joint rates, the position differenced over one tick [rad/s].
+        theta: Gen3 joint positions as the robot reports them (Kortex `position`) [rad]: the
+            motor-side (rotor) encoder in link-side units, set equal to the link angle when
+            the actuator initialised (the plant's reset), so theta = phi - (phi_0 - q_0): it
+            differs from the link angle q by the spring's torsion since then
+            (docs/robot.md §5; the controllers estimate q, vdc_core.estimation).
+        dtheta: its rate, the position differenced over one tick [rad/s].
         tau_t: joint torque sensors, k_f (phi - q) plus offset and noise [N m].
         motor_current: motor currents [A] (applied motor torque / MOTOR_TORQUE_CONSTANT).
         ft_pp: wrench [f; m] that the platform applies to the arm at P_p, P_p axes [N, N m]
@@ -65,8 +71,8 @@ class RobotState:
     pose_stamp: Vec1
     wheel_angle: Vec4
     wheel_rate: Vec4
-    q: Vec7
-    dq: Vec7
+    theta: Vec7
+    dtheta: Vec7
     tau_t: Vec7
     motor_current: Vec7
     ft_pp: Vec6
@@ -74,16 +80,21 @@ class RobotState:
 
     @property
     def phi(self) -> np.ndarray:
-        """Motor side estimated from the sensors with the nominal stiffness, q + tau_t / k_f
-        (vdc_core.estimation.motor_side); for the hold law and displays."""
-        from vdc_core.estimation import NOMINAL_K_F
-        return np.asarray(self.q) + np.asarray(self.tau_t) / NOMINAL_K_F
+        """The motor side, as measured: theta (its constant offset from the true phi, the
+        torsion at reset, does not matter to the hold law, which holds where it latched)."""
+        return np.asarray(self.theta)
 
     @property
     def dphi(self) -> np.ndarray:
-        """Motor-side rate for the hold law: the link-side rate dq (the spring's rate is
-        below the torque sensor's noise at hold)."""
-        return np.asarray(self.dq)
+        """The motor-side rate, as measured: dtheta."""
+        return np.asarray(self.dtheta)
+
+    @property
+    def q_est(self) -> np.ndarray:
+        """The link side estimated with the table's stiffness, theta - tau_t / k_f
+        (vdc_core.estimation.link_side): the arm controller's, the platform's task level's and
+        the displays' link angle."""
+        return link_side(np.asarray(self.theta), np.asarray(self.tau_t), NOMINAL_K_F)
 
 
 @dataclass
@@ -143,16 +154,17 @@ class ArmMeasurement:
 
 @dataclass
 class ArmSensors:
-    """What a Gen3 gives the arm controller at one tick (the controller estimates phi, dphi).
+    """What a Gen3 gives the arm controller at one tick (the controller estimates q, dq).
 
     Attributes:
-        q, dq: link-side joint positions [rad] and rates [rad/s], shape (n,).
+        theta, dtheta: joint positions [rad] and rates [rad/s] as the robot reports them,
+            motor side (RobotState.theta), shape (n,).
         tau_t: joint torque sensors [N m], shape (n,).
         motor_current: motor currents [A], shape (n,) (None: not wired).
     """
 
-    q: np.ndarray
-    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
     tau_t: np.ndarray
     motor_current: np.ndarray | None = None
 
@@ -166,7 +178,8 @@ class PlatformSensors:
         wheel_angle: wheel encoder angles [rad], shape (4,).
         pose: latest localisation fix (x, y, yaw) [m, m, rad]; pose_stamp: its time [s]
             (-1: none).
-        q, dq: arm link-side joints (the task level needs them for J), shape (n,).
+        q, dq: arm link-side joints (the task level needs them for J), shape (n,): estimated
+            from the robot's motor-side readings (RobotState.q_est; dq: dtheta).
     """
 
     t: float

@@ -176,12 +176,14 @@ class Converter:
 
     def _pose(self, s: Any, t_ns: int, source: str) -> list[Item]:
         self.used = source
-        q, dq = _floats(s.q), _floats(s.dq)
+        # the sensors' state has the motor side: its link side estimated with the table's k_f
+        link_q = s.q if isinstance(s, PlantTruth) else s.q_est
+        q, dq = _floats(link_q), _floats(s.dq if isinstance(s, PlantTruth) else s.dtheta)
         out: list[Item] = [Joints(
             t_ns, ARM_JOINTS + WHEEL_JOINTS, q + _floats(s.wheel_angle), dq + _floats(s.wheel_rate),
             _floats(s.tau_t) + (None,) * len(WHEEL_JOINTS), source)]
         if self._due(float(s.t)):
-            tfs = self.frames.transforms(s.pose, s.q, s.wheel_angle)
+            tfs = self.frames.transforms(s.pose, link_q, s.wheel_angle)
             out.append(Frames(t_ns, tfs, source))
             if isinstance(s, PlantTruth):
                 root = tfs[0]

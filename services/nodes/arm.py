@@ -38,7 +38,7 @@ class ArmNode(Node):
     def _warmup_step(self, c: Any) -> None:
         s = rest_state()
         z = np.zeros(6)
-        ve = velocity_element(VelocityElementMsg.make(-1, 0.0, "", V=z, V_r=z, dV_r=z, q_r=s.q,
+        ve = velocity_element(VelocityElementMsg.make(-1, 0.0, "", V=z, V_r=z, dV_r=z, q_r=s.theta,
                                                       dq_r=np.zeros(7), ddq_r=np.zeros(7)))
         c.step(arm_measurement(s), ve)
 

@@ -90,10 +90,10 @@ def test_document_hex_dumps_equal_the_encoder():
 @pytest.mark.parametrize("mutate, rule", [
     (lambda d: d.update(t=0), "t: must be a msgpack float"),
     (lambda d: d.update(src="bridge"), "src: must be 'plant'"),
-    (lambda d: d.update(q=[[7], [0.0] * 7]), "q: data must be msgpack bin"),
-    (lambda d: d.update(q=[[6], b"\0" * 48]), "q: shape must be [7]"),
+    (lambda d: d.update(theta=[[7], [0.0] * 7]), "theta: data must be msgpack bin"),
+    (lambda d: d.update(theta=[[6], b"\0" * 48]), "theta: shape must be [7]"),
     (lambda d: d.pop("tau_t"), "tau_t: missing"),
-    (lambda d: d.update(v=2), "v: must be 1"),
+    (lambda d: d.update(v=1), "v: must be 2"),
 ])
 def test_validator_names_the_broken_rule(mutate, rule):
     d = msgpack.unpackb(bc.example_payload("plant_state"), raw=False)

@@ -89,15 +89,16 @@ def test_a_peak_is_placed_against_the_saturation_before_it():
 
 @pytest.mark.slow
 @pytest.mark.cpu
-def test_the_shipped_bandwidth_holds_and_needs_the_actuator_damping():
+def test_the_shipped_bandwidth_holds_with_and_without_the_actuator_damping():
     """6 s of the tuning run (the 4 s move and 2 s of hold): the shipped w_arm, the top of
-    the ladder, holds for every baseline; without the actuator interface's spring damping
-    the same w saturates joint 1 (the spring mode; measured 50-64 % at 10-12 rad/s)."""
+    the ladder, holds for every baseline. Without the actuator interface's spring damping the
+    same w holds too, now that the joints report their motor side: the link-side estimate's
+    rate, dtheta - d(tau_t)/dt / k_f, damps the spring mode by itself (docs/baselines.md; with
+    version 1's link-side q it saturated joint 1, 50-64 % at 10-12 rad/s)."""
     w = DEFAULT_GAINS["pid"].w_arm
     assert all(DEFAULT_GAINS[c].w_arm == w for c in BASELINES) and w == max(LADDER)
     at = [run_rung(c, w, duration=6.0) for c in BASELINES]
     assert all(r["stable"] for r in at), [(r["controller"], r["reasons"]) for r in at]
     assert choose(at) == w
     bare = run_rung("asmc", w, duration=6.0, d_torque=0.0)
-    assert not bare["stable"] and bare["saturation"][0]["joint"] == 1, bare["saturation"]
-    assert 30.0 <= bare["saturation"][0]["ripple_hz"] <= 45.0
+    assert bare["stable"] and not bare["saturation"], (bare["reasons"], bare["saturation"])

@@ -275,8 +275,10 @@ def test_baseline_gains_apply_in_process_only():
     from vdc_core.baselines.controllers import DEFAULT_GAINS
 
     soft = replace(DEFAULT_GAINS["pid"], w_arm=4.0)
-    a = run_experiment("joint", "pid", duration=0.3)
-    b = run_experiment("joint", "pid", duration=0.3, baseline_gains=soft)
-    assert b.metrics["joint2"]["e_max"] > a.metrics["joint2"]["e_max"]  # a softer loop lags more
+    # 1 s: over the first few hundred ms the error is the start's (the spring's torsion at reset,
+    # which the joint positions keep, docs/decisions.md 45), not the loop's lag
+    a = run_experiment("joint", "pid", duration=1.0)
+    b = run_experiment("joint", "pid", duration=1.0, baseline_gains=soft)
+    assert all(b.metrics[j]["e_max"] > a.metrics[j]["e_max"] for j in ("joint2", "joint4", "joint6"))  # it lags more
     with pytest.raises(ValueError, match="baseline_gains needs topology inprocess"):
         run_experiment("joint", "pid", topology="separate", baseline_gains=soft)

@@ -14,13 +14,14 @@ from tests.plant_sim.conftest import pin_gravity_arm
 from vdc_core.hold import HoldController
 
 
-def _settled(plant: Plant, scenario) -> np.ndarray:
-    state = plant.reset(scenario)
+def _settled(plant: Plant, scenario):
+    """The exact state (noise is off: its tau_t is the sensors') after 1.5 s of holding."""
+    plant.reset(scenario)
     hold = HoldController.at(plant.truth)
     for _ in range(1500):
-        state = plant.step(hold(plant.truth))
-    assert np.abs(state.dq).max() < 1e-5
-    return state
+        plant.step(hold(plant.truth))
+    assert np.abs(plant.truth.dq).max() < 1e-5
+    return plant.truth
 
 
 def test_payload_changes_static_torques_by_mgl(wmm):

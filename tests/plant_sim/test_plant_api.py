@@ -48,16 +48,35 @@ def test_noise_off_is_exact_and_noise_on_is_bounded():
     exact = Plant("ideal", noise=False)
     noisy = Plant("ideal", noise=True, seed=1)
     se, sn = exact.reset(), noisy.reset()
-    assert np.array_equal(se.q, np.array(Q_PAPER0))
-    for name in ("q", "tau_t", "motor_current", "ft_pp"):
+    assert np.array_equal(se.theta, np.array(Q_PAPER0))  # the joints' count starts on the link angle
+    for name in ("theta", "tau_t", "motor_current", "ft_pp"):
         diff = np.abs(getattr(sn, name) - getattr(se, name))
         assert diff.max() > 0, name
     nz = NoiseConfig()
-    assert np.abs(sn.q - se.q).max() < 6 * nz.q_std + nz.q_quantum
+    assert np.abs(sn.theta - se.theta).max() < 6 * nz.theta_std + nz.theta_quantum
     assert np.abs(sn.tau_t - se.tau_t).max() < 6 * np.hypot(nz.tau_t_std, nz.tau_t_offset_std) + nz.tau_t_quantum
     # quantised signals sit on their grid
-    np.testing.assert_allclose(np.round(sn.q / nz.q_quantum) * nz.q_quantum, sn.q, atol=1e-15)
+    np.testing.assert_allclose(np.round(sn.theta / nz.theta_quantum) * nz.theta_quantum, sn.theta, atol=1e-15)
     np.testing.assert_array_equal(sn.ee_pose, se.ee_pose)  # monitoring signal is exact
+
+
+def test_the_joint_position_is_the_motor_side_zeroed_on_the_link_angle_at_reset():
+    """theta = phi - (phi_0 - q_0) and dtheta = dphi, exactly with noise off (docs/robot.md §5):
+    the spring's torsion at reset stays in theta, and theta parts from q by the torsion since."""
+    plant = Plant("ideal", noise=False)
+    s0, t0 = plant.reset(), plant.truth
+    offset = t0.phi - t0.q
+    assert np.abs(offset).max() > 1e-4  # the arm starts with its springs loaded by gravity
+    np.testing.assert_array_equal(s0.theta, t0.phi - offset)
+    rng = np.random.default_rng(3)
+    moved = 0.0
+    for _ in range(300):
+        s = plant.step(PlantCommand(tau_arm=t0.tau_t + rng.normal(0.0, 2.0, 7), wheel_velocity=np.zeros(4)))
+        tr = plant.truth
+        np.testing.assert_allclose(s.theta, tr.phi - offset, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(s.dtheta, tr.dphi)
+        moved = max(moved, float(np.abs((tr.phi - tr.q) - offset).max()))
+    assert moved > 1e-5  # the torsion changed, so theta - q is not a constant
 
 
 def test_state_layout_follows_the_one_declaration_and_wire_round_trip():
@@ -93,7 +112,8 @@ def test_reset_starts_at_rest_in_equilibrium_at_paper_q0():
         state = plant.step(hold(plant.truth))
     # the EE starts at the paper's x_ee0 = (0.8435, -0.0246, 0.4921) in paper coordinates
     np.testing.assert_allclose(state.ee_pose[:3] - PAPER_FRAME_OFFSET, [0.8435, -0.0246, 0.4921], atol=1e-3)
-    np.testing.assert_allclose(state.q, Q_PAPER0, atol=1e-6)  # nothing sagged or drifted
+    np.testing.assert_allclose(plant.truth.q, Q_PAPER0, atol=1e-6)  # nothing sagged or drifted
+    np.testing.assert_allclose(state.theta, Q_PAPER0, atol=1e-6)
     assert np.abs(plant.truth.pose).max() < 1e-6 and np.abs(plant.truth.twist).max() < 1e-6
 
 

@@ -69,7 +69,8 @@ def _write(tmp_path, text, suffix=".toml"):
     ("[floor]\nfriction = \"high\"\n", "floor.friction", "expected a number"),
     ("[[ee_force]]\nt_start = 2.0\nt_end = 1.0\n", "ee_force[0].t_end", "below the lower bound 2.0"),
     ("[[ee_force]]\nt_start = 0\nt_end = 1\nshape = \"square\"\n", "ee_force[0].shape", "step, ramp, sine"),
-    ("[noise]\nq_sdt = 1e-3\n", "noise.q_sdt", "q_std"),
+    ("[noise]\ntheta_sdt = 1e-3\n", "noise.theta_sdt", "theta_std"),
+    ("[noise]\nq_std = 1e-3\n", "noise.q_std", "renamed noise.theta_std"),
     ("[noise]\nenabled = 1\n", "noise.enabled", "true or false"),
     ("wheels = \"tracks\"\n", "wheels", "ideal, rollers"),
 ])

@@ -61,9 +61,9 @@ def test_arm_held_under_gravity_settles_at_the_gravity_torque(wmm):
     hold.phi0 = hold.phi0 + np.array([0.1, -0.15, 0.2, 0.1, -0.2, 0.3, 0.1])  # new set point
     for _ in range(3000):
         state = plant.step(hold(plant.truth))
-    assert np.abs(state.dq).max() < 1e-5 and np.abs(plant.truth.dphi).max() < 1e-5
-    assert np.abs(state.q - np.array(plant.scenario.run.initial_q)).max() > 0.05  # it moved
-    g = pin_gravity_arm(wmm, plant, state.q)
+    assert np.abs(plant.truth.dq).max() < 1e-5 and np.abs(plant.truth.dphi).max() < 1e-5
+    assert np.abs(plant.truth.q - np.array(plant.scenario.run.initial_q)).max() > 0.05  # it moved
+    g = pin_gravity_arm(wmm, plant, plant.truth.q)
     np.testing.assert_allclose(state.tau_t, g, atol=1e-3)
     # and the rotor is in equilibrium too: spring torque = motor torque
     np.testing.assert_allclose(hold(plant.truth).tau_arm, state.tau_t, atol=1e-3)
@@ -92,7 +92,7 @@ def test_base_ft_sensor_statics():
     hold = HoldController.at(plant.truth)
     for _ in range(200):
         state = plant.step(hold(plant.truth))
-    np.testing.assert_allclose(state.ft_pp, _base_wrench_oracle(state.q), atol=2e-3)
+    np.testing.assert_allclose(state.ft_pp, _base_wrench_oracle(plant.truth.q), atol=2e-3)
     assert state.ft_pp[2] > 60.0  # the platform carries the arm's weight (6.5 kg)
 
 
@@ -107,17 +107,17 @@ def test_external_ee_force_enters_the_base_wrench():
     hold = HoldController.at(plant.truth)
     for _ in range(3000):
         state = plant.step(hold(plant.truth))
-    assert np.abs(state.dq).max() < 1e-5
+    assert np.abs(plant.truth.dq).max() < 1e-5
     # The platform creeps under the push (velocity-servoed wheels): express the world
     # force in P_p axes (tilt ~1e-5 rad is left in the tolerance).
     R = plant.data.site_xmat[plant.index.pp_site].reshape(3, 3)
     f = np.concatenate([R.T @ f[:3], R.T @ f[3:]])
-    np.testing.assert_allclose(state.ft_pp, _base_wrench_oracle(state.q, f), atol=5e-3)
+    np.testing.assert_allclose(state.ft_pp, _base_wrench_oracle(plant.truth.q, f), atol=5e-3)
     # The joint torques carry J^T f as well: compare with pinocchio statics.
     chain = gen3_chain()
     model = pin_chain(chain)
     data = model.createData()
-    J = pin.computeFrameJacobian(model, data, state.q, chain.ee_frame, pin.LOCAL_WORLD_ALIGNED)
-    g = pin.computeGeneralizedGravity(model, data, state.q)
+    J = pin.computeFrameJacobian(model, data, plant.truth.q, chain.ee_frame, pin.LOCAL_WORLD_ALIGNED)
+    g = pin.computeGeneralizedGravity(model, data, plant.truth.q)
     np.testing.assert_allclose(state.tau_t, g - J.T @ f, atol=5e-3)
     assert mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, "payload") == -1

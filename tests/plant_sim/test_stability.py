@@ -37,7 +37,7 @@ def test_60s_of_random_bounded_commands(wheels):
             e_kin_max = max(e_kin_max, float(d.energy[1]))
             # wheel rates stay near the commands, joints within their physical rates
             assert np.abs(state.wheel_rate).max() < 25.0, k
-            assert np.abs(state.dq).max() < 20.0 and np.abs(plant.truth.dphi).max() < 20.0, k
+            assert np.abs(plant.truth.dq).max() < 20.0 and np.abs(state.dtheta).max() < 20.0, k
     # Platform at 8 rad/s wheel rates: 1/2 * 200 kg * (8 * 0.0759 * sqrt 2)^2 ~ 74 J, plus
     # the rotating drives and the arm; a blow-up is orders of magnitude above.
     assert e_kin_max < 300.0

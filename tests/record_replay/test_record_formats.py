@@ -31,6 +31,7 @@ from services.messages import PlantState, PlantTruth, Telemetry, decode
 from tests.services.conftest import ROOT, unique_robot, wait_until
 from tests.services.lockstep_run import lockstep_run
 from tests.tf_oracle import ARM, LINKS, WHEELS, compose, foxglove_edges, quat_matrix, ros2_edges
+from vdc_core.estimation import NOMINAL_K_F, link_side
 from vdc_core.model import build_wmm_model
 from vdc_core.robot_params import ROBOT
 from vdc_core.urdf import build_urdf
@@ -153,7 +154,7 @@ def test_foxglove_joint_states_and_json_states_are_the_runs(run, foxglove):
         assert d.timestamp.seconds * 10**9 + d.timestamp.nanos == ns
     states = [d for t, _, _, d in msgs if t == "/wmm/plant/state"]
     for d, s in zip(states, run["states"], strict=True):
-        assert d["tick"] == s.tick and d["q"] == list(s.q) and d["pose"] == list(s.pose)
+        assert d["tick"] == s.tick and d["theta"] == list(s.theta) and d["pose"] == list(s.pose)
         assert d["ee_pose"] == list(s.ee_pose) and d["tau_t"] == list(s.tau_t)
     torques = [d["tau"] for t, _, _, d in msgs if t == "/wmm/cmd/arm/torque"]
     assert torques == [list(m.tau) for k, m, _ in run["msgs"] if k.endswith("cmd/arm/torque")]
@@ -278,7 +279,8 @@ def test_ros2_topics_decode_as_standard_types_and_match_the_run(run, ros2):
 
 def _state(tick: int, **over) -> PlantState:
     v = {n: np.zeros(sh) for n, sh in PlantState.ARRAYS.items()}
-    v.update(q=np.full(7, 0.1 * tick), pose=np.array([0.01 * tick, 0.0, 0.0]), pose_stamp=np.array([-1.0]))
+    # tau_t = 0: the link side estimated from theta is theta itself
+    v.update(theta=np.full(7, 0.1 * tick), pose=np.array([0.01 * tick, 0.0, 0.0]), pose_stamp=np.array([-1.0]))
     v.update(over)
     return PlantState.make(tick, tick * 1e-3, "plant", **v)
 
@@ -331,7 +333,7 @@ def test_raw_stays_the_default_and_replayable(run, tmp_path):
     assert sorted((k, ns, m.TYPE, m.tick) for k, ns, m in back) == \
         sorted((k, ns, m.TYPE, m.tick) for k, m, ns in run["msgs"][:200])
     states = [m for k, _, m in back if k.endswith(keys.STATE)]
-    assert [list(m.q) for m in states] == [list(s.q) for s in run["states"][:len(states)]]
+    assert [list(m.theta) for m in states] == [list(s.theta) for s in run["states"][:len(states)]]
     with open(out, "rb") as f:
         r = make_reader(f)
         assert {c.message_encoding for c in r.get_summary().channels.values()} == {"msgpack"}
@@ -412,7 +414,9 @@ def test_wmm_record_format_foxglove_of_a_running_set(procs, tmp_path):
     assert len(msgs) == sum(info["counts"].values()) and info["counts"]["/tf"] > 10
     assert "/wmm/telemetry/arm" in chans and "/wmm/sim/truth" in chans
     truth_q = {tuple(d["q"]) for t, _, _, d in msgs if t == "/wmm/sim/truth"}
-    measured_q = {tuple(d["q"]) for t, _, _, d in msgs if t == "/wmm/plant/state"}
+    # a measured state poses the link side estimated from its motor side (RobotState.q_est)
+    measured_q = {tuple(link_side(np.array(d["theta"]), np.array(d["tau_t"]), NOMINAL_K_F).tolist())
+                  for t, _, _, d in msgs if t == "/wmm/plant/state"}
     js = [tuple(j.position for j in d.joints[:7]) for t, _, _, d in msgs if t == "/joint_states"]
     # source "auto" (services/ecosystem/convert.py): the measured state poses the robot until the
     # first exact state arrives (a recorder joins a running set between two decimated truths),

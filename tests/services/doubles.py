@@ -32,9 +32,9 @@ class DoublePlant:
     def _state(self):
         z4 = np.zeros(4)
         return SimpleNamespace(tick=self.k, t=self.k * DT, pose=self.p.copy(), pose_stamp=-np.ones(1),
-                               wheel_angle=self.w, wheel_rate=z4 + self.w.sum(), q=self.x.copy(), dq=self.v.copy(),
-                               tau_t=np.sin(self.x), motor_current=np.cos(self.x), ft_pp=np.zeros(6),
-                               ee_pose=np.r_[self.p, 1, 0, 0, 0])
+                               wheel_angle=self.w, wheel_rate=z4 + self.w.sum(), theta=self.x.copy(),
+                               dtheta=self.v.copy(), tau_t=np.sin(self.x), motor_current=np.cos(self.x),
+                               ft_pp=np.zeros(6), ee_pose=np.r_[self.p, 1, 0, 0, 0])
 
     def step(self, cmd):
         tau, wv = np.asarray(cmd.tau_arm), np.asarray(cmd.wheel_velocity)
@@ -76,9 +76,9 @@ class DoubleArm:
         self.i = np.zeros(7)
 
     def step(self, meas, vel, telemetry=True):
-        e = vel.q_r - meas.q
+        e = vel.q_r - meas.theta
         self.i = self.i + DT * e
-        tau = 20 * e - 2 * meas.dq + 5 * self.i + 0.3 * vel.V_r[0]
+        tau = 20 * e - 2 * meas.dtheta + 5 * self.i + 0.3 * vel.V_r[0]
         F = np.r_[tau[:3], np.sin(tau[3:6])]
         return ArmOutput(tau=tau, F_r_Pp=F, telemetry={"e": e})
 

@@ -92,9 +92,9 @@ def test_other_bad_messages_keep_the_once_a_second_log(host, caplog):
     cb = host.inbox.wake_cb(keys.STATE)
     with caplog.at_level(logging.INFO, logger="wmm.host"):
         for k in range(3):
-            cb(_sample(_state(k, q=OMIT)))
+            cb(_sample(_state(k, theta=OMIT)))
     dropped = [r for r in caplog.records if r.getMessage() == "bad message dropped"]
-    assert len(dropped) == 1 and "plant_state.q: missing" in dropped[0].fields["error"]
+    assert len(dropped) == 1 and "plant_state.theta: missing" in dropped[0].fields["error"]
     assert host.bad[keys.STATE] == 3 and not _version_lines(caplog)
 
 

@@ -113,11 +113,11 @@ BAD = {
     "wrong type for key": (_raw(WheelTorque), "expected message type"),
     "tick not int": (_raw(tick=1.5), "tick"),
     "t not finite": (_raw(t=float("nan")), ".t"),
-    "missing field": (_raw(q=OMIT), "plant_state.q: missing"),
-    "wrong shape": (_raw(q=_arr(np.zeros(6))), "expected shape (7,)"),
-    "wrong dtype/size": (_raw(q=[[7], np.zeros(7, dtype="<f4").tobytes()]), "do not hold float64"),
-    "data not bytes": (_raw(q=[[7], [0.0] * 7]), "data must be bin"),
-    "nan": (_raw(q=_arr([0, 0, np.nan, 0, 0, 0, 0])), "non-finite values in q"),
+    "missing field": (_raw(theta=OMIT), "plant_state.theta: missing"),
+    "wrong shape": (_raw(theta=_arr(np.zeros(6))), "expected shape (7,)"),
+    "wrong dtype/size": (_raw(theta=[[7], np.zeros(7, dtype="<f4").tobytes()]), "do not hold float64"),
+    "data not bytes": (_raw(theta=[[7], [0.0] * 7]), "data must be bin"),
+    "nan": (_raw(theta=_arr([0, 0, np.nan, 0, 0, 0, 0])), "non-finite values in theta"),
     "inf": (_raw(ft_pp=_arr([0, 0, 0, np.inf, 0, 0])), "non-finite values in ft_pp"),
 }
 

@@ -52,7 +52,7 @@ class Observer:
             m = decode(sample.payload.to_bytes(), PlantState)
         except MessageError:
             return
-        self.q[m.tick] = np.array(m.q)
+        self.q[m.tick] = np.array(m.theta)
 
     def _wheels(self, sample) -> None:
         m = decode(sample.payload.to_bytes(), WheelVelocity)

@@ -59,7 +59,7 @@ def test_lockstep_result_does_not_depend_on_arrival_order():
                 bus.publish(out)
     got = nodes[0].states
     assert [s.tick for s in got] == [s.tick for s in ref]
-    assert all(a.q.tobytes() == b.q.tobytes() for a, b in zip(got, ref, strict=True))
+    assert all(a.theta.tobytes() == b.theta.tobytes() for a, b in zip(got, ref, strict=True))
 
 
 def test_lockstep_pause_buffers_inputs_and_resume_continues_identically():
@@ -80,7 +80,7 @@ def test_lockstep_pause_buffers_inputs_and_resume_continues_identically():
     bus.run()
     got = nodes[0].states
     assert len(got) == len(ref)
-    assert all(a.q.tobytes() == b.q.tobytes() for a, b in zip(got, ref, strict=True))
+    assert all(a.theta.tobytes() == b.theta.tobytes() for a, b in zip(got, ref, strict=True))
 
 
 @pytest.mark.parametrize("schedule", ["serial", "pipelined", "delayed"])

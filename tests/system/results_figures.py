@@ -25,7 +25,7 @@ def _mm(v) -> str:
 
 def main() -> None:
     tmp = Path(tempfile.mkdtemp())
-    # test_joint_trajectory_on_the_realistic_robot_is_within_half_of_table_iii
+    # test_joint_trajectory_on_the_realistic_robot_is_within_table_iii
     r = lockstep("realistic")
     meas = np.sqrt((r.E_meas[:, MOVING] ** 2).mean(0))
     print(f"eq. (87) RMS joints 2/4/6 [mrad]: measured state {_mm(meas)}, true {_mm(r.rms()[MOVING])}", flush=True)
@@ -34,7 +34,7 @@ def main() -> None:
     late = np.abs(r.E[3000:]).max(axis=0)
     mass = r.arm.state.theta[r.arm.params.slices["body"]].reshape(-1, 10)[-1, 0]
     print(f"payload: max EE y/z after 3 s [mm] {_mm(late[1:3])}; EE mass estimate {mass:.3f} kg", flush=True)
-    # test_adaptation_halves_the_joint_error_on_a_persistently_exciting_run
+    # test_adaptation_beats_the_frozen_table_on_a_persistently_exciting_run
     run, ref = lockstep("adaptation"), lockstep(_frozen(tmp, "adaptation"), duration=20.0)
     n = len(run.E)
     q = n // 4

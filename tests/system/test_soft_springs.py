@@ -79,20 +79,20 @@ def _check(run, k_f_scale, achieved) -> np.ndarray:
 
 @pytest.mark.slow
 def test_joint_experiment_on_the_nominal_robot_with_soft_springs_meets_table_iii():
-    """soft_springs, eq. (87), 20 s: RMS joints 2 / 4 / 6 within Table III (measured 3.1e-5 /
-    2.7e-5 / 3.2e-5 rad; the same robot with the table's springs 2.8e-5 / 2.6e-5 / 3.2e-5),
-    no tick saturated."""
-    _check(shared("soft_springs"), (SOFT,) * 7, [6.5e-5, 5.5e-5, 6.5e-5])
+    """soft_springs, eq. (87), 20 s: RMS joints 2 / 4 / 6 within Table III (measured 1.00e-3 /
+    3.93e-4 / 1.45e-4 rad, mostly the spring's torsion at reset that the joint positions keep,
+    docs/decisions.md 45), no tick saturated."""
+    _check(shared("soft_springs"), (SOFT,) * 7, [2.0e-3, 8e-4, 3e-4])
 
 
 @pytest.mark.slow
 def test_joint_experiment_on_the_realistic_robot_with_every_spring_softer_meets_table_iii(tmp_path):
     """realistic with every k_f factor x 0.75 (0.60-0.90 of the table), eq. (87), 20 s: RMS
-    joints 2 / 4 / 6 within Table III (measured 8.8e-5 / 1.48e-4 / 2.92e-4 rad; realistic
-    itself 6.8e-5 / 1.49e-4 / 2.89e-4), no tick saturated."""
+    joints 2 / 4 / 6 within Table III (measured 1.12e-3 / 3.90e-4 / 3.79e-4 rad; realistic
+    itself 0.995e-3 / 3.87e-4 / 3.51e-4), no tick saturated."""
     real = load_scenario(scenarios.resolve("realistic"))
     _check(lockstep(_realistic_softer(str(tmp_path))), [SOFT * f for f in real.physics.mismatch.k_f],
-           [1.8e-4, 3e-4, 6e-4])
+           [2.2e-3, 8e-4, 7.6e-4])
 
 
 def _soft_springs_hd(tmp) -> str:
@@ -111,8 +111,10 @@ def _soft_springs_hd(tmp) -> str:
 def test_joint_experiment_on_soft_harmonic_drive_springs_meets_table_iii_with_the_default_gains(tmp_path):
     """Issue 24's done-when on the piecewise springs: soft_springs with the harmonic-drive curve
     x 0.75 (0.45 of the table's k_f at no torque on joints 1, 3, 5-7), eq. (87), 20 s, the
-    default law: RMS joints 2 / 4 / 6 within Table III (measured 2.91e-5 / 2.53e-5 / 3.08e-5
-    rad), no tick saturated, k_f_hat where it started. Before k_f_hat started at the harmonic
+    default law: RMS joints 2 / 4 / 6 within Table III (measured 1.09e-3 / 3.94e-4 / 2.01e-4
+    rad, with the link side estimated from the motor side, docs/decisions.md 45; 2.91e-5 /
+    2.53e-5 / 3.08e-5 with version 1's link-side sensing), no tick saturated, k_f_hat where
+    it started. Before k_f_hat started at the harmonic
     drive's K1 (KF_START, docs/decisions.md 43), from the table's k_f: 2.2e-3 / 9.4e-3 /
     5.5e-3 rad with 33 % of ticks saturated."""
     from vdc_core.arm import KF_START
@@ -122,7 +124,7 @@ def test_joint_experiment_on_soft_harmonic_drive_springs_meets_table_iii_with_th
     assert SOFT * c.k1 < KF_START < 1.4 * SOFT * c.k1  # the start sits just above the softest spring
     # vdc_core keeps its own copy of the catalogue's K1 / K3 (the controller may not import plant_sim)
     assert KF_START == pytest.approx(HD_K1_OVER_K3, rel=1e-12)
-    _check(run, None, [6e-5, 5.5e-5, 6.5e-5])
+    _check(run, None, [2.2e-3, 8e-4, 4e-4])
     table = np.array([j.k_f for j in ARM_JOINTS])
     kf = run.theta[:, run.arm.params.slices["kf"]] / table
     # practically frozen (rho_kf 0.02): measured at most 2.9e-4 of the table (joint 1) over the 20 s

@@ -36,7 +36,7 @@ from tests.system.truth_plant import OUT_ENV, truth_arrays
 
 pytestmark = pytest.mark.lockstep  # no wall-clock bound: make test runs it beside another
 
-PINNED = "306a4fa57ba29d1f36ebd951c47d5c00ef10b8ec298f8fe59fd143ed95f85335"
+PINNED = "20dd68f26abf3e816170e3bfcbada83d4ae32d86ba250954b8c02b5c484365d7"
 DURATION = 2.0  # [s] of simulated time: 2000 ticks, 2001 truth states
 FACTORY = "tests.system.truth_plant:make_node"
 X86 = platform.machine().lower() in ("x86_64", "amd64")
@@ -88,7 +88,7 @@ def test_inprocess_truth_hash_is_pinned():
 # The task modes: the same run on dual scenario 1's trajectory (Section V-D), whose task
 # level (vdc_core/task.py: TaskLevel, the task-priority resolution) the joint run does not
 # enter. Same rule as PINNED.
-PINNED_DUAL1 = "89eed7c7490ec41b0395da40829c58bc1081749c6449f5a41ef3e85fea5d3ef5"
+PINNED_DUAL1 = "edc223c1973f4a4499535b10821578d02edc8d08cfd7de75cb978152845e4f0e"
 
 
 @pytest.mark.cpu
@@ -101,16 +101,16 @@ def test_inprocess_dual1_truth_hash_is_pinned():
 # exact state and sensor reading (TrueState then RobotState fields, float64). Covers the
 # plant paths the closed-loop run does not (rollers, payload); the same re-pin rule.
 PLANT_PINNED = {
-    "adaptation": "833316bbc285d414c090f5dedbdb10e3dc8c6987787897a12744a4c04707a33a",
+    "adaptation": "2ee3fd726c616d304cbdd5797a6b752c8d2c68cc579a4dac6f517a27d38710fc",
     # realistic's plant, its force from t = 1 s: the 300 ticks end before it (test_sea covers the wrench)
-    "ee_force": "833316bbc285d414c090f5dedbdb10e3dc8c6987787897a12744a4c04707a33a",
-    "nominal": "4e1586266d6f2bae325c6e6cf6c6bed6d6b1fd6856ba9fdf181d74f0082735bd",
-    "payload": "c246034411fba23a7bd858798274cd21a588531664b8afeec68dd4d95fa02dee",
-    "realistic": "833316bbc285d414c090f5dedbdb10e3dc8c6987787897a12744a4c04707a33a",
-    "roller_friction": "c0ca8cd366bed600d2fc70e8b8b1b623fc0b61006a74bfbc1af00448b63995a3",
-    "rollers": "b5e654d449301768d404fe6b347bba3d783708e751489825c076fc82b54f103e",
-    "soft_springs": "ee23ac138eb9ade8bdb1ecd197f79995389bb487c324b6fa658941ff117bf16a",
-    "tuning": "99699d10d5d34ae739787dd82439800c88454c86fdf9f79543f236f43b11c3d0",
+    "ee_force": "2ee3fd726c616d304cbdd5797a6b752c8d2c68cc579a4dac6f517a27d38710fc",
+    "nominal": "1b260068b3fc50690bf053ff5903f99ba9403595c4a3a169e5f79d168f2cb974",
+    "payload": "b010735526c819c55ea1e60840f45ec9484446157c4bd0dbbf0e8ad6741e6dff",
+    "realistic": "2ee3fd726c616d304cbdd5797a6b752c8d2c68cc579a4dac6f517a27d38710fc",
+    "roller_friction": "8934919f179045c470e6ff191a35d35a9e2bc0e7843bd77e92f1f026956dcfe4",
+    "rollers": "7bffb75098aebc1076c21334aa037cb4d2ace298e92d62cc1acb45a1d6ad3a6b",
+    "soft_springs": "a19c38dae620ceb0df4ce06595233d5267deefe61bb79e5f35c3fbe3a65aacc8",
+    "tuning": "f540cc73449f99bc07cd361ec75cf2bc89e6fd9ce50f80b0d50d33af26b8deab",
 }
 
 

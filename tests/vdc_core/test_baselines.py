@@ -111,8 +111,10 @@ def test_the_actuator_interface_damps_the_spring_torque_rate():
     def two_ticks(kind, dtau):
         c = BaselineArmController(kind)
         tau0 = np.full(7, 5.0)
-        a = c.step(ArmSensors(q, np.zeros(7), tau0), vel, telemetry=False).tau
-        b = c.step(ArmSensors(q, np.zeros(7), tau0 + dtau), vel, telemetry=False).tau
+        # the motor side winds up with the torque, so the link side it estimates stays at q
+        a = c.step(ArmSensors(q + tau0 / c.k_f, np.zeros(7), tau0), vel, telemetry=False).tau
+        tau1 = tau0 + dtau
+        b = c.step(ArmSensors(q + tau1 / c.k_f, np.zeros(7), tau1), vel, telemetry=False).tau
         return b - a, c.gains.d_torque
 
     for kind in ("pid", "asmc", "nnsmc", "ctc"):

@@ -30,7 +30,7 @@ from vdc_core.baselines.asmc import AsmcParams, AsmcState, asmc_step
 from vdc_core.baselines.ctc import CtcParams, ctc_arm_torque, ctc_pd
 from vdc_core.baselines.nnsmc import NnsmcParams, NnsmcState, nnsmc_step
 from vdc_core.baselines.pid import PidParams, PidState, pid_step
-from vdc_core.estimation import Odometry
+from vdc_core.estimation import LinkSideEstimator, Odometry
 from vdc_core.gains import PlatformGains
 from vdc_core.mecanum import forward_matrix, inverse_matrix
 from vdc_core.model import gen3_chain
@@ -192,6 +192,7 @@ class BaselineArmController:
         self.held = False  # the plant's safe stop holds the arm: the law's state does not move
         self.k_f = np.asarray(self.chain.k_f, dtype=float)
         self.prev_tau_t: np.ndarray | None = None
+        self.link = LinkSideEstimator(dt)  # the robot reports the motor side: q estimated with the table's k_f
 
     def get_gains(self) -> dict:
         return {k: v for k, v in self.gains.__dict__.items() if k != "extra"}
@@ -210,7 +211,10 @@ class BaselineArmController:
         self.held = False
 
     def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
-        q, dq = np.asarray(meas.q, dtype=float), np.asarray(meas.dq, dtype=float)
+        if isinstance(meas, ArmSensors):  # q_hat = theta - tau_t / k_f and its one-tick rate, as VDC's
+            q, dq = self.link.step(meas.theta, meas.tau_t, self.k_f)
+        else:
+            q, dq = np.asarray(meas.q, dtype=float), np.asarray(meas.dq, dtype=float)
         if not self.started:  # the holding torque: the torque sensors at rest (or the nominal gravity)
             tau_t = getattr(meas, "tau_t", None)
             bias = np.asarray(tau_t, dtype=float) if tau_t is not None else pin.computeGeneralizedGravity(
