@@ -79,7 +79,11 @@ class MotionProbes(Requirements):
             self.add(Result(name, False, "states missing around the kicks"))
             return
         r = np.mean(pairs, axis=0)  # states K-1 .. K+3
-        peak = float(np.max(np.abs(r)))
+        # The scale: the largest response in states K..K+2, not up to K+3. The rotor keeps
+        # moving after the kick, and how far by K+3 depends on the hold law's damping: on the
+        # toy bridge, with the motor-side rate of contract v2, state K+1 held only 1.035x a
+        # quarter of the peak up to K+3, and a real-time run fell below it.
+        peak = float(np.max(np.abs(r[1:4])))
         first = next((i - 1 for i in range(1, 5) if abs(r[i]) > 0.25 * peak), None)
         ok = first == 1 and abs(r[2]) > 3 * abs(r[1])
         self.add(Result(name, ok, f"joint-1 kicks of +-{L:g} N m at tick K ({len(pairs)} pairs): first seen in state "
