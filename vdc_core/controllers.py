@@ -47,7 +47,7 @@ from vdc_core.signals import (
     VelocityElement,
 )
 from vdc_core.stability import StabilityTelemetry, stability_telemetry
-from vdc_core.task import TaskLevel, make_reference
+from vdc_core.task import DualParams, EeParams, TaskLevel, make_reference
 
 
 class ArmController:
@@ -138,6 +138,9 @@ class ArmController:
 # the initial state (docs/bridge.md): a reference that starts elsewhere would pull the robot
 # there at lambda_q x the gap (a 0.3 rad gap on joint 4 drove it at 1.4 rad/s).
 START_TOLERANCE = 0.05  # [rad] per arm joint and platform yaw; [m] platform (x, y) and EE position
+# The task level's Jacobians are evaluated at q_r plus the tracking error q - q_r low-passed
+# at this cut-off (PlatformController.kinematic_posture, decision 46) [Hz].
+KINEMATIC_CUTOFF_HZ = 5.0
 
 
 class PlatformController:
@@ -162,6 +165,8 @@ class PlatformController:
         self.diff = filtered_derivative(self._gains.lp_cutoff_hz, dt, 4, 1)
         self._x_diff: np.ndarray | None = None
         self.q_r: np.ndarray | None = None
+        self._e_kin: np.ndarray | None = None  # q - q_r low-passed (kinematic_posture)
+        self._kin_alpha = 1.0 - math.exp(-2.0 * math.pi * KINEMATIC_CUTOFF_HZ * dt)
         self.odometry = Odometry(self.reference.pose0, dt, robot)
         self.last: PlatformResult | None = None
         self.vs = StabilityTelemetry("platform")  # stability telemetry (vdc_core.stability)
@@ -205,7 +210,7 @@ class PlatformController:
         accelerations are the time derivatives of the required velocities the law uses
         (docs/decisions.md 9); no filter delays them.
         """
-        xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
+        xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q, self.kinematic_posture(meas.q))
         if self._x_diff is None and self._start_from_the_robot(meas, d, x_ee):  # the first step
             xi_r, dq_r, d, x_ee = self.task.required(meas.t, meas.pose, meas.q)
         if d.mode == "joint":
@@ -224,6 +229,23 @@ class PlatformController:
         dfb = (fb - self._x_diff) / self.dt
         self._x_diff = fb
         return xi_r, a_xi_ff + dfb[:3], dq_r, a_q_ff + dfb[3:], d, x_ee
+
+    def kinematic_posture(self, q: np.ndarray) -> np.ndarray | None:
+        """Where the task level evaluates its Jacobians (task modes; None: at the measured q).
+
+        q_kin = q_r + LP(q - q_r): the required posture, smooth, plus the tracking error
+        through a first-order low-pass at KINEMATIC_CUTOFF_HZ, so q_kin follows q at low
+        frequency without q's sensor noise. Near a singularity J^+ moves as 1/sigma^2 with
+        its posture: evaluated at q, the noise of q_hat reached dq_r and, differenced,
+        ddq_r and the torque (dual scenario 2, arm stretched, sigma_min 0.037: joint 6's
+        command 5.6 % of its rating above 50 Hz; decision 46). None before q_r exists
+        (the first step) and in joint mode, which has no Jacobian."""
+        if self.q_r is None or not isinstance(self.reference.params, (EeParams, DualParams)):
+            self._e_kin = None
+            return None
+        e = q - self.q_r
+        self._e_kin = e if self._e_kin is None else self._e_kin + self._kin_alpha * (e - self._e_kin)
+        return self.q_r + self._e_kin
 
     def _start_from_the_robot(self, meas: PlatformMeasurement, d, x_ee) -> bool:
         """The first step: `hold` takes the robot's posture and pose as its own; another

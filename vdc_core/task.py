@@ -379,13 +379,15 @@ class TaskLevel:
         d = self.ref.desired(s_ref)
         return time_scaled(d, sigma, dsigma) if sigma != 1.0 or dsigma != 0.0 else d
 
-    def required(self, t: float, pose: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Desired,
-                                                                            np.ndarray | None]:
+    def required(self, t: float, pose: np.ndarray, q: np.ndarray, q_kin: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, Desired, np.ndarray | None]:
         """Required body twist xi_r (3,), arm joint rates dq_r (7,), the desired motion and
         the EE position (task modes; None in joint mode) at time t.
 
         Joint mode: q_dot_r = q_dot_d + lambda (q_d - q) for the arm and the platform
-        (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D.
+        (world), then body twist by J_x^T. Task modes: eq. (23) and (35) / Section V-D, the
+        EE's feedback at the measured q, the Jacobians (J^+, N1, (J2 N1)^+) at q_kin when
+        given (PlatformController.kinematic_posture, decision 46), else at q.
         """
         d = self.desired(t)
         if d.mode != "ee":  # the platform's yaw, world from body (the EE task needs none)
@@ -396,7 +398,11 @@ class TaskLevel:
             e_p[2] = (e_p[2] + math.pi) % (2 * math.pi) - math.pi
             dq_p_r = d.dq_p + self.lambda_q * e_p
             return Rz.T @ dq_p_r, d.dq + self.lambda_q * (d.q - q), d, None
-        x, R, J = self.jacobian(pose, q)
+        if q_kin is None:
+            x, R, J = self.jacobian(pose, q)
+        else:  # J first: the EE's forward kinematics at q then overwrite the scratch data
+            J = self.jacobian(pose, q_kin)[2]
+            x, R = ee_pose(self.wmm, pose, q, self.data)
         dx_r = d.dx_ee + self.lambda_x * (d.x_ee - x)  # eq. (23)
         if d.mode == "dual":
             # Section V-D defines x_ee,r as a position only: the EE orientation is left to the

@@ -248,15 +248,20 @@ TABLE_IV_S2 = {"ee_x": (4.74e-3, 0.64e-3, 0.99e-3), "ee_y": (0.95e-3, 0.32e-3, 0
 def test_full_dual2_runs_are_stable_the_platform_gives_way_and_vdc_is_within_table_iv():
     """V-D scenario 2, 20 s, every controller. The platform gives way (about 256 mm in x, as
     in the paper's 257) and the EE keeps its accuracy. Every run is stable and saturates no
-    tick, and VDC meets every Table IV index, with EE peaks under half the best baseline's.
-    Measured, VDC: EE x 0.82 / 0.19 / 0.24 mm, y 0.65 / 0.22 / 0.26 mm, platform x 255.5 /
-    81.1 / 127.5 mm, y 38.8 / 7.7 / 14.6 mm; the best baseline's EE peaks 2.74 / 3.91 mm.
+    tick, and VDC meets every Table IV index, with EE peaks under half the best baseline's,
+    and a command within the torque budget on every joint (at most 5 % of the rating above
+    50 Hz). Measured, VDC: EE x 0.74 / 0.24 / 0.28 mm, y 0.59 / 0.22 / 0.26 mm, platform x
+    255.5 / 81.1 / 127.5 mm, y 38.7 / 7.7 / 14.6 mm; above 50 Hz at most 3.1 % (joint 2).
+    With the task level's Jacobians at the measured posture (before decision 46) joint 6
+    carried 5.6 % there, the arm stretched out and J^+ amplifying the sensors' noise.
     Before the 13 N m bound of joints 5-7 (docs/decisions.md 41), every controller saturated
     joint 6 at 9 N m by its load (VDC in 1.4 % of ticks). Before the filtered (J2 N1)^+
     (decision 11), VDC's EE y peaked at 1.49 mm and its platform y at 70 mm."""
     runs = {c: run_experiment("dual2", c) for c in CONTROLLER_KINDS}
     assert all(r.stable and r.saturated_fraction == 0.0 for r in runs.values()), {c: r.reasons for c, r in runs.items()}
     assert all(r.metrics["mp_x"]["e_max"] >= 0.2 for r in runs.values())  # the platform gives way
+    share = np.array([j.tau_hf_share for j in runs["vdc"].torque.joints])
+    assert np.all(share <= 0.05), share
     vdc = runs["vdc"].metrics
     for s, paper in TABLE_IV_S2.items():
         m = vdc[s]

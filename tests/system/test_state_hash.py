@@ -88,7 +88,7 @@ def test_inprocess_truth_hash_is_pinned():
 # The task modes: the same run on dual scenario 1's trajectory (Section V-D), whose task
 # level (vdc_core/task.py: TaskLevel, the task-priority resolution) the joint run does not
 # enter. Same rule as PINNED.
-PINNED_DUAL1 = "edc223c1973f4a4499535b10821578d02edc8d08cfd7de75cb978152845e4f0e"
+PINNED_DUAL1 = "336b9df3e2818bc1d73d50dce77d14e987996e32e2106365eff0468965710ac3"
 
 
 @pytest.mark.cpu

@@ -170,7 +170,7 @@ def test_adaptation_beats_the_nominal_model_on_a_long_run(tmp_path):
     adaptive estimates track the EE at least twice as well as the nominal table frozen, in
     x and y, and better in z. The frozen run learns nothing, so one period (20 s) of it is
     enough: its last 15 s are the same phase of the reference as the adaptive run's last
-    quarter (measured RMS, mm: adaptive 0.178 / 0.134 / 0.943, frozen 0.877 / 0.345 / 1.24).
+    quarter (measured RMS, mm: adaptive 0.178 / 0.134 / 0.943, frozen 0.878 / 0.346 / 1.24).
     The EE error does not halve from the first quarter to the last (0.210 / 0.196 / 0.986
     there): the estimates learn within it, and what is left no estimate can learn, the
     chassis tilt of the worn wheels and joints 2 and 4's torsion at reset (z,

@@ -220,3 +220,48 @@ def test_controllers_apply_and_reject_live_gain_edits():
     assert adm.set_gains({"damping": 3.0})["damping"] == 3.0
     with pytest.raises(ValueError, match="outside"):
         adm.set_gains({"inertia": -1.0})
+
+
+def test_the_task_level_closes_its_feedback_on_the_measured_posture_and_inverts_at_q_kin():
+    """TaskLevel.required with q_kin: the EE position it returns (and feeds back, eq. 23) is
+    the forward kinematics at the measured q, not at q_kin; with q_kin = q it is the same
+    solution as without (one Jacobian, one posture); a q_kin away from q moves dq_r by the
+    inverse's change only."""
+    task = TaskLevel(make_reference("dual2"))
+    q = np.array(Q_PAPER0, dtype=float)
+    pose = np.zeros(3)
+    t = 6.0  # mid-run, the references' ramp done
+    xi0, dq0, _, x0 = task.required(t, pose, q)
+    xi1, dq1, _, x1 = task.required(t, pose, q, q.copy())
+    np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dq1, dq0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(xi1, xi0, rtol=0, atol=1e-12)
+    q_kin = q + 1e-3
+    _, dq2, _, x2 = task.required(t, pose, q, q_kin)
+    np.testing.assert_allclose(x2, ee_pose(task.wmm, pose, q)[0], rtol=0, atol=1e-12)  # at q
+    assert np.linalg.norm(x2 - ee_pose(task.wmm, pose, q_kin)[0]) > 1e-4  # not at q_kin
+    assert 0 < np.abs(dq2 - dq0).max() < 0.05 * np.abs(dq0).max()  # only the inverse moved
+
+
+def test_the_kinematic_posture_is_q_r_plus_the_tracking_error_without_its_noise():
+    """PlatformController.kinematic_posture (decision 46): for a constant tracking error
+    under white noise it converges on q_r plus that error, and keeps a first-order 5 Hz
+    low-pass's share of the noise (sqrt(a / (2 - a)) = 0.125 at 1 kHz); None in joint mode,
+    whose task level has no Jacobian, and before q_r exists."""
+    from vdc_core.controllers import KINEMATIC_CUTOFF_HZ, PlatformController
+
+    c = PlatformController(trajectory="dual1")
+    q0 = np.array(Q_PAPER0, dtype=float)
+    assert c.kinematic_posture(q0) is None  # no q_r yet (the first step)
+    c.q_r = q0.copy()
+    rng = np.random.default_rng(7)
+    offset, std = np.linspace(-2e-3, 2e-3, 7), 1e-4
+    out = np.array([c.kinematic_posture(q0 + offset + rng.normal(0.0, std, 7)) for _ in range(3000)])
+    err = out[1000:] - (q0 + offset)  # after 1 s, 31 time constants
+    assert np.all(np.abs(err.mean(0)) < 2e-5), err.mean(0)
+    a = 1.0 - math.exp(-2 * math.pi * KINEMATIC_CUTOFF_HZ * c.dt)
+    share = err.std(0) / std
+    assert np.all(np.abs(share - math.sqrt(a / (2 - a))) < 0.03), share
+    j = PlatformController(trajectory="joint")
+    j.q_r = q0.copy()
+    assert j.kinematic_posture(q0 + 1e-3) is None
