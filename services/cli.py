@@ -50,6 +50,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "scaling": ("benchmarks.control:bench_scaling", "VDC step cost of serial chains, 3..48 DoF (linear fit)"),
     "plant": ("benchmarks.plant:bench_plant", "MuJoCo plant tick cost, ideal and roller wheels"),
     "loop": ("benchmarks.loop:bench_loop", "closed loop over zenoh: lockstep / realtime"),
+    "wire": ("benchmarks.wire:bench_wire", "one zenoh message between two processes: CPU and round trip"),
 }
 
 
