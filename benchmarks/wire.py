@@ -56,8 +56,9 @@ def state_payload_bytes() -> int:
 
 
 def pong(listen: str, prefix: str, lowlatency: bool) -> int:
-    """The answering process: every payload back on <prefix>/pong; on `stop`, its CPU since
-    the first timed payload as one JSON line."""
+    """The answering process (`python -m benchmarks.wire_answer`, started by `bench_wire`):
+    every payload back on <prefix>/pong; on `stop`, its CPU since the first timed payload as
+    one JSON line."""
     import zenoh
 
     s = _session(listen, None, lowlatency)
@@ -92,12 +93,8 @@ def bench_wire(argv: list[str] | None = None) -> int:
     p.add_argument("--payload", type=int, default=None,
                    help="payload size [bytes] (default: an encoded plant_state message)")
     p.add_argument("--no-lowlatency", action="store_true", help="zenoh's standard unicast transport on both ends")
-    p.add_argument("--pong", metavar="ENDPOINT", help=argparse.SUPPRESS)  # the answering process
-    p.add_argument("--prefix", default="", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     low = not a.no_lowlatency
-    if a.pong:
-        return pong(a.pong, a.prefix, low)
     if not 1 <= a.round_trips <= 10_000_000:
         p.error(f"--round-trips must be 1..10000000, got {a.round_trips}")
     size = state_payload_bytes() if a.payload is None else a.payload
@@ -113,8 +110,8 @@ def _ping(n: int, size: int, low: bool) -> int:
 
     endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
     prefix = f"wmm/bench-wire-{os.getpid()}"
-    argv = [sys.executable, "-m", "benchmarks.wire", "--pong", endpoint, "--prefix", prefix]
-    child = subprocess.Popen(argv + ([] if low else ["--no-lowlatency"]), stdout=subprocess.PIPE, text=True)
+    argv = [sys.executable, "-m", "benchmarks.wire_answer", endpoint, prefix, "1" if low else "0"]
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         if child.stdout is None or child.stdout.readline().strip() != "ready":
             print("wmm bench wire: the answering process did not start", file=sys.stderr)
