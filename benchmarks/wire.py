@@ -77,11 +77,21 @@ def pong(listen: str, prefix: str, lowlatency: bool) -> int:
         pub.put(b)
 
     sub = s.declare_subscriber(f"{prefix}/ping", cb)
-    print("ready", flush=True)
-    ok = done.wait(600.0)
-    print(json.dumps({"cpu_s": (mark[1] - mark[0]) if ok and len(mark) == 2 else None}), flush=True)
-    sub.undeclare()
-    s.close()
+    parent = os.getppid()
+    ok = False
+    try:
+        print("ready", flush=True)
+        deadline = time.monotonic() + 600.0
+        # ends with the bench: its `stop`, or the bench gone (a killed bench leaves no answerer)
+        while not (ok := done.wait(0.5)) and os.getppid() == parent and time.monotonic() < deadline:
+            pass
+        if ok:
+            print(json.dumps({"cpu_s": (mark[1] - mark[0]) if len(mark) == 2 else None}), flush=True)
+    except OSError:  # the bench's end of the pipe is gone
+        ok = False
+    finally:  # zenoh's threads would keep the interpreter from exiting
+        sub.undeclare()
+        s.close()
     return 0 if ok else 3
 
 
