@@ -1,6 +1,6 @@
 """`wmm bench wire --json`: the CPU and latency of one zenoh message between two processes.
 
-The floor under the four-process loop's host path: two processes on loopback, each with
+The transport's share of the four-process loop's host path: two processes on loopback, each with
 the session every node opens (`services.session`: peer mode, the low-latency transport),
 bounce one payload the size of a `plant_state` message back and forth. No node, no
 decoding, no scheduler: what is left is zenoh's put, its receive thread and the wake-up of
@@ -13,7 +13,8 @@ cpu_us_per_round_trip is each process's CPU (every thread, user + system) over t
 round trips, divided by N; a round trip is two messages, so cpu_us_per_message is the sum
 of both over 2: the CPU one message costs its sender and its receiver together. The
 lockstep loop sends about six such messages per tick across processes (`wmm bench loop
---topology separate`: messages_per_tick), docs/performance.md.
+--topology separate`: messages_per_tick). The figure depends on how busy the host is (about
+3x lower with other work on the cores): docs/performance.md, "The transport's cost".
 """
 
 from __future__ import annotations
@@ -114,8 +115,6 @@ def bench_wire(argv: list[str] | None = None) -> int:
 
 
 def _ping(n: int, size: int, low: bool) -> int:
-    import zenoh
-
     from services.ports import free_port_base
 
     endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
@@ -127,42 +126,20 @@ def _ping(n: int, size: int, low: bool) -> int:
             print("wmm bench wire: the answering process did not start", file=sys.stderr)
             return 3
         s = _session(None, endpoint, low)
-        got = threading.Event()
-        sub = s.declare_subscriber(f"{prefix}/pong", lambda _sample: got.set())
-        pub = s.declare_publisher(f"{prefix}/ping", congestion_control=zenoh.CongestionControl.BLOCK)
-        warm, timed = b"W" * size, b"T" * size
-        deadline = time.monotonic() + 10.0  # the link and the subscriptions' routes come up
-        while True:
-            got.clear()
-            pub.put(warm)
-            if got.wait(0.2):
-                break
-            if time.monotonic() > deadline:
-                print("wmm bench wire: no answer from the answering process in 10 s", file=sys.stderr)
-                return 3
-        rtt = np.empty(n)
-        for i in range(WARMUP + n):
-            payload = warm if i < WARMUP else timed
-            if i == WARMUP:
-                cpu0 = _cpu_s()
-            got.clear()
-            t0 = time.perf_counter_ns()
-            pub.put(payload)
-            if not got.wait(ANSWER_S):
-                print(f"wmm bench wire: no answer to round trip {i} within {ANSWER_S} s", file=sys.stderr)
-                return 3
-            if i >= WARMUP:
-                rtt[i - WARMUP] = time.perf_counter_ns() - t0
-        cpu_ping = _cpu_s() - cpu0
-        pub.put(STOP)
+        try:  # closed on every path: zenoh's threads would keep the interpreter from exiting
+            timed = _round_trips(s, prefix, n, size)
+        finally:
+            s.close()
+        if timed is None:
+            return 3
+        rtt, cpu_ping = timed
         out, _ = child.communicate(timeout=10.0)
-        cpu_pong = json.loads(out.strip().splitlines()[-1])["cpu_s"]
-        sub.undeclare()
-        s.close()
     finally:
         if child.poll() is None:
             child.kill()
             child.wait()
+    lines = out.strip().splitlines()
+    cpu_pong = json.loads(lines[-1]).get("cpu_s") if lines and lines[-1].startswith("{") else None
     if cpu_pong is None:
         print("wmm bench wire: the answering process reported no CPU", file=sys.stderr)
         return 3
@@ -175,6 +152,44 @@ def _ping(n: int, size: int, low: bool) -> int:
                       "cpu_us_per_message": round((per_rt["ping"] + per_rt["pong"]) / 2, 2),
                       "lowlatency": low}))
     return 0
+
+
+def _round_trips(s, prefix: str, n: int, size: int) -> tuple[np.ndarray, float] | None:
+    """The warm-up and the n timed round trips on session s, then `stop`: each round trip's
+    time [ns] and this process's CPU over the timed ones [s]; None (said on stderr) when an
+    answer does not come."""
+    import zenoh
+
+    got = threading.Event()
+    sub = s.declare_subscriber(f"{prefix}/pong", lambda _sample: got.set())
+    pub = s.declare_publisher(f"{prefix}/ping", congestion_control=zenoh.CongestionControl.BLOCK)
+    warm, timed = b"W" * size, b"T" * size
+    deadline = time.monotonic() + 10.0  # the link and the subscriptions' routes come up
+    while True:
+        got.clear()
+        pub.put(warm)
+        if got.wait(0.2):
+            break
+        if time.monotonic() > deadline:
+            print("wmm bench wire: no answer from the answering process in 10 s", file=sys.stderr)
+            return None
+    rtt = np.empty(n)
+    cpu0 = 0.0
+    for i in range(WARMUP + n):
+        if i == WARMUP:
+            cpu0 = _cpu_s()
+        got.clear()
+        t0 = time.perf_counter_ns()
+        pub.put(warm if i < WARMUP else timed)
+        if not got.wait(ANSWER_S):
+            print(f"wmm bench wire: no answer to round trip {i} within {ANSWER_S} s", file=sys.stderr)
+            return None
+        if i >= WARMUP:
+            rtt[i - WARMUP] = time.perf_counter_ns() - t0
+    cpu = _cpu_s() - cpu0
+    pub.put(STOP)
+    sub.undeclare()
+    return rtt, cpu
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""`wmm bench wire --json`: the zenoh transport's floor between two processes, one JSON line
-(docs/performance.md, "The transport's floor")."""
+"""`wmm bench wire --json`: the zenoh transport's cost per message between two processes, one JSON line
+(docs/performance.md, "The transport's cost")."""
 
 from __future__ import annotations
 
