@@ -337,11 +337,17 @@ class RealtimeMaster:
         return 0
 
     def _await_first_answers(self) -> bool:
-        """Start the wall clock once every command stream answered state 0. Until then the
-        state is re-published every RESEND_S (a controller that saw state 0 before its other
-        inputs answers the re-sent one), and what is missing is logged every 2 s."""
+        """Start the wall clock once every command stream answered state 0, the pipelined
+        ones too (their first command, of tick 1, answers state 0). Until then the state is
+        re-published every RESEND_S (a controller that saw state 0 before its other inputs
+        answers the re-sent one), and what is missing is logged every 2 s.
+
+        Waiting for the tick-0 streams alone let the clock run while the wheel velocity's
+        chain (platform, then admittance) was still on its first step: on a busy two-core
+        host that took over 500 ms, and the start-up stale limit latched the stop at tick
+        501 (the fault suite's "at start-up" retries)."""
         clock, plant, links = self.clock, self.plant, self.links
-        first = [s for s in clock.latest if clock.first_tick.get(s, 0) == 0]
+        first = [s for s in clock.latest if clock.first_tick.get(s, 0) - clock.answers[s] <= 0]
         t_start = last_send = last_log = time.monotonic()
         while not links.stop.is_set():
             with clock.lock:

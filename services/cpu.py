@@ -7,17 +7,22 @@
   process runs, so idle vCPUs poll instead of halting. WMM_CPU_LATENCY=off disables it.
 - Keep-warm spinner (`start_keep_warm`, opt-in with WMM_KEEP_WARM=1): a SCHED_IDLE,
   GIL-free spin thread; it starved unrelated processes, so the request replaced it.
+- Frozen heap (`freeze_heap`): once the nodes are built and warm, everything alive moves to
+  the collector's permanent generation, so a full collection in the loop scans only what
+  the loop made since. Unfrozen, a node's full collections stopped it for 50-160 ms.
 
 The measurements behind each choice are in docs/services.md ("Idle CPUs").
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import struct
 import sys
 import threading
+import time
 
 from numba import njit
 
@@ -66,6 +71,26 @@ def pin_cpus(names: list[str]) -> None:
             os.sched_setaffinity(0, {cpu})
         except (OSError, ValueError) as e:
             print(f"wmm service: WMM_CPUS={spec!r} ignored: {e}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------- frozen heap
+
+
+def freeze_heap() -> dict:
+    """Collect once, then freeze every live object out of the cyclic collector's reach.
+
+    A node process holds some 80 000 tracked objects after its imports (pinocchio, MuJoCo,
+    numba) and its models, all alive for the process's life. Each full (generation 2)
+    collection walks all of them: measured in the fault suite's real-time sets, 50-160 ms
+    per collection on every node, 1-3 s after start. That is past the plant's stale limit
+    (services.safe_stop.STALE_TICKS, 50 ms), so a respawned node's first full collection
+    latched the safe stop again right after the operator's reset. Frozen, those objects are
+    never scanned; what the loop allocates is still collected. Returns the figures logged.
+    """
+    t0 = time.perf_counter()
+    gc.collect()
+    gc.freeze()
+    return {"frozen_objects": gc.get_freeze_count(), "s": round(time.perf_counter() - t0, 3)}
 
 
 # ---------------------------------------------------------------------------- latency request

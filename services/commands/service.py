@@ -35,7 +35,7 @@ from services.commands.common import (
     record_kind,
     session_config,
 )
-from services.cpu import hold_cpu_latency, pin_cpus, start_keep_warm
+from services.cpu import freeze_heap, hold_cpu_latency, pin_cpus, start_keep_warm
 from services.host import HostConfig, ServiceHost, fault_injection
 from services.launch import DEFAULT_PORT, endpoint
 from services.logs import install_signal_handlers, setup_logging
@@ -154,6 +154,7 @@ def main(argv: list[str]) -> int:
             log.info("warm-up", extra={"fields": {"node": n.name, "s": round(spent, 3)}})
     if stop.is_set():
         return 0
+    log.info("heap frozen", extra={"fields": freeze_heap()})  # after the warm-up: no full collection stalls the loop
     hcfg = HostConfig(robot=args.robot, mode=args.mode, telemetry_hz=args.telemetry_hz,
                       expect=tuple(x for x in args.expect.split(",") if x), pace=args.pace or None,
                       exit_at_end=args.exit_at_end, report=args.report, record=args.record, stale_s=args.stale,

@@ -137,6 +137,35 @@ def test_realtime_clock_tolerates_a_slow_start_but_not_a_stall_after_it():
     assert clock.node.estop_latched
 
 
+def test_the_realtime_master_starts_its_clock_only_once_the_pipelined_stream_answered_too():
+    """The wall clock starts once every stream answered state 0: the arm's torque of tick 0
+    and the pipelined wheel velocity of tick 1. With the torque alone it still waits (the
+    start-up stale limit would otherwise latch the stop while the wheel chain's first step
+    runs)."""
+    import threading
+    import types
+
+    from services.clock import RealtimeMaster
+    from services.host_api import ClockLinks, RunState
+
+    clock, _ = _clock()
+    stop = threading.Event()
+    links = ClockLinks(lock=threading.RLock(), stop=stop, emit=lambda out: None, publish=lambda out: out,
+                       end_run=lambda: None)
+    cfg = types.SimpleNamespace(robot="r", mode="realtime", pace=1.0, stale_s=1.0, max_samples=100)
+    master = RealtimeMaster(clock.node, clock, RunState(), links, cfg)
+    started: list[bool] = []
+    t = threading.Thread(target=lambda: started.append(master._await_first_answers()), daemon=True)
+    t.start()
+    clock.on_command(keys.ARM_TORQUE, _tau(0, 0.5), 0)
+    t.join(0.3)
+    assert t.is_alive(), "the clock started before the pipelined wheel velocity answered state 0"
+    clock.on_command(keys.WHEEL_VELOCITY, _omega(1, 1.0), 0)
+    t.join(2.0)
+    assert started == [True]
+    stop.set()
+
+
 def _tau(k, v):
     return ArmTorque.make(k, k * DT, "t", tau=np.full(7, float(v)))
 
