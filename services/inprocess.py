@@ -48,12 +48,15 @@ class InProcessBus:
         return self.router.queue
 
     def _transport(self, out: list[tuple[str, Message]]) -> list[tuple[str, Message]]:
-        """The wire round trip (if on) and the sink, for every published message."""
+        """The wire round trip (if on) and the sink, for every published message. Without a
+        sink, a message no node here consumes (a recorded run's sim/truth, every tick) is
+        dropped as it is: it crosses no wire, so it is not encoded."""
         if not self.wire and self.sink is None:
             return out
         delivered = []
+        routes = self.router.routes
         for stream, m in out:
-            if self.wire:
+            if self.wire and (self.sink is not None or stream in routes):
                 m = decode(encode(m), keys.stream_type(stream))
             if self.sink is not None:
                 self.sink(stream, m)
