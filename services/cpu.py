@@ -79,8 +79,9 @@ def pin_cpus(names: list[str]) -> None:
 def freeze_heap() -> dict:
     """Collect once, then freeze every live object out of the cyclic collector's reach.
 
-    A node process holds some 80 000 tracked objects after its imports (pinocchio, MuJoCo,
-    numba) and its models, all alive for the process's life. Each full (generation 2)
+    A node process holds 60 000-127 000 tracked objects once its nodes are built (imports of
+    pinocchio, MuJoCo and numba, and the models; measured: admittance 60 104, arm 110 093,
+    plant 126 743), all alive for the process's life. Each full (generation 2)
     collection walks all of them: measured in the fault suite's real-time sets, 50-160 ms
     per collection on every node, 1-3 s after start. That is past the plant's stale limit
     (services.safe_stop.STALE_TICKS, 50 ms), so a respawned node's first full collection
