@@ -1,0 +1,48 @@
+"""faultsuite.skipped_steps: the arm node skips a share of its steps, in process.
+
+With no skips the wrapped run is the plain lockstep run bit for bit; with skips, exactly the
+skipped ticks carry the previous torque again, and as many steps are skipped as the share
+says (binomial bounds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from faultsuite.skipped_steps import main, run
+from services.inprocess import run_lockstep
+from services.nodes import NodeConfig
+
+pytestmark = pytest.mark.cpu
+
+
+def test_no_skips_is_the_plain_run_bit_for_bit():
+    plain = run_lockstep(NodeConfig(duration=0.3))
+    q = np.array([t.q for t in plain["truth_states"]])
+    r = run(0.0, 0.3)
+    assert r["q"].tobytes() == q.tobytes()
+    assert r["arm_steps"] >= r["ticks"]  # every tick stepped (the delayed schedule's tick 0 too)
+
+
+def test_the_skipped_ticks_hold_the_last_torque_and_their_number_follows_the_share():
+    share = 0.5
+    r = run(share, 0.6, seed=3)
+    base = run(0.0, 0.6, seed=3)
+    skipped = base["arm_steps"] - r["arm_steps"]
+    n = base["arm_steps"]
+    # binomial(n - 1, share): the first step is never skipped; 5 sigma either way
+    assert abs(skipped - share * (n - 1)) <= 5 * np.sqrt(n * share * (1 - share)), (skipped, n)
+    tau = r["tau"]
+    repeats = int(np.sum(np.all(tau[1:] == tau[:-1], axis=1)))
+    # a held torque repeats its bits exactly; a computed one never does on a moving arm.
+    # At the ends: the delayed schedule applies tick 0's answer twice (one more repeat), and
+    # the last tick's answer drives a tick the run does not step (one fewer)
+    assert skipped - 1 <= repeats <= skipped + 1, (repeats, skipped)
+    assert not np.array_equal(r["q"], base["q"])
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="share"):
+        run(1.0, 0.1)
+    assert main(["--share", "1.5"]) == 2
+    assert main(["--seconds", "0"]) == 2
