@@ -13,7 +13,7 @@ skips, on the plant's exact state.
 It prints, per share: the arm steps taken, the largest true joint deviation from the
 run without skips, and the torque command's quality as the experiments measure it
 (`experiments.experiments.torque_quality`: its content above 50 Hz, its change per tick,
-its share of ticks at the torque limit). docs/performance.md, "What still fails at 1x".
+its share of ticks at the torque limit). docs/decisions.md 47.
 """
 
 from __future__ import annotations

@@ -97,8 +97,11 @@ class ArmController:
     def release(self) -> None:
         self._frozen = None
 
-    def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True) -> ArmOutput:
-        """One tick. telemetry=False skips building the telemetry dict (decimated streams)."""
+    def step(self, meas: ArmMeasurement | ArmSensors, vel: VelocityElement, telemetry: bool = True,
+             ticks: int = 1) -> ArmOutput:
+        """One tick. telemetry=False skips building the telemetry dict (decimated streams).
+        ticks: ticks since the previous step, more than 1 when states were lost or passed
+        over; the rate observers predict through them (vdc_core.observers)."""
         t0 = time.perf_counter()
         tau_t = getattr(meas, "tau_t", None)
         if isinstance(meas, ArmSensors):  # estimate the link side, then the motor side (vdc_core.estimation)
@@ -109,8 +112,9 @@ class ArmController:
             tau_prev = tau_t_prev if self.last is None else self.last.tau
             th_phi = self.state.theta[self.params.slices["phi"]].reshape(-1, 3)
             phi = motor_side(q, self.link.tau_prev, self.state.theta[self.params.slices["kf"]])  # rate: below
-            dphi = self.motor_rate.step(phi, dq_frame, tau_prev, tau_t_prev, th_phi[:, 0], th_phi[:, 1], th_phi[:, 2])
-            dq = self.link_rate.step(q, dq_frame)
+            dphi = self.motor_rate.step(phi, dq_frame, tau_prev, tau_t_prev, th_phi[:, 0], th_phi[:, 1], th_phi[:, 2],
+                                        ticks)
+            dq = self.link_rate.step(q, dq_frame, ticks)
             meas = ArmMeasurement(q=q, dq=dq, phi=phi, dphi=dphi, dq_frame=dq_frame)
         theta_in = self.state.theta
         params = self._frozen if self._frozen is not None else self.params

@@ -16,6 +16,14 @@ differences in the law:
 
 Both are "current" estimators (the correction uses this tick's measurement), with every
 pole of the error dynamics at z = exp(-omega dt), gains by Ackermann's formula.
+
+A step may come `ticks` ticks after the previous one: on a real-time host the law misses
+a state that was lost or that it passed over to catch up. The observer then predicts
+through the ticks it did not see, with no correction (the same kernel with a zero gain),
+before this tick's predict-correct step. Correcting a one-tick prediction with a
+multi-tick measurement instead read the gap's motion as a rate spike: with 45 % of the
+arm's steps skipped, the command sat at joint 2's torque limit in 85 % of ticks
+(`python -m faultsuite.skipped_steps`; docs/decisions.md 47).
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ class MotorRateObserver:
         self.dt, self.omega = dt, omega
         self.A = np.array([[1.0, dt, 0.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
         self.L = current_estimator_gain(self.A, omega, dt)
+        self._predict_only = np.zeros(3)  # the gain of a tick without a measurement
         self.x: np.ndarray | None = None  # (3, n): phi, dphi, model error [rad/s^2]
 
     def retune(self, omega: float) -> None:
@@ -60,19 +69,22 @@ class MotorRateObserver:
         self.omega, self.L = omega, current_estimator_gain(self.A, omega, self.dt)
 
     def step(self, phi_meas: np.ndarray, dphi_start: np.ndarray, tau_prev: np.ndarray, tau_t_prev: np.ndarray,
-             rotor: np.ndarray, f_v: np.ndarray, f_c: np.ndarray) -> np.ndarray:
+             rotor: np.ndarray, f_v: np.ndarray, f_c: np.ndarray, ticks: int = 1) -> np.ndarray:
         """The motor rate [rad/s] (n,) after this tick's angle phi_meas = q_hat + tau_t / k_f_hat.
 
-        tau_prev: the motor torque commanded last tick (applied over the tick);
-        tau_t_prev: last tick's measured spring torque; rotor, f_v, f_c: the law's
+        tau_prev: the motor torque commanded last step (the plant has held it since);
+        tau_t_prev: the last measured spring torque; rotor, f_v, f_c: the law's
         estimates of B, f_vphi and f_cphi. dphi_start: the rate used on the first tick.
+        ticks: ticks since the previous step (module docstring).
         """
         if self.x is None:  # at the first measurement: its angle, the given rate, no model error
             self.x = np.vstack([phi_meas, dphi_start, np.zeros_like(phi_meas)]).astype(float)
             return self.x[1].copy()
-        _motor_step(self.x, self.L, self.dt, np.asarray(phi_meas, float), np.asarray(tau_prev, float),
-                    np.asarray(tau_t_prev, float), np.asarray(rotor, float), np.asarray(f_v, float),
-                    np.asarray(f_c, float))
+        args = (np.asarray(phi_meas, float), np.asarray(tau_prev, float), np.asarray(tau_t_prev, float),
+                np.asarray(rotor, float), np.asarray(f_v, float), np.asarray(f_c, float))
+        for _ in range(ticks - 1):  # the ticks not seen: predicted only
+            _motor_step(self.x, self._predict_only, self.dt, *args)
+        _motor_step(self.x, self.L, self.dt, *args)
         return self.x[1].copy()
 
 
@@ -98,18 +110,23 @@ class RateTracker:
         self.dt, self.omega = dt, omega
         self.A = np.array([[1.0, dt], [0.0, 1.0]])
         self.L = current_estimator_gain(self.A, omega, dt)
+        self._predict_only = np.zeros(2)
         self.x: np.ndarray | None = None
 
     def retune(self, omega: float) -> None:
         """A new bandwidth [rad/s]; the state carries over."""
         self.omega, self.L = omega, current_estimator_gain(self.A, omega, self.dt)
 
-    def step(self, angle: np.ndarray, rate_start: np.ndarray) -> np.ndarray:
-        """The rate [rad/s] after this tick's angle; rate_start is used on the first tick."""
+    def step(self, angle: np.ndarray, rate_start: np.ndarray, ticks: int = 1) -> np.ndarray:
+        """The rate [rad/s] after this tick's angle; rate_start is used on the first tick.
+        ticks: ticks since the previous step (module docstring)."""
         if self.x is None:
             self.x = np.vstack([angle, rate_start]).astype(float)
             return self.x[1].copy()
-        _tracker_step(self.x, self.L, self.dt, np.asarray(angle, float))
+        angle = np.asarray(angle, float)
+        for _ in range(ticks - 1):  # the ticks not seen: predicted only
+            _tracker_step(self.x, self._predict_only, self.dt, angle)
+        _tracker_step(self.x, self.L, self.dt, angle)
         return self.x[1].copy()
 
 

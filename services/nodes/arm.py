@@ -11,6 +11,7 @@ from services import keys
 from services.messages import ArmTorque, ForceElementMsg, Message, PlantState, VelocityElementMsg
 from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
 from services.nodes.signals import arm_measurement, rest_state, velocity_element
+from services.safe_stop import STALE_TICKS
 from vdc_core.controllers import ArmController
 from vdc_core.run_config import load_run_config
 
@@ -34,6 +35,7 @@ class ArmNode(Node):
             run = load_run_config(scenarios.resolve(cfg.scenario))
             controller = ArmController(gains_overrides=run.gains_for("arm"))
         self.controller = controller
+        self._stepped: int | None = None  # the tick of the last state stepped
 
     def _warmup_step(self, c: Any) -> None:
         s = rest_state()
@@ -45,7 +47,14 @@ class ArmNode(Node):
     def step(self, k: int, inputs: dict[str, Message | None]) -> list[tuple[str, Message]]:
         s: PlantState = inputs[keys.STATE]  # type: ignore[assignment]
         v: VelocityElementMsg = inputs[keys.VELOCITY]  # type: ignore[assignment]
-        res = self.controller.step(arm_measurement(s), velocity_element(v), telemetry=self.telemetry_due(k))
+        # Ticks since the last state stepped: more than 1 in real time when a state was lost or
+        # passed over, and then passed to the law (every arm controller takes `ticks`; lockstep
+        # never passes it). Past the stale limit the plant has stopped the robot: no gap.
+        gap = 1 if self._stepped is None or not 1 < k - self._stepped <= STALE_TICKS else k - self._stepped
+        self._stepped = k
+        extra = {"ticks": gap} if gap > 1 else {}
+        res = self.controller.step(arm_measurement(s), velocity_element(v), telemetry=self.telemetry_due(k),
+                                   **extra)
         out: list[tuple[str, Message]] = []
         if self.delay and k == 0:  # boundary: tick 0 is also driven by the answer to state 0
             out.append((keys.ARM_TORQUE, ArmTorque.make(0, s.t, self.name, tau=res.tau)))

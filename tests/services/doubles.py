@@ -75,7 +75,7 @@ class DoubleArm:
     def __init__(self):
         self.i = np.zeros(7)
 
-    def step(self, meas, vel, telemetry=True):
+    def step(self, meas, vel, telemetry=True, ticks=1):
         e = vel.q_r - meas.theta
         self.i = self.i + DT * e
         tau = 20 * e - 2 * meas.dtheta + 5 * self.i + 0.3 * vel.V_r[0]

@@ -77,6 +77,46 @@ def test_motor_observer_is_exact_on_its_own_model_and_removes_a_constant_model_e
         assert np.abs(err[-500:]).max() < tol, d_extra
 
 
+def test_a_step_after_missed_ticks_predicts_through_them_instead_of_reading_a_rate_spike():
+    """A measurement `ticks` ticks after the last one: the observers predict through the
+    ticks they did not see. On what their model describes exactly (a ramp; a rotor whose
+    held torque is known) the rate stays exact across the gap; read as one tick, the same
+    gap's motion is a spike of the rate."""
+    rate = 0.7
+    tr, one = RateTracker(1, DT, 300.0), RateTracker(1, DT, 300.0)
+    for kk in range(2000):
+        for o in (tr, one):
+            o.step(np.array([0.3 + rate * kk * DT]), np.array([0.0]))
+    for gap in (2, 3, 7):
+        kk += gap
+        after = tr.step(np.array([0.3 + rate * kk * DT]), np.array([0.0]), ticks=gap)[0]
+        assert abs(after - rate) < 1e-9, gap
+    spike = one.step(np.array([0.3 + rate * 2000 * DT]), np.array([0.0]))[0]  # one tick: exact too
+    assert abs(spike - rate) < 1e-9
+    spike = one.step(np.array([0.3 + rate * 2002 * DT]), np.array([0.0]))[0]  # two ticks read as one
+    assert abs(spike - rate) > 0.05 * rate  # 6.7 % at the first step, against 1e-9 predicted through
+
+    # the rotor of _motor_plant with its torque held over the gap (as the plant holds it)
+    B, fv, k = 0.4, 3.7, 16000.0
+    obs = MotorRateObserver(1, DT, 300.0)
+    phi, w = 0.0, 0.0
+    tau_t = 0.0
+    obs.step(np.array([phi]), np.array([w]), 0, 0, 1, 0, 0)
+    tau = 0.0
+    errs = []
+    for kk in range(1, 3000):
+        gap = 3 if kk % 10 == 0 else 1
+        tau_prev, tau_t_prev = tau, tau_t  # what the observer knows: the last step's torque and spring torque
+        for _ in range(gap):  # the plant holds tau; the spring torque the observer saw stays its input
+            acc = (tau_prev - tau_t_prev - fv * w) / B
+            phi, w = phi + DT * w, w + DT * acc
+        est = obs.step(np.array([phi]), np.array([0.0]), np.array([tau_prev]), np.array([tau_t_prev]),
+                       np.array([B]), np.array([fv]), np.array([0.0]), ticks=gap)
+        errs.append(est[0] - w)
+        tau, tau_t = 2.0 * np.sin(2 * np.pi * 7 * kk * DT), k * phi
+    assert np.abs(errs[-500:]).max() < 1e-9
+
+
 def test_observers_pass_far_less_angle_noise_above_50_hz_than_the_1_ms_difference():
     rng = np.random.default_rng(5)
     n = 20000
