@@ -21,15 +21,15 @@ def test_no_skips_is_the_plain_run_bit_for_bit():
     q = np.array([t.q for t in plain["truth_states"]])
     r = run(0.0, 0.3)
     assert r["q"].tobytes() == q.tobytes()
-    assert r["arm_steps"] >= r["ticks"]  # every tick stepped (the delayed schedule's tick 0 too)
+    assert r["steps"] >= r["ticks"]  # every tick stepped (the delayed schedule's tick 0 too)
 
 
 def test_the_skipped_ticks_hold_the_last_torque_and_their_number_follows_the_share():
     share = 0.5
     r = run(share, 0.6, seed=3)
     base = run(0.0, 0.6, seed=3)
-    skipped = base["arm_steps"] - r["arm_steps"]
-    n = base["arm_steps"]
+    skipped = base["steps"] - r["steps"]
+    n = base["steps"]
     # binomial(n - 1, share): the first step is never skipped; 5 sigma either way
     assert abs(skipped - share * (n - 1)) <= 5 * np.sqrt(n * share * (1 - share)), (skipped, n)
     tau = r["tau"]
@@ -41,8 +41,20 @@ def test_the_skipped_ticks_hold_the_last_torque_and_their_number_follows_the_sha
     assert not np.array_equal(r["q"], base["q"])
 
 
+def test_a_skipped_platform_step_holds_its_velocity_element_and_wheel_torque():
+    """The platform's skipped ticks re-send its last outputs, each labelled as far ahead of
+    the tick as the step's own: the run completes, and with no skips it is the plain run."""
+    r, base = run(0.3, 0.4, seed=5, node="platform"), run(0.0, 0.4, seed=5, node="platform")
+    plain = run_lockstep(NodeConfig(duration=0.4))
+    assert base["q"].tobytes() == np.array([t.q for t in plain["truth_states"]]).tobytes()
+    assert len(r["q"]) == len(base["q"]) and r["steps"] < base["steps"]
+    assert not np.array_equal(r["pose"], base["pose"])
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="share"):
         run(1.0, 0.1)
+    with pytest.raises(ValueError, match="node"):
+        run(0.1, 0.1, node="plant")
     assert main(["--share", "1.5"]) == 2
     assert main(["--seconds", "0"]) == 2
