@@ -159,9 +159,9 @@ class StabilityRun:
         a, p, s = ctl.arm_step, ctl.platform_step, ctl.ArmController.step
         run = self
 
-        def arm_ctl_step(self_, meas, vel, telemetry=True):
+        def arm_ctl_step(self_, meas, vel, telemetry=True, ticks=1):
             run.tau_t = getattr(meas, "tau_t", None)
-            return s(self_, meas, vel, telemetry)
+            return s(self_, meas, vel, telemetry, ticks)
 
         ctl.arm_step, ctl.platform_step = self._arm_step(a), self._platform_step(p)
         ctl.ArmController.step = arm_ctl_step  # type: ignore[method-assign]

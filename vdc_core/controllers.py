@@ -101,12 +101,13 @@ class ArmController:
              ticks: int = 1) -> ArmOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams).
         ticks: ticks since the previous step, more than 1 when states were lost or passed
-        over; the rate observers predict through them (vdc_core.observers)."""
+        over; the rate observers predict through them (vdc_core.observers), and dq_frame is
+        the rate over them."""
         t0 = time.perf_counter()
         tau_t = getattr(meas, "tau_t", None)
         if isinstance(meas, ArmSensors):  # estimate the link side, then the motor side (vdc_core.estimation)
             tau_t_prev = self.link.tau_prev  # last tick's, kept by the estimator (None at the first)
-            q, dq_frame = self.link.step(meas.theta, meas.tau_t, self.k_f_table)
+            q, dq_frame = self.link.step(meas.theta, meas.tau_t, self.k_f_table, ticks)
             if tau_t_prev is None:
                 tau_t_prev = self.link.tau_prev  # this tick's: the observer starts from it
             tau_prev = tau_t_prev if self.last is None else self.last.tau

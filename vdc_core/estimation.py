@@ -52,7 +52,8 @@ def motor_side(q: np.ndarray, tau_t: np.ndarray, k_f_hat: np.ndarray) -> np.ndar
 
 @dataclass
 class LinkSideEstimator:
-    """q_hat = theta - tau_t / k_f and dq_hat = (q_hat_k - q_hat_k-1) / dt (0 at the first).
+    """q_hat = theta - tau_t / k_f and dq_hat = (q_hat_k - q_hat_k-1) / (ticks dt) (0 at the
+    first), over the ticks since the previous step (more than 1 after lost states).
 
     A joint whose torque reading is not finite uses its last finite one (0 before any), so
     one bad sample does not reach the law (the wire refuses such states; a caller in process
@@ -67,15 +68,17 @@ class LinkSideEstimator:
         """The joint torques of the last step (an array it keeps; None before the first)."""
         return self._tau_prev
 
-    def step(self, theta: np.ndarray, tau_t: np.ndarray, k_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Link-side angle and its one-tick rate [rad], [rad/s], shape (n,) each (fresh arrays)."""
+    def step(self, theta: np.ndarray, tau_t: np.ndarray, k_f: np.ndarray, ticks: int = 1
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Link-side angle and its rate since the previous step [rad], [rad/s], shape (n,) each
+        (fresh arrays); ticks: ticks since that step."""
         theta = np.asarray(theta, dtype=float)
         n = theta.size
         q, dq, tau = np.empty(n), np.empty(n), np.empty(n)
         first = self._q_prev is None
         _link_step(theta, np.asarray(tau_t, dtype=float), np.asarray(k_f, dtype=float),
                    self._tau_prev if not first else _ZERO7[:n], self._q_prev if not first else _ZERO7[:n],
-                   first, self.dt, q, dq, tau)
+                   first, self.dt * ticks, q, dq, tau)
         self._tau_prev, self._q_prev = tau, q
         return q, dq
 

@@ -48,13 +48,11 @@ class ArmNode(Node):
         s: PlantState = inputs[keys.STATE]  # type: ignore[assignment]
         v: VelocityElementMsg = inputs[keys.VELOCITY]  # type: ignore[assignment]
         # Ticks since the last state stepped: more than 1 in real time when a state was lost or
-        # passed over, and then passed to the law (every arm controller takes `ticks`; lockstep
-        # never passes it). Past the stale limit the plant has stopped the robot: no gap.
+        # passed over. Past the stale limit the plant has stopped the robot: no gap.
         gap = 1 if self._stepped is None or not 1 < k - self._stepped <= STALE_TICKS else k - self._stepped
         self._stepped = k
-        extra = {"ticks": gap} if gap > 1 else {}
         res = self.controller.step(arm_measurement(s), velocity_element(v), telemetry=self.telemetry_due(k),
-                                   **extra)
+                                   ticks=gap)
         out: list[tuple[str, Message]] = []
         if self.delay and k == 0:  # boundary: tick 0 is also driven by the answer to state 0
             out.append((keys.ARM_TORQUE, ArmTorque.make(0, s.t, self.name, tau=res.tau)))

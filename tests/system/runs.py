@@ -52,11 +52,11 @@ def lockstep(scenario: str, trajectory: str | None = None, duration: float | Non
     calls, at_limit = [0], [0]
     step = arm.step
 
-    def sampled(meas, vel, telemetry=True):
+    def sampled(meas, vel, telemetry=True, ticks=1):
         if calls[0] % every == 0:
             samples.append(arm.state.theta.copy())
         calls[0] += 1
-        out = step(meas, vel, telemetry)
+        out = step(meas, vel, telemetry, ticks)
         at_limit[0] += bool(np.any(np.abs(out.tau) >= lim))
         return out
 

@@ -99,11 +99,12 @@ def test_the_link_side_estimate_is_theta_less_the_deflection_and_its_one_tick_di
 
     rng = np.random.default_rng(3)
     est, prev = LinkSideEstimator(1e-3), None
-    for _ in range(50):
+    for i in range(50):
         theta, tau, k = rng.standard_normal(7), rng.standard_normal(7), 1e3 + rng.random(7)
-        q, dq = est.step(theta, tau, k)
+        ticks = 1 + i % 3  # after missed ticks the difference spans them
+        q, dq = est.step(theta, tau, k, ticks)
         assert q.tobytes() == (theta - tau / k).tobytes()
-        assert dq.tobytes() == (np.zeros(7) if prev is None else (q - prev) / 1e-3).tobytes()
+        assert dq.tobytes() == (np.zeros(7) if prev is None else (q - prev) / (ticks * 1e-3)).tobytes()
         assert est.tau_prev.tobytes() == tau.tobytes()
         prev = q
 

@@ -214,10 +214,8 @@ class BaselineArmController:
              ticks: int = 1) -> ArmOutput:
         """One tick; ticks: ticks since the previous step (services.nodes.arm), over which the
         rate of q_hat is taken."""
-        if isinstance(meas, ArmSensors):  # q_hat = theta - tau_t / k_f and its one-tick rate, as VDC's
-            q, dq = self.link.step(meas.theta, meas.tau_t, self.k_f)
-            if ticks > 1:  # the difference spans the ticks since the last step
-                dq = dq / ticks
+        if isinstance(meas, ArmSensors):  # q_hat = theta - tau_t / k_f and its rate since the last step, as VDC's
+            q, dq = self.link.step(meas.theta, meas.tau_t, self.k_f, ticks)
         else:
             q, dq = np.asarray(meas.q, dtype=float), np.asarray(meas.dq, dtype=float)
         if not self.started:  # the holding torque: the torque sensors at rest (or the nominal gravity)
