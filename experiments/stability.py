@@ -82,7 +82,7 @@ class StabilityRun:
         self._groups: dict[tuple, tuple] = {}
 
     def _arm_step(self, inner: Callable) -> Callable:
-        def step(params, state, meas, vel, data, adapt=True):
+        def step(params, state, meas, vel, data, adapt=True, ticks=1):
             mut = self.mutation
             K_design = params.K.copy()
             if mut.link_K_sign is not None:
@@ -93,7 +93,7 @@ class StabilityRun:
                 vel = ctl.VelocityElement(V=vel.V, V_r=vel.V_r, dV_r=vel.dV_r + mut.dV_r_bias, q_r=vel.q_r,
                                           dq_r=vel.dq_r, ddq_r=vel.ddq_r)
             theta_in = state.theta
-            new_state, res = inner(params, state, meas, vel, data, adapt)
+            new_state, res = inner(params, state, meas, vel, data, adapt, ticks)
             if self.arm is None:
                 self.arm = vs.ArmStability(params, K_body=K_design)
             t = self.arm.update(res, meas, vel, theta_in, tau_t=self.tau_t)

@@ -312,7 +312,7 @@ def arm_output_layout(n: int, n_theta: int, filter_order: int) -> BufferLayout:
 
 @njit(**JIT)
 def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, lower, upper, gains, fA, fB, fC, fD,
-              started, dt, adapt, off, out):
+              started, dt, ticks, adapt, off, out):
     """The arm law after kinematics, writing every output into `out` (offsets `off`, fields O).
 
     The numpy form that reads like the paper is `vdc_core.testing.reference_ticks.arm_tick_reference`.
@@ -323,6 +323,8 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         vel6: rows V_Pp, V_r_Pp, dV_r_Pp (3, 6).
         theta: estimates, ThetaLayout: bodies (m, 10), Y_q (n, 2), Y_phi (n, 3), k_f (n,), f_e (3,).
         gains: rows k_vq, k_vphi, tau_limit (3, n).
+        ticks: ticks since the previous step (1 unless states were lost or passed over):
+            the filter bank steps through the ticks it did not see.
         off: params.out_layout.offsets.
     """
     n = S.shape[0]
@@ -439,6 +441,15 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
         x_f[fA.shape[0] - 1, :] = bank_in
         du_prev[:] = 0.0
     bank_out = np.empty(2 * n + 6)
+    if started and ticks > 1:  # the ticks not seen: the bank steps through the input's straight line
+        last_in = x_f[fA.shape[0] - 1, :].copy()  # the difference stage's past input: the last step's
+        seen = np.empty(2 * n + 6)
+        for j in range(1, ticks):
+            w = j / ticks
+            for c in range(2 * n + 6):
+                seen[c] = last_in[c] + (bank_in[c] - last_in[c]) * w
+            filter_step(fA, fB, fC, fD, x_f, seen, bank_out)
+            du_prev[:] = bank_out[:n]  # ddphi_r below differences du over the last tick only
     filter_step(fA, fB, fC, fD, x_f, bank_in, bank_out)  # [du, ddq_meas, dV_Pp_meas]
     seg(out, off, O.acc_meas)[:] = bank_out[n:]
     tau = seg(out, off, O.tau)
@@ -497,7 +508,7 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
 
 
 def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: VelocityElement,
-             data: pin.Data, adapt: bool = True) -> tuple[ArmState, ArmResult]:
+             data: pin.Data, adapt: bool = True, ticks: int = 1) -> tuple[ArmState, ArmResult]:
     """One control tick of the VDC arm.
 
     Args:
@@ -507,6 +518,8 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
         vel: the velocity element at P_p (twists in P_p axes) with q_r, dq_r, ddq_r.
         data: pinocchio scratch data of params.chain.pin_model.
         adapt: False freezes every estimate (oracle tests).
+        ticks: ticks since the previous step; the filtered derivatives step through the
+            ones not seen, on the straight line between the two steps' inputs (decision 47).
 
     Returns:
         The new state and the tick's result (motor torques, force element at P_p, ...).
@@ -520,7 +533,7 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
     _arm_tick(U, np.ascontiguousarray(S), rows8, np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta,
               state.x_d1, state.du_prev,
               params.K, params.g6, params.rho, params.lower, params.upper, params.joint_gains, f.A, f.B, f.C, f.D,
-              state.started, params.dt, adapt, lay.offsets, buf)
+              state.started, params.dt, int(ticks), adapt, lay.offsets, buf)
     sv = params.state_views
     new_state = ArmState(theta=buf[sv[0]], x_d1=buf[sv[1]].reshape(state.x_d1.shape), du_prev=buf[sv[2]],
                          acc_meas=buf[sv[3]], started=True)

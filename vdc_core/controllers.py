@@ -101,8 +101,9 @@ class ArmController:
              ticks: int = 1) -> ArmOutput:
         """One tick. telemetry=False skips building the telemetry dict (decimated streams).
         ticks: ticks since the previous step, more than 1 when states were lost or passed
-        over; the rate observers predict through them (vdc_core.observers), and dq_frame is
-        the rate over them."""
+        over; the rate observers predict through them (vdc_core.observers), the law's
+        filtered derivatives step through them (vdc_core.arm), and dq_frame is the rate
+        over them."""
         t0 = time.perf_counter()
         tau_t = getattr(meas, "tau_t", None)
         if isinstance(meas, ArmSensors):  # estimate the link side, then the motor side (vdc_core.estimation)
@@ -119,7 +120,7 @@ class ArmController:
             meas = ArmMeasurement(q=q, dq=dq, phi=phi, dphi=dphi, dq_frame=dq_frame)
         theta_in = self.state.theta
         params = self._frozen if self._frozen is not None else self.params
-        self.state, res = arm_step(params, self.state, meas, vel, self.data)
+        self.state, res = arm_step(params, self.state, meas, vel, self.data, ticks=ticks)
         self.last = res
         prev, self._vs_prev = self._vs_prev, (res, meas, vel, theta_in, tau_t)  # references, no copies
         self._ticks += 1

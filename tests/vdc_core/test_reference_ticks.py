@@ -6,7 +6,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vdc_core.arm import COULOMB_REST, ArmResult, ArmState, arm_kinematics, arm_step, make_arm_params
+from vdc_core.arm import (
+    COULOMB_REST,
+    ArmResult,
+    ArmState,
+    arm_kinematics,
+    arm_step,
+    initial_arm_state,
+    make_arm_params,
+)
 from vdc_core.buffers import out_fields
 from vdc_core.gains import PlatformGains
 from vdc_core.jit import rigid_body_force_into
@@ -69,6 +77,54 @@ def test_arm_tick_equals_its_numpy_reference(name, adapt):
         np.testing.assert_array_equal(new_state.theta, res.theta)
         if not adapt:
             np.testing.assert_array_equal(res.theta, theta0)
+
+
+@pytest.mark.parametrize("ticks", [2, 3, 7])
+def test_arm_tick_over_a_gap_equals_its_numpy_reference(ticks):
+    """After ticks not seen the compiled filter bank steps through them as the reference does
+    (the straight line from the last input), every output equal; a first step ignores it."""
+    params = make_arm_params(gen3_chain())
+    data = params.chain.pin_model.createData()
+    rng = np.random.default_rng(29)
+    for k in range(12):
+        state, meas, vel = _random_arm_case(rng, params, k)
+        _, res = arm_step(params, state, meas, vel, data, ticks=ticks)
+        U, S = arm_kinematics(params, meas.q, data)
+        ref = arm_tick_reference(params, state, meas, vel, U, S, ticks=ticks)
+        for field, want in ref.items():
+            _close(field, getattr(res, field), want)
+        one = arm_tick_reference(params, state, meas, vel, U, S)
+        assert np.array_equal(one["x_f"], ref["x_f"]) != state.started  # the gap matters once started
+
+
+def test_a_gap_leaves_the_filtered_derivative_of_a_ramp_at_its_slope():
+    """dq ramping at a constant rate: at steady state the bank's ddq_meas is that rate. Over
+    a gap the step sees the ramp's rise over several ticks; told the ticks, the filtered
+    derivative stays at the rate, told one tick it jumps (the difference of a gap over dt)."""
+    params = make_arm_params(gen3_chain())
+    data = params.chain.pin_model.createData()
+    n, dt, rate = 7, params.dt, np.linspace(0.5, 2.0, 7)
+    q = np.full(n, 0.3)
+    z6 = np.zeros(6)
+
+    def step(state, t, ticks):
+        meas = ArmMeasurement(q, rate * t, q, rate * t)
+        vel = VelocityElement(z6, z6, z6, q, np.zeros(n), np.zeros(n))
+        return arm_step(params, state, meas, vel, data, adapt=False, ticks=ticks)[0]
+
+    state = step(initial_arm_state(params), 0.0, 1)
+    for k in range(1, 3000):  # 3 s: the 3 Hz filter settles on the ramp
+        state = step(state, k * dt, 1)
+    np.testing.assert_allclose(state.acc_meas[:n], rate, rtol=1e-6)
+    worst = {}
+    for told in (5, 1):  # 4 ticks not seen, then 200 ticks on the ramp
+        s, err = step(state, (3000 + 4) * dt, told), 0.0
+        for k in range(3005, 3205):
+            err = max(err, np.max(np.abs(s.acc_meas[:n] / rate - 1.0)))
+            s = step(s, k * dt, 1)
+        worst[told] = err
+    assert worst[5] < 1e-6
+    assert worst[1] > 0.02  # the 4 ticks' rise differenced over one: the filtered rate overshoots (2.9 %)
 
 
 def test_joints_at_rest_do_not_learn_their_coulomb_estimates():

@@ -35,7 +35,7 @@ def _to_root(U: np.ndarray, F_local: np.ndarray) -> np.ndarray:
 
 
 def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: VelocityElement,
-                       U: np.ndarray, S: np.ndarray, adapt: bool = True) -> dict[str, np.ndarray]:
+                       U: np.ndarray, S: np.ndarray, adapt: bool = True, ticks: int = 1) -> dict[str, np.ndarray]:
     """One arm tick after kinematics (what `_arm_tick` computes).
 
     Args:
@@ -43,6 +43,8 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
         U: ^Pp U_Bi of links 1..n and the EE (n+1, 6, 6); S: joint axes in P_p coordinates
             (n, 6), both from `arm_kinematics`.
         adapt: False keeps every estimate.
+        ticks: ticks since the previous step: the filter bank first steps through the ones
+            not seen, on the straight line from its last input to this one.
 
     Returns:
         Every output of ArmResult's buffer, by field name.
@@ -101,6 +103,11 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
     bank = np.concatenate([u, dq, vel.V])
     x = state.x_d1 if state.started else derivative_initial_state(params.d1, bank)
     du_prev = state.du_prev if state.started else np.zeros(n)
+    if state.started:
+        last = x[-1]  # the difference stage's past input
+        for j in range(1, ticks):
+            x, y = params.d1.step(x, last + (bank - last) * (j / ticks))
+            du_prev = y[:n]
     x_f, y = params.d1.step(x, bank)
     du = y[:n]
     phi_r, dphi_r = u + vel.q_r, dq_r + du
