@@ -1,8 +1,9 @@
 """The fault suite's set under test (faultsuite.faults): node processes on free loopback
 ports with a unique robot name, multicast off, and an observer session on them that keeps
-the states, telemetry and commands it sees, counts out-of-limit commands on the wire, and
-restarts and resets nodes as `wmm up`'s supervisor and an operator would. Only the
-processes a `Rig` started are ever stopped.
+the states, the exact states (sim/truth: the cases score true errors), telemetry and
+commands it sees, counts out-of-limit commands on the wire, and restarts and resets nodes
+as `wmm up`'s supervisor and an operator would. Only the processes a `Rig` started are
+ever stopped.
 """
 
 from __future__ import annotations
@@ -25,13 +26,14 @@ import numpy as np
 from services import keys
 from services.keys import CONTROLLER_NODES
 from services.launch import endpoint, free_port_base, respawn, spawn_set, stop_set
-from services.messages import MessageError, NodeStatus, RunControl, Telemetry, decode, encode
+from services.messages import MessageError, NodeStatus, PlantTruth, RunControl, Telemetry, decode, encode
 from services.safe_stop import STALE_TICKS
 from services.session import SessionConfig, live_nodes, open_session
 from vdc_core.robot_params import ARM_JOINTS, WHEEL_RATE_LIMIT
 
 TAU_LIMIT = np.array([j.tau_limit for j in ARM_JOINTS])  # [N m], Gen3 (robot_params)
 SAFE_STOP_TICKS = STALE_TICKS  # the plant latches after a command stream is this many ticks old
+TRUTH_KEPT = 5000  # exact states the observer keeps (sim/truth at 50 Hz: 100 s)
 # Real time with the plant (and the light admittance) on CPU 0 and the two VDC controllers on
 # CPU 1: the commands cross processes (where the faults are injected) and neither CPU is
 # saturated (measured: the admittance starved behind the controllers on one CPU).
@@ -83,12 +85,14 @@ class Rig:
                                                   connect_timeout_ms=2000, gossip=False))
         self.states: deque = deque(maxlen=20000)  # (tick, wall, ee xyz, wheel_rate, finite)
         self.tel: dict[str, deque] = {}
+        self.truth: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # tick -> exact (q, pose), sim/truth
         self.bad_cmds = 0  # non-finite or beyond-limit commands seen on the wire
         self.last_cmd: dict[str, float] = {}  # producer -> wall time of its last command seen
         self.lost: dict[str, float] = {}  # node -> wall time its liveliness was lost
         self._subs = [
             self.session.declare_subscriber(keys.key(self.robot, keys.STATE), self._on_state),
             self.session.declare_subscriber(keys.telemetry(self.robot, "*"), self._on_tel),
+            self.session.declare_subscriber(keys.key(self.robot, keys.TRUTH), self._on_truth),
             self.session.declare_subscriber(keys.key(self.robot, keys.ARM_TORQUE), self._on_cmd),
             self.session.declare_subscriber(keys.key(self.robot, keys.WHEEL_VELOCITY), self._on_cmd),
             self.session.liveliness().declare_subscriber(keys.alive(self.robot, "*"), self._on_live),
@@ -107,7 +111,16 @@ class Rig:
             m = decode(sample.payload.to_bytes(), Telemetry)
         except MessageError:
             return
-        self.tel.setdefault(m.node, deque(maxlen=5000)).append((m.t, m.arrays))
+        self.tel.setdefault(m.node, deque(maxlen=5000)).append((m.tick, m.t, m.arrays))
+
+    def _on_truth(self, sample) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), PlantTruth)
+        except MessageError:
+            return
+        if len(self.truth) >= TRUTH_KEPT:  # the oldest out (dicts keep insertion order)
+            del self.truth[next(iter(self.truth))]
+        self.truth[m.tick] = (np.array(m.q), np.array(m.pose))
 
     def _on_cmd(self, sample) -> None:
         # The fuzz cases put garbage here too; the plant refuses (and counts) what fails to decode.
@@ -269,13 +282,29 @@ def rig_rt(env: dict | None = None, pace: float = 1.0) -> Rig:
 
 
 def tracking(rig: Rig, since: float) -> dict[str, float]:
-    """Max joint error [rad] and platform error [m] in the platform's telemetry after `since` [s]."""
-    e_q, e_p = [], []
-    for t, a in list(rig.tel.get("platform", [])):
-        if t >= since:
-            if "e_q" in a:
-                e_q.append(np.abs(a["e_q"]).max())
-            if "e_pose" in a:
-                e_p.append(np.abs(a["e_pose"][:2]).max())
-    return {"max_joint_error_rad": float(max(e_q)) if e_q else math.nan,
-            "max_platform_error_m": float(max(e_p)) if e_p else math.nan}
+    """Max joint error [rad] and platform (x, y) error [m] after `since` [s], true: the
+    desired values in the platform's telemetry against the plant's exact state of the same
+    tick (sim/truth; both come every 20th tick). The errors the law sees (its estimates, in
+    the same telemetry) are given beside them, as `..._measured`; NaN: no tick had both."""
+    e_q, e_p, m_q, m_p = [], [], [], []
+    truth = dict(rig.truth)
+    for tick, t, a in list(rig.tel.get("platform", [])):
+        if t < since:
+            continue
+        if "e_q" in a:
+            m_q.append(np.abs(a["e_q"]).max())
+        if "e_pose" in a:
+            m_p.append(np.abs(a["e_pose"][:2]).max())
+        if tick in truth:
+            q, pose = truth[tick]
+            if "q_d" in a:
+                e_q.append(np.abs(a["q_d"] - q).max())
+            if "pose_d" in a:
+                e_p.append(np.abs(a["pose_d"][:2] - pose[:2]).max())
+
+    def worst(e: list) -> float:
+        return float(max(e)) if e else math.nan
+
+    return {"max_joint_error_rad": worst(e_q), "max_platform_error_m": worst(e_p),
+            "max_joint_error_measured_rad": worst(m_q), "max_platform_error_measured_m": worst(m_p),
+            "scored_ticks": len(e_q)}

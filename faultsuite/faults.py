@@ -12,9 +12,11 @@ processes it started:
   session probe must exit it with WEDGED_EXIT within the limit, the plant latch the stop;
   restarted without the fault and reset, the set runs again.
 - ``drop_5`` / ``drop_20``: real time; every process drops that share of its outgoing
-  control messages at random. Figures: tracking error, stale events, latched or not.
+  control messages at random. Figures: true tracking error (against sim/truth), stale
+  events, latched or not.
 - ``delay_1ms`` / ``delay_5ms`` / ``delay_50ms``: real time; the arm torque published late.
-  It must hold (zero-order hold) and, beyond the 50-tick staleness limit, latch the stop.
+  It must hold (zero-order hold) and track within JOINT_ERROR_BOUND in truth and, beyond
+  the 50-tick staleness limit, latch the stop.
 - ``fuzz``: lockstep; malformed, wrong-type, non-finite, wrong-source, stale and future
   payloads on every control key. Every node stays alive and its refusal counters grow by
   exactly what was sent to it (plus at most 2 per state the stalled master re-sent).
@@ -56,6 +58,7 @@ from services.messages import (
 )
 from services.session import SessionConfig, live_nodes, open_session, wait_connected
 
+JOINT_ERROR_BOUND = 0.02  # [rad] the true joint error a held (drop, delay) case may reach
 RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5", "drop_20", "delay_1ms",
             "delay_5ms", "delay_50ms")
 
@@ -173,7 +176,8 @@ def case_drop(p: float, seconds: float = 6.0, pace: float = 1.0) -> Case:
                    "finite": finite, "bad_commands_on_wire": rig.bad_cmds}
         if figures["latched"]:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
-        ok = (not figures["latched"] and finite and rig.bad_cmds == 0 and tr["max_joint_error_rad"] < 0.02)
+        ok = (not figures["latched"] and finite and rig.bad_cmds == 0
+              and tr["max_joint_error_rad"] < JOINT_ERROR_BOUND)
         return Case(ok, figures)
     finally:
         rig.close()
@@ -195,7 +199,10 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
                    **tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
         if latched:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
-        return Case(latched == expect_latch and finite, figures)
+        # Held but not stopped, the robot must still track: a delay the law does not
+        # tolerate is a failure, not a pass (NaN, nothing scored, fails too).
+        tracks = expect_latch or figures["max_joint_error_rad"] < JOINT_ERROR_BOUND
+        return Case(latched == expect_latch and finite and tracks, figures)
     finally:
         rig.close()
 

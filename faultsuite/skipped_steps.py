@@ -79,20 +79,25 @@ def run(share: float, seconds: float, seed: int = 0, node: str = "arm") -> dict[
             "tau": np.array(applied), "steps": steps[0], "ticks": res["ticks"]}
 
 
+def deviation(r: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
+    """Run `r` against `base` (both from `run`-like functions): the largest true deviation of
+    the joints and of the platform's pose, and the applied arm torque's quality."""
+    n = min(len(r["q"]), len(base["q"]))
+    quality = torque_quality(r["tau"], RATED_TORQUE, TORQUE_LIMIT)
+    return {
+        "max_true_joint_deviation_rad": np.round(np.abs(r["q"][:n] - base["q"][:n]).max(axis=0), 5).tolist(),
+        "max_true_pose_deviation": np.round(np.abs(r["pose"][:n] - base["pose"][:n]).max(axis=0), 5).tolist(),
+        **{k: np.round(v, 4).tolist() for k, v in quality.items()},
+    }
+
+
 def compare(shares: list[float], seconds: float, seed: int = 0, node: str = "arm") -> dict[str, Any]:
     """Each share's run against the run without skips (share 0, the same seed)."""
     base = run(0.0, seconds, seed, node)
     out: dict[str, Any] = {"node": node, "seconds": seconds, "seed": seed, "ticks": base["ticks"], "shares": {}}
     for share in shares:
         r = run(share, seconds, seed, node)
-        n = min(len(r["q"]), len(base["q"]))
-        quality = torque_quality(r["tau"], RATED_TORQUE, TORQUE_LIMIT)
-        out["shares"][f"{share:g}"] = {
-            "steps": r["steps"],
-            "max_true_joint_deviation_rad": np.round(np.abs(r["q"][:n] - base["q"][:n]).max(axis=0), 5).tolist(),
-            "max_true_pose_deviation": np.round(np.abs(r["pose"][:n] - base["pose"][:n]).max(axis=0), 5).tolist(),
-            **{k: np.round(v, 4).tolist() for k, v in quality.items()},
-        }
+        out["shares"][f"{share:g}"] = {"steps": r["steps"], **deviation(r, base)}
     return out
 
 

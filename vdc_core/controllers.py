@@ -317,13 +317,15 @@ class PlatformController:
                "theta_upper": self.params.upper, "tau_wheels": res.tau, "step_us": np.array([dt_us])}
         if "Pp" in res.vpf:
             tel["vpf_Pp"] = res.vpf["Pp"]
+        # The errors as the law sees them (its estimates), and the desired values they are
+        # taken from, so a scorer with the exact state (sim/truth) gets the true errors.
         if d.mode == "joint":
-            tel["e_q"] = d.q - meas.q
-            tel["e_pose"] = d.q_p - meas.pose
+            tel["e_q"], tel["q_d"] = d.q - meas.q, d.q
+            tel["e_pose"], tel["pose_d"] = d.q_p - meas.pose, d.q_p
         else:
-            tel["e_ee"] = d.x_ee - x_ee
+            tel["e_ee"], tel["x_ee_d"] = d.x_ee - x_ee, d.x_ee
             if d.mode == "dual":  # the platform has an (x, y) reference only in dual tracking
-                tel["e_pose"] = d.q_p - meas.pose
+                tel["e_pose"], tel["pose_d"] = d.q_p - meas.pose, d.q_p
         tel.update(stability_telemetry(self.vs, self.params, prev, self._vs_prev, self._ticks - 1))
         return PlatformOutput(velocity=vel, tau_wheels=res.tau, telemetry=tel)
 

@@ -227,6 +227,29 @@ def test_resume_steps_are_per_tick_across_missed_states():
     assert np.isnan(max_step_per_tick(st[:1], 3))
 
 
+def test_tracking_scores_the_exact_state_not_the_estimate():
+    """The cases' errors are the desired values against sim/truth of the same tick; the
+    law's own errors (its estimates) are only reported beside them. A tick without an exact
+    state, or before `since`, is not scored."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from faultsuite.fault_rig import tracking
+
+    q_d, pose_d = np.full(7, 0.5), np.array([1.0, 2.0, 0.1])
+    tel = [(k, k * 1e-3, {"q_d": q_d, "pose_d": pose_d, "e_q": np.full(7, 0.03), "e_pose": np.full(3, 0.01)})
+           for k in (980, 1000, 1020, 1040)]
+    truth = {1000: (q_d - 0.004, pose_d - 0.002), 1020: (q_d + 0.001, pose_d),
+             980: (q_d + 0.5, pose_d + 0.5)}  # 980: before `since`, 1040: no exact state
+    out = tracking(SimpleNamespace(tel={"platform": tel}, truth=truth), since=0.99)
+    assert out["scored_ticks"] == 2
+    assert out["max_joint_error_rad"] == pytest.approx(0.004)
+    assert out["max_platform_error_m"] == pytest.approx(0.002)
+    assert out["max_joint_error_measured_rad"] == pytest.approx(0.03)  # the estimate's, beside it
+    assert np.isnan(tracking(SimpleNamespace(tel={"platform": tel}, truth={}), since=0.0)["max_joint_error_rad"])
+
+
 def test_drop_probability_is_what_was_asked():
     got: list[bytes] = []
     put = FaultyPut(Faults(drop={keys.ARM_TORQUE: 0.2}, seed=3), keys.ARM_TORQUE, got.append)

@@ -1,0 +1,45 @@
+"""faultsuite.torque_delay: the plant applies the arm torque a few ticks late, in process.
+
+With no extra delay the wrapped run is the plain lockstep run bit for bit; with a delay of
+d ticks, the torque applied at each tick is the one the arm sent d ticks before; and the
+law, scored on the exact state, follows the undelayed run closely at one tick."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from faultsuite.torque_delay import compare, main, run
+from services.inprocess import run_lockstep
+from services.nodes import NodeConfig
+
+pytestmark = pytest.mark.cpu
+
+
+def test_no_extra_delay_is_the_plain_run_bit_for_bit():
+    plain = run_lockstep(NodeConfig(duration=0.3))
+    q = np.array([t.q for t in plain["truth_states"]])
+    r = run(0, 0.3)
+    assert r["q"].tobytes() == q.tobytes()
+    assert np.array_equal(r["tau"], r["sent"])
+
+
+@pytest.mark.parametrize("d", [1, 3])
+def test_each_tick_applies_the_torque_sent_d_ticks_before(d):
+    r = run(d, 0.3)
+    sent, applied = r["sent"], r["tau"]
+    assert len(applied) == len(sent) > 100
+    for k in range(len(applied)):
+        assert np.array_equal(applied[k], sent[max(k - d, 0)]), k
+
+
+def test_one_tick_late_stays_on_the_undelayed_run():
+    res = compare([1], 1.0)
+    assert max(res["delays"]["1"]["max_true_joint_deviation_rad"]) < 1e-3
+
+
+def test_bad_arguments_are_refused(capsys):
+    assert main(["--ticks", "0"]) == 2
+    assert "delays must be >= 1" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="ticks must be >= 0"):
+        run(-1, 0.1)
