@@ -120,13 +120,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"{res['ticks']} ticks, seed {res['seed']}, {res['node']} steps skipped; per joint 1-7:")
     for share, r in res["shares"].items():
-        print(f"skipped {share}: {r['steps']} {res['node']} steps")
-        print(f"  true deviation [rad]         {r['max_true_joint_deviation_rad']}")
-        print(f"  platform pose (x, y, yaw)    {r['max_true_pose_deviation']}")
-        print(f"  above 50 Hz, share of rating {r['tau_hf_share']}")
-        print(f"  ticks at the torque limit    {r['saturated_share']}")
-        print(f"  change per tick, RMS [N m]   {r['dtau_rms']}")
+        print_deviation(f"skipped {share}: {r['steps']} {res['node']} steps", r)
     return 0
+
+
+def print_deviation(title: str, r: dict[str, Any]) -> None:
+    """One run's `deviation` figures, a line each, under `title`."""
+    print(title)
+    print(f"  true deviation [rad]         {r['max_true_joint_deviation_rad']}")
+    print(f"  platform pose (x, y, yaw)    {r['max_true_pose_deviation']}")
+    print(f"  above 50 Hz, share of rating {r['tau_hf_share']}")
+    print(f"  ticks at the torque limit    {r['saturated_share']}")
+    print(f"  change per tick, RMS [N m]   {r['dtau_rms']}")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from faultsuite.skipped_steps import _at, deviation
+from faultsuite.skipped_steps import _at, deviation, print_deviation
 from services import keys
 from services.inprocess import run_lockstep
 from services.messages import Message
@@ -89,11 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"{res['ticks']} ticks, the arm torque applied late; per joint 1-7:")
     for d, r in res["delays"].items():
-        print(f"{d} ticks late:")
-        print(f"  true deviation [rad]         {r['max_true_joint_deviation_rad']}")
-        print(f"  platform pose (x, y, yaw)    {r['max_true_pose_deviation']}")
-        print(f"  above 50 Hz, share of rating {r['tau_hf_share']}")
-        print(f"  ticks at the torque limit    {r['saturated_share']}")
+        print_deviation(f"{d} tick{'s' if d != '1' else ''} late:", r)
     return 0
 
 

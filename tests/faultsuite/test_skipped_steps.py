@@ -12,15 +12,14 @@ import pytest
 from faultsuite.skipped_steps import main, run
 from services.inprocess import run_lockstep
 from services.nodes import NodeConfig
+from tests.faultsuite.conftest import PLAIN_SECONDS
 
 pytestmark = pytest.mark.cpu
 
 
-def test_no_skips_is_the_plain_run_bit_for_bit():
-    plain = run_lockstep(NodeConfig(duration=0.3))
-    q = np.array([t.q for t in plain["truth_states"]])
-    r = run(0.0, 0.3)
-    assert r["q"].tobytes() == q.tobytes()
+def test_no_skips_is_the_plain_run_bit_for_bit(plain_q):
+    r = run(0.0, PLAIN_SECONDS)
+    assert r["q"].tobytes() == plain_q.tobytes()
     assert r["steps"] >= r["ticks"]  # every tick stepped (the delayed schedule's tick 0 too)
 
 

@@ -10,17 +10,14 @@ import numpy as np
 import pytest
 
 from faultsuite.torque_delay import compare, main, run
-from services.inprocess import run_lockstep
-from services.nodes import NodeConfig
+from tests.faultsuite.conftest import PLAIN_SECONDS
 
 pytestmark = pytest.mark.cpu
 
 
-def test_no_extra_delay_is_the_plain_run_bit_for_bit():
-    plain = run_lockstep(NodeConfig(duration=0.3))
-    q = np.array([t.q for t in plain["truth_states"]])
-    r = run(0, 0.3)
-    assert r["q"].tobytes() == q.tobytes()
+def test_no_extra_delay_is_the_plain_run_bit_for_bit(plain_q):
+    r = run(0, PLAIN_SECONDS)
+    assert r["q"].tobytes() == plain_q.tobytes()
     assert np.array_equal(r["tau"], r["sent"])
 
 
