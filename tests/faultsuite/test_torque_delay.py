@@ -35,6 +35,16 @@ def test_one_tick_late_stays_on_the_undelayed_run():
     assert max(res["delays"]["1"]["max_true_joint_deviation_rad"]) < 1e-3
 
 
+@pytest.mark.xfail(strict=True, reason="the arm's delay margin is 1-2 ticks (likely joint 2's motor loop, "
+                   "crossing over near k_vphi / B = 500 rad/s): 3 ticks late it oscillates at its torque limits "
+                   "(0.28 rad; docs/reliability.md, 'The arm's delay margin'). Open: passes once the law holds")
+def test_three_ticks_late_stays_within_the_fault_suites_bound():
+    from faultsuite.faults import JOINT_ERROR_BOUND
+
+    res = compare([3], 3.0)
+    assert max(res["delays"]["3"]["max_true_joint_deviation_rad"]) < JOINT_ERROR_BOUND
+
+
 def test_bad_arguments_are_refused(capsys):
     assert main(["--ticks", "0"]) == 2
     assert "delays must be >= 1" in capsys.readouterr().err
