@@ -115,23 +115,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped_steps: shares must be in [0, 1) and seconds > 0 (got {bad or a.seconds})", file=sys.stderr)
         return 2
     res = compare(a.share, a.seconds, a.seed, a.node)
-    if a.json:
-        print(json.dumps(res))
-        return 0
-    print(f"{res['ticks']} ticks, seed {res['seed']}, {res['node']} steps skipped; per joint 1-7:")
-    for share, r in res["shares"].items():
-        print_deviation(f"skipped {share}: {r['steps']} {res['node']} steps", r)
+    runs = {f"skipped {share}: {r['steps']} {res['node']} steps": r for share, r in res["shares"].items()}
+    report(res, a.json, f"{res['ticks']} ticks, seed {res['seed']}, {res['node']} steps skipped; per joint 1-7:",
+           runs)
     return 0
 
 
-def print_deviation(title: str, r: dict[str, Any]) -> None:
-    """One run's `deviation` figures, a line each, under `title`."""
-    print(title)
-    print(f"  true deviation [rad]         {r['max_true_joint_deviation_rad']}")
-    print(f"  platform pose (x, y, yaw)    {r['max_true_pose_deviation']}")
-    print(f"  above 50 Hz, share of rating {r['tau_hf_share']}")
-    print(f"  ticks at the torque limit    {r['saturated_share']}")
-    print(f"  change per tick, RMS [N m]   {r['dtau_rms']}")
+def report(res: dict[str, Any], as_json: bool, header: str, runs: dict[str, dict[str, Any]]) -> None:
+    """Print `res` as one JSON line, or `header` and each run's `deviation` figures, a line
+    each, under its title."""
+    if as_json:
+        print(json.dumps(res))
+        return
+    print(header)
+    for title, r in runs.items():
+        print(title)
+        print(f"  true deviation [rad]         {r['max_true_joint_deviation_rad']}")
+        print(f"  platform pose (x, y, yaw)    {r['max_true_pose_deviation']}")
+        print(f"  above 50 Hz, share of rating {r['tau_hf_share']}")
+        print(f"  ticks at the torque limit    {r['saturated_share']}")
+        print(f"  change per tick, RMS [N m]   {r['dtau_rms']}")
 
 
 if __name__ == "__main__":

@@ -18,14 +18,13 @@ of ticks at the torque limit). docs/reliability.md.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import deque
 from typing import Any
 
 import numpy as np
 
-from faultsuite.skipped_steps import _at, deviation, print_deviation
+from faultsuite.skipped_steps import _at, deviation, report
 from services import keys
 from services.inprocess import run_lockstep
 from services.messages import Message
@@ -84,12 +83,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"torque_delay: delays must be >= 1 tick and seconds > 0 (got {bad or a.seconds})", file=sys.stderr)
         return 2
     res = compare(a.ticks, a.seconds)
-    if a.json:
-        print(json.dumps(res))
-        return 0
-    print(f"{res['ticks']} ticks, the arm torque applied late; per joint 1-7:")
-    for d, r in res["delays"].items():
-        print_deviation(f"{d} tick{'s' if d != '1' else ''} late:", r)
+    runs = {f"{d} tick{'s' if d != '1' else ''} late:": r for d, r in res["delays"].items()}
+    report(res, a.json, f"{res['ticks']} ticks, the arm torque applied late; per joint 1-7:", runs)
     return 0
 
 

@@ -31,8 +31,11 @@ def test_each_tick_applies_the_torque_sent_d_ticks_before(d):
 
 
 def test_one_tick_late_stays_on_the_undelayed_run():
-    res = compare([1], 1.0)
-    assert max(res["delays"]["1"]["max_true_joint_deviation_rad"]) < 1e-3
+    """4 s: two ticks late only shows after 3 s (joint 2 0.0095 rad and 28 % of its rating
+    above 50 Hz at 4 s), one tick late stays at 4e-5 rad and 3 %. The bounds sit between."""
+    one = compare([1], 4.0)["delays"]["1"]
+    assert max(one["max_true_joint_deviation_rad"]) < 1e-3
+    assert max(one["tau_hf_share"]) < 0.05
 
 
 @pytest.mark.xfail(strict=True, reason="the arm's delay margin is 1-2 ticks (likely joint 2's motor loop, "

@@ -115,7 +115,7 @@ def test_a_gap_leaves_the_filtered_derivative_of_a_ramp_at_its_slope():
     state = step(initial_arm_state(params), 0.0, 1)
     for k in range(1, 3000):  # 3 s: the 3 Hz filter settles on the ramp
         state = step(state, k * dt, 1)
-    np.testing.assert_allclose(state.acc_meas[:n], rate, rtol=1e-6)
+    np.testing.assert_allclose(state.acc_meas[:n], rate, rtol=1e-8)  # settled: 4e-10 of the rate
     worst = {}
     for told in (5, 1):  # 4 ticks not seen, then 200 ticks on the ramp
         s, err = step(state, (3000 + 4) * dt, told), 0.0
@@ -123,7 +123,7 @@ def test_a_gap_leaves_the_filtered_derivative_of_a_ramp_at_its_slope():
             err = max(err, np.max(np.abs(s.acc_meas[:n] / rate - 1.0)))
             s = step(s, k * dt, 1)
         worst[told] = err
-    assert worst[5] < 1e-6
+    assert worst[5] < 1e-8  # as settled before the gap (4e-10)
     assert worst[1] > 0.02  # the 4 ticks' rise differenced over one: the filtered rate overshoots (2.9 %)
 
 
