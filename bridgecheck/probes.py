@@ -55,6 +55,17 @@ class MotionProbes(Requirements):
         si.wait_tick(k + settle, self.cfg.timeout_s)
         return k
 
+    @staticmethod
+    def _largest_rise(si: StandIn, k: int, window: int = 12) -> float:
+        """The largest one-tick rise of the mean wheel rate in states K-1 .. K+window [rad/s].
+        Unlike the change over the step's three ticks, it does not depend on how many ticks of
+        the step the bridge applied: in real time a stand-in answer a tick or two late starts
+        the step late (CI: one tick of three applied, ratio 2.72 against a full step at 100x),
+        and a late zero holds it longer; the first tick of the step shows the command's size
+        either way."""
+        w = [np.mean(si.states[j].wheel_rate) for j in range(k - 1, k + window + 1) if j in si.states]
+        return float(np.max(np.diff(w))) if len(w) > 1 else 0.0
+
     def _stalled_kick(self, si: StandIn, joint: int, total: float, rt: bool) -> tuple[int, int]:
         """A one-tick kick, repeated after a real-time stall (`_steady`): (kick tick, repeats)."""
         return self._steady(si, rt, lambda: self._kick(si, joint, total))
@@ -126,11 +137,12 @@ class MotionProbes(Requirements):
         for cmd in (WHEEL_LIMIT, 100 * WHEEL_LIMIT):
             k, n = self._steady(si, rt, lambda cmd=cmd: self._wheel_step(si, cmd, 3, 150))  # three ticks
             retried += n
-            out[cmd] = float(np.mean(si.states[k + 3].wheel_rate) - np.mean(si.states[k].wheel_rate))
+            out[cmd] = self._largest_rise(si, k)
         a, b = out[WHEEL_LIMIT], out[100 * WHEEL_LIMIT]
         ratio = b / a if abs(a) > 1e-9 else math.inf
         ok = 0.5 < ratio < 1.5
         self.add(Result(f"wheel rate command saturated at +-{WHEEL_LIMIT:g} rad/s", ok,
-                        f"three-tick step: wheel rate change {a:.3f} rad/s at the limit, {b:.3f} rad/s at 100x "
-                        f"(ratio {ratio:.2f})" + (f"; {retried} step(s) repeated after a stall" if retried else ""),
+                        f"three-tick step: largest one-tick rise of the wheel rate {a:.3f} rad/s at the limit, "
+                        f"{b:.3f} rad/s at 100x (ratio {ratio:.2f})"
+                        + (f"; {retried} step(s) repeated after a stall" if retried else ""),
                         "" if ok else f"the bridge must clip wheel rates to +-{WHEEL_LIMIT:g}"))

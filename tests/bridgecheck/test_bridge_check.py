@@ -100,6 +100,19 @@ def test_broken_bridge_fails_with_a_clear_message(procs, brk):
     assert any(requirement in line for line in _failed(out)), out
 
 
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
+def test_unclipped_wheel_rates_fail_the_wheel_saturation_probe(procs, mode):
+    """The wheel probe compares the largest one-tick rise of the wheel rate (a step at the
+    limit against one at 100x): the toy bridge that clips nothing rises ~100x as fast, in
+    either mode, while its clipped runs pass (test_conforming_toy_bridge_passes)."""
+    robot, port = unique_robot(), free_port_base(1)
+    rc, out, summary = _check_json(procs, _toy(robot, port, "--mode", mode, "--break", "no-saturation"), robot, port)
+    wheel = next(x for x in summary["results"] if x["name"].startswith("wheel rate command saturated"))
+    assert rc == 1 and wheel["ok"] is False, out
+    ratio = float(wheel["figure"].split("(ratio ")[1].split(")")[0])
+    assert ratio > 10, wheel
+
+
 def test_another_contract_version_fails_at_once_naming_both(procs):
     """A bridge speaking another contract version: one failure, at the first plant_state,
     naming both versions and the change list; nothing else is judged."""
