@@ -98,7 +98,7 @@ class ArmParams:
         K: velocity feedback per body (n+1, 6): links then EE.
         d1: filtered first differentiator (Butterworth, Section V-A).
         out_layout: the kernel's output buffer (fields of ArmResult).
-        state_views: buffer slices of theta, x_f, du_prev, acc_meas (the next state).
+        state_views: buffer slices of theta, x_f, du_prev, u_f, acc_meas (the next state).
     """
 
     chain: ChainModel
@@ -116,7 +116,7 @@ class ArmParams:
     g6: np.ndarray
     joint_gains: np.ndarray
     out_layout: BufferLayout
-    state_views: tuple[slice, slice, slice, slice]
+    state_views: tuple[slice, slice, slice, slice, slice]
 
 
 @dataclass
@@ -127,6 +127,8 @@ class ArmState:
         theta: flat estimates (see ThetaLayout).
         x_d1: first-derivative filter state over [tau_td/k_f (n), dq (n), V_Pp (6)].
         du_prev: last filtered d/dt(tau_td/k_f) (n,), for the second derivative.
+        u_f: the low-passed tau_td/k_f (n,), phi_r - q_r: the sum of du dt from the filters'
+            rest, so that phi_r differences to dphi_r (docs/decisions.md 48).
         acc_meas: last filtered [ddq (n); dV_Pp (6)] (measured accelerations).
         started: False until the first tick initialises the filters at rest.
     """
@@ -134,6 +136,7 @@ class ArmState:
     theta: np.ndarray
     x_d1: np.ndarray
     du_prev: np.ndarray
+    u_f: np.ndarray
     acc_meas: np.ndarray
     started: bool = False
 
@@ -216,7 +219,7 @@ def make_arm_params(chain: ChainModel, gains: ArmGains | None = None, dt: float 
                      g6=np.concatenate([chain.gravity_root, np.zeros(3)]),
                      joint_gains=np.array((g.k_vq, g.k_vphi, chain.tau_limit), dtype=float),
                      out_layout=layout,
-                     state_views=tuple(layout.slice(k) for k in ("theta", "x_f", "du_prev", "acc_meas")))
+                     state_views=tuple(layout.slice(k) for k in ("theta", "x_f", "du_prev", "u_f", "acc_meas")))
 
 
 def _ee_bounds(m_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -230,7 +233,7 @@ def initial_arm_state(params: ArmParams) -> ArmState:
     """Estimates at their nominal values; filters initialised on the first tick."""
     n = params.chain.n
     return ArmState(theta=params.theta0.copy(), x_d1=np.zeros((params.d1.order, 2 * n + 6)),
-                    du_prev=np.zeros(n), acc_meas=np.zeros(n + 6))
+                    du_prev=np.zeros(n), u_f=np.zeros(n), acc_meas=np.zeros(n + 6))
 
 
 def arm_kinematics(params: ArmParams, q: np.ndarray, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
@@ -295,6 +298,7 @@ class ArmResult:
     acc_meas = Out("n + 6")  # filtered measured [ddq; dV_Pp] (next state)
     x_f = Out("order", "2 * n + 6")  # derivative filter state (next state)
     du_prev = Out("n")  # last filtered d/dt(tau_td / k_f) (next state)
+    u_f = Out("n")  # low-passed tau_td / k_f = phi_r - q_r (next state)
 
     @property
     def vpf(self) -> dict[str, np.ndarray]:
@@ -311,7 +315,7 @@ def arm_output_layout(n: int, n_theta: int, filter_order: int) -> BufferLayout:
 
 
 @njit(**JIT)
-def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, lower, upper, gains, fA, fB, fC, fD,
+def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, u_f0, K, g6, rho, lower, upper, gains, fA, fB, fC, fD,
               started, dt, ticks, adapt, off, out):
     """The arm law after kinematics, writing every output into `out` (offsets `off`, fields O).
 
@@ -433,13 +437,16 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
     bank_in[:n], bank_in[n:2 * n], bank_in[2 * n:] = u, dq, V_Pp
     x_f = seg(out, off, O.x_f).reshape(x_f0.shape)
     du_prev = seg(out, off, O.du_prev)
+    u_f = seg(out, off, O.u_f)
     if started:
         x_f[:, :] = x_f0
         du_prev[:] = du_prev0
-    else:  # filters at rest (filters.derivative_initial_state): zero derivatives
+        u_f[:] = u_f0
+    else:  # filters at rest (filters.derivative_initial_state): zero derivatives, u_f = u
         x_f[:, :] = 0.0
         x_f[fA.shape[0] - 1, :] = bank_in
         du_prev[:] = 0.0
+        u_f[:] = u
     bank_out = np.empty(2 * n + 6)
     if started and ticks > 1:  # the ticks not seen: the bank steps through the input's straight line
         last_in = x_f[fA.shape[0] - 1, :].copy()  # the difference stage's past input: the last step's
@@ -450,6 +457,8 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
                 seen[c] = last_in[c] + (bank_in[c] - last_in[c]) * w
             filter_step(fA, fB, fC, fD, x_f, seen, bank_out)
             du_prev[:] = bank_out[:n]  # ddphi_r below differences du over the last tick only
+            for i in range(n):
+                u_f[i] += bank_out[i] * dt
     filter_step(fA, fB, fC, fD, x_f, bank_in, bank_out)  # [du, ddq_meas, dV_Pp_meas]
     seg(out, off, O.acc_meas)[:] = bank_out[n:]
     tau = seg(out, off, O.tau)
@@ -458,7 +467,11 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
     ddphi_r = seg(out, off, O.ddphi_r)
     for i in range(n):
         du = bank_out[i]
-        phi_r[i] = u[i] + q_r[i]
+        # phi_r from the low-passed u, the sum of du dt: then phi_r - q_r differences to
+        # dphi_r - dq_r exactly, as eq. (38)'s required motor angle and velocity must
+        # (with u unfiltered they differed by the 3 Hz filter's lag; decision 48)
+        u_f[i] += du * dt
+        phi_r[i] = u_f[i] + q_r[i]
         dphi_r[i] = dq_r[i] + du
         ddphi_r[i] = ddq_r[i] + (du - du_prev[i]) / dt  # ((1 - z^-1)/dt)^2 H_lp: one filter less
         du_prev[i] = du
@@ -469,7 +482,7 @@ def _arm_tick(U, S, meas, vel6, acc_meas, theta, x_f0, du_prev0, K, g6, rho, low
              + theta[o_p + 3 * i + 2] * sg + k_vphi[i] * e_p)
         tau[i] = min(max(t, -tau_lim[i]), tau_lim[i])  # Gen3 limits
         s[o_p + 3 * i], s[o_p + 3 * i + 1], s[o_p + 3 * i + 2] = ddphi_r[i] * e_p, dphi_r[i] * e_p, sg * e_p
-        s[o_k + i] = u[i] * (e_p - e_q)  # eq. (39), s_kf
+        s[o_k + i] = u_f[i] * (e_p - e_q)  # eq. (39), s_kf, with u = phi_r - q_r
         if abs(t) > tau_lim[i]:  # saturated: the applied torque is not the law's, so the joint's
             for c in range(2):  # own estimates do not learn from this tick (no windup)
                 s[o_q + 2 * i + c] = 0.0
@@ -531,10 +544,10 @@ def arm_step(params: ArmParams, state: ArmState, meas: ArmMeasurement, vel: Velo
     dq_frame = meas.dq if meas.dq_frame is None else meas.dq_frame
     rows8 = np.array((meas.q, meas.dq, meas.phi, meas.dphi, vel.q_r, vel.dq_r, vel.ddq_r, dq_frame))
     _arm_tick(U, np.ascontiguousarray(S), rows8, np.array((vel.V, vel.V_r, vel.dV_r)), state.acc_meas, state.theta,
-              state.x_d1, state.du_prev,
+              state.x_d1, state.du_prev, state.u_f,
               params.K, params.g6, params.rho, params.lower, params.upper, params.joint_gains, f.A, f.B, f.C, f.D,
               state.started, params.dt, int(ticks), adapt, lay.offsets, buf)
     sv = params.state_views
     new_state = ArmState(theta=buf[sv[0]], x_d1=buf[sv[1]].reshape(state.x_d1.shape), du_prev=buf[sv[2]],
-                         acc_meas=buf[sv[3]], started=True)
+                         u_f=buf[sv[3]], acc_meas=buf[sv[4]], started=True)
     return new_state, ArmResult(buf, lay, U, state.theta[params.slices["e"]])

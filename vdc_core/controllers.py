@@ -294,11 +294,13 @@ class PlatformController:
         if isinstance(meas, PlatformSensors):
             meas = self.estimate(meas)
         xi_r, dxi_r, dq_r, ddq_r, d, x_ee = self._required(meas)  # (applies a pending hold / release)
-        q_r = self.q_r  # integral of dq_r: phi_r - q_r of eq. (38) needs q_r (rebound below, never mutated)
-        # Held, the robot cannot follow dq_r's feedback part: q_r stands still (it drifted
-        # 12 mrad in a 1 s hold; only phi_r reads it).
+        # q_r, the integral of dq_r (phi_r - q_r of eq. (38) needs it), takes this tick's
+        # dq_r first, so that it differences to dq_r exactly as phi_r does to dphi_r
+        # (decision 48). Held, the robot cannot follow dq_r's feedback part: q_r stands
+        # still (it drifted 12 mrad in a 1 s hold; only phi_r and q_kin read it).
         if not self.held:
-            self.q_r = self.q_r + dq_r * self.dt
+            self.q_r = self.q_r + dq_r * self.dt  # rebound, never mutated: q_r below is this tick's
+        q_r = self.q_r
         inp = PlatformInputs(twist=meas.twist, wheel_angle=meas.wheel_angle, wheel_rate=meas.wheel_rate,
                              xi_r=xi_r, dxi_r=dxi_r, omega_r=self.K @ xi_r, domega_r=self.K @ dxi_r,
                              F_r_Pp=F_r_Pp, F_Pp_measured=F_Pp_measured)

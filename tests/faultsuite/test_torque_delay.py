@@ -2,7 +2,7 @@
 
 With no extra delay the wrapped run is the plain lockstep run bit for bit; with a delay of
 d ticks, the torque applied at each tick is the one the arm sent d ticks before; and the
-law, scored on the exact state, follows the undelayed run closely at one tick."""
+law, scored on the exact state, follows the undelayed run closely at five ticks."""
 
 from __future__ import annotations
 
@@ -30,22 +30,15 @@ def test_each_tick_applies_the_torque_sent_d_ticks_before(d):
         assert np.array_equal(applied[k], sent[max(k - d, 0)]), k
 
 
-def test_one_tick_late_stays_on_the_undelayed_run():
-    """4 s: two ticks late only shows after 3 s (joint 2 0.0095 rad and 28 % of its rating
-    above 50 Hz at 4 s), one tick late stays at 4e-5 rad and 3 %. The bounds sit between."""
-    one = compare([1], 4.0)["delays"]["1"]
-    assert max(one["max_true_joint_deviation_rad"]) < 1e-3
-    assert max(one["tau_hf_share"]) < 0.05
-
-
-@pytest.mark.xfail(strict=True, reason="the arm's delay margin is 1-2 ticks (likely joint 2's motor loop, "
-                   "crossing over near k_vphi / B = 500 rad/s): 3 ticks late it oscillates at its torque limits "
-                   "(0.28 rad; docs/reliability.md, 'The arm's delay margin'). Open: passes once the law holds")
-def test_three_ticks_late_stays_within_the_fault_suites_bound():
-    from faultsuite.faults import JOINT_ERROR_BOUND
-
-    res = compare([3], 3.0)
-    assert max(res["delays"]["3"]["max_true_joint_deviation_rad"]) < JOINT_ERROR_BOUND
+def test_five_ticks_late_stays_on_the_undelayed_run():
+    """6 s: the fault suite's delay_5ms in process. With the motor observer at 300 rad/s
+    (decision 35 before decision 48) two ticks late grew after 3 s and five oscillated at
+    the torque limits (0.95 rad); at 100 rad/s five ticks late stay at 5e-5 rad and 1-2 %
+    of each rating above 50 Hz. The bounds sit between."""
+    five = compare([5], 6.0)["delays"]["5"]
+    assert max(five["max_true_joint_deviation_rad"]) < 1e-3
+    assert max(five["tau_hf_share"]) < 0.05
+    assert max(five["saturated_share"]) == 0.0
 
 
 def test_bad_arguments_are_refused(capsys):

@@ -36,7 +36,7 @@ from tests.system.truth_plant import OUT_ENV, truth_arrays
 
 pytestmark = pytest.mark.lockstep  # no wall-clock bound: make test runs it beside another
 
-PINNED = "20dd68f26abf3e816170e3bfcbada83d4ae32d86ba250954b8c02b5c484365d7"
+PINNED = "67830a9529fac0ce7580afd49e53fb0e34e022204010b2360391171a1f93345a"
 DURATION = 2.0  # [s] of simulated time: 2000 ticks, 2001 truth states
 FACTORY = "tests.system.truth_plant:make_node"
 X86 = platform.machine().lower() in ("x86_64", "amd64")
@@ -88,7 +88,7 @@ def test_inprocess_truth_hash_is_pinned():
 # The task modes: the same run on dual scenario 1's trajectory (Section V-D), whose task
 # level (vdc_core/task.py: TaskLevel, the task-priority resolution) the joint run does not
 # enter. Same rule as PINNED.
-PINNED_DUAL1 = "336b9df3e2818bc1d73d50dce77d14e987996e32e2106365eff0468965710ac3"
+PINNED_DUAL1 = "bdbd4e0d591d251da1f5e6cc8148cdc2e6458a9667fcd101d8d55bc23a79bbf0"
 
 
 @pytest.mark.cpu

@@ -52,6 +52,7 @@ def _random_arm_case(rng, params, k):
     theta = params.lower + rng.uniform(size=params.lower.size) * (params.upper - params.lower)
     started = bool(k % 4)
     state = ArmState(theta=theta, x_d1=rng.normal(size=(params.d1.order, 2 * n + 6)), du_prev=rng.normal(size=n),
+                     u_f=rng.normal(size=n),
                      acc_meas=rng.normal(size=n + 6), started=started)
     return state, meas, vel
 

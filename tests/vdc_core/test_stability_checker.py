@@ -96,12 +96,10 @@ def test_required_accelerations_are_derivatives_of_required_velocities():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="phi_r = q_r + tau_td / k_f uses tau_td unfiltered, dphi_r its filtered "
-                   "derivative (docs/decisions.md 5): the required motor velocity is not d/dt of the required "
-                   "motor angle, even noise-free (the 3 Hz filter's lag). Open: phi_r from the filtered tau_td "
-                   "too would make them consistent, at the cost of that lag in phi_r (a change of the law, not "
-                   "yet measured).")
 def test_required_motor_velocity_is_derivative_of_required_motor_angle():
+    """Noise-free: phi_r = q_r + LP(tau_td / k_f_hat) differences to dphi_r (decision 48). It
+    failed with phi_r from the unfiltered tau_td (the 3 Hz filter's lag), and by 0.68 % of
+    max |dphi_r| (a tick of ddq_r) while q_r took dq_r a tick late."""
     _, r = run("nominal", SHORT, trace=True, noise=False)
     x, y = np.array(r.required["phi_r"])[20:], np.array(r.required["dphi_r"])[20:]
     fd = (x[1:] - x[:-1]) / DT
@@ -109,9 +107,10 @@ def test_required_motor_velocity_is_derivative_of_required_motor_angle():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the flexible joints' nu holds 1/2 k_f (u - d)^2 with u = phi_r - q_r, whose "
-                   "difference is not (dphi_r - dq_r) dt (the xfail above); noise-free nothing masks it and "
-                   "joints 1-6 exceed the excess by up to ~1e-5 J per 50 ms window")
+@pytest.mark.xfail(strict=True, reason="the flexible joints' nu holds 1/2 k_f (u - d)^2 with u = phi_r - q_r, now the "
+                   "low-passed tau_td / k_f_hat (decision 48), while eq. (38)'s torque carries tau_td unfiltered: "
+                   "likely the rest, as the proof's exact derivatives have no such difference. Noise-free nothing masks it: joints 1-7 "
+                   "exceed the excess by up to 6.3e-6 J per 50 ms window (1e-5 before decision 48)")
 def test_noise_free_nominal_run_holds_the_joint_inequality():
     rep, _ = run("nominal", SHORT, noise=False)
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
@@ -147,15 +146,15 @@ def test_ten_second_runs_hold_the_inequality(scenario):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("stability_payload_10s")  # the payload run above, once: one worker runs both
-@pytest.mark.xfail(strict=True, reason="the open item of the two xfails above (dphi_r is the 3 Hz filtered derivative "
-                   "of u = tau_td / k_f_hat, not the difference of u): since k_f_hat starts at K1 (docs/decisions.md "
-                   "43) u is 1.68x larger and joint 2 exceeds the excess by 4.5e-4 J in 46 windows")
+@pytest.mark.xfail(strict=True, reason="the open item of the xfail above (phi_r carries the low-passed tau_td, the "
+                   "torque the unfiltered one): since k_f_hat starts at K1 (docs/decisions.md 43) u is 1.68x "
+                   "larger, and joints 1, 2, 4 and 6 exceed the excess, joint 2 by up to 1.9e-3 J in 52 windows")
 def test_ten_second_payload_run_holds_the_flexible_joints_inequality():
     """Joint 2 missed by 3.6e-5 J in the payload's start-up (docs/decisions.md 36); since a
     joint at rest does not learn its Coulomb friction (decision 39) it held, by 2.5e-5 J. The
-    open item of the two xfails above (dphi_r is the 3 Hz filtered derivative of u =
-    tau_td / k_f_hat, not the difference of u, so k_f (u - d) (du/dt - du_filtered) is not in
-    the balance) grows with u: with k_f_hat at K1 (decision 43) joint 2 misses again."""
+    open item of the xfail above grows with u: with k_f_hat at K1 (decision 43) joint 2
+    missed again, by 5.8e-4 J with phi_r from the unfiltered tau_td, by 1.9e-3 J (52 windows)
+    since decision 48."""
     rep, _ = _ten_second_run("payload")
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
 

@@ -103,14 +103,17 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
     bank = np.concatenate([u, dq, vel.V])
     x = state.x_d1 if state.started else derivative_initial_state(params.d1, bank)
     du_prev = state.du_prev if state.started else np.zeros(n)
+    u_f = state.u_f.copy() if state.started else u.copy()  # the low-passed u: its filter at rest
     if state.started:
         last = x[-1]  # the difference stage's past input
         for j in range(1, ticks):
             x, y = params.d1.step(x, last + (bank - last) * (j / ticks))
             du_prev = y[:n]
+            u_f = u_f + du_prev * params.dt
     x_f, y = params.d1.step(x, bank)
     du = y[:n]
-    phi_r, dphi_r = u + vel.q_r, dq_r + du
+    u_f = u_f + du * params.dt  # decision 48: phi_r - q_r differences to dphi_r - dq_r
+    phi_r, dphi_r = u_f + vel.q_r, dq_r + du
     ddphi_r = ddq_r + (du - du_prev) / params.dt
     e_p = dphi_r - meas.dphi
     sg_p = np.sign(dphi_r)
@@ -123,7 +126,7 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
     s = np.concatenate([s_body.ravel(),
                         (np.stack([dq_r * e_q, np.sign(dq_r) * e_q * moving], -1) * free[:, None]).ravel(),
                         (np.stack([ddphi_r * e_p, dphi_r * e_p, sg_p * e_p * moving], -1) * free[:, None]).ravel(),
-                        u * (e_p - e_q) * free, R_ee @ e[n, :3]])
+                        u_f * (e_p - e_q) * free, R_ee @ e[n, :3]])
     theta_new = projection_step(theta, s, params.rho, params.lower, params.upper, params.dt) if adapt else theta.copy()
 
     # eq. (52): VPFs, (V_r - V)^T (F_r - F) at every cut. B_i sees body i; T_i (i >= 2)
@@ -134,7 +137,7 @@ def arm_tick_reference(params: ArmParams, state: ArmState, meas: ArmMeasurement,
             "phi_r": phi_r, "dphi_r": dphi_r, "ddphi_r": ddphi_r,
             "vpf_Pp": np.array([(vel.V_r - vel.V) @ dF[0]]), "vpf_B": np.einsum("ik,ik->i", dV[:n], dF[:n]),
             "vpf_T": np.einsum("ik,ik->i", dV[:n - 1], dF[1:n]), "vpf_TEE": np.array([dV[n] @ dF[n]]),
-            "e": e, "theta": theta_new, "s": s, "acc_meas": y[n:], "x_f": x_f, "du_prev": du}
+            "e": e, "theta": theta_new, "s": s, "acc_meas": y[n:], "x_f": x_f, "du_prev": du, "u_f": u_f}
 
 
 def platform_tick_reference(params: PlatformControllerParams, state: PlatformState, inp: PlatformInputs,
