@@ -46,7 +46,7 @@ class ArmGains:
         rho_* ((upper_i - lower_i) / 2)^2 s_i dt.
         lp_cutoff_hz: Butterworth cutoff for the filtered derivatives (Section V-A).
         omega_motor: bandwidth of the motor-rate observer that gives the law dphi [rad/s]
-            (vdc_core.observers.MotorRateObserver, docs/decisions.md 35).
+            (vdc_core.observers.MotorRateObserver, docs/decisions.md 35, 48).
         omega_link: bandwidth of the tracking differentiator that gives the law dq [rad/s]
             (vdc_core.observers.RateTracker, docs/decisions.md 36).
     """
