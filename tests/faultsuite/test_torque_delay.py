@@ -33,7 +33,7 @@ def test_each_tick_applies_the_torque_sent_d_ticks_before(d):
 def test_five_ticks_late_stays_on_the_undelayed_run():
     """6 s: the fault suite's delay_5ms in process. With the motor observer at 300 rad/s
     (decision 35 before decision 48) two ticks late grew after 3 s and five oscillated at
-    the torque limits (0.95 rad); at 100 rad/s five ticks late stay at 5e-5 rad and 1-2 %
+    the torque limits (0.95 rad); at 100 rad/s five ticks late stay at 6e-5 rad and 1-2 %
     of each rating above 50 Hz. The bounds sit between."""
     five = compare([5], 6.0)["delays"]["5"]
     assert max(five["max_true_joint_deviation_rad"]) < 1e-3

@@ -109,8 +109,9 @@ def test_required_motor_velocity_is_derivative_of_required_motor_angle():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the flexible joints' nu holds 1/2 k_f (u - d)^2 with u = phi_r - q_r, now the "
                    "low-passed tau_td / k_f_hat (decision 48), while eq. (38)'s torque carries tau_td unfiltered: "
-                   "likely the rest, as the proof's exact derivatives have no such difference. Noise-free nothing masks it: joints 1-7 "
-                   "exceed the excess by up to 6.3e-6 J per 50 ms window (1e-5 before decision 48)")
+                   "likely the rest, as the proof's exact derivatives have no such difference. Noise-free "
+                   "nothing masks it: joints 1-7 exceed the excess by up to 6.3e-6 J per 50 ms window (1e-5 "
+                   "before decision 48)")
 def test_noise_free_nominal_run_holds_the_joint_inequality():
     rep, _ = run("nominal", SHORT, noise=False)
     assert not _violators(rep), {k: v for k, v in rep["subsystems"].items() if v["violations"]}
