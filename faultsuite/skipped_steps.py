@@ -36,7 +36,7 @@ DT = 1e-3
 SKIPPABLE = ("arm", "platform")  # the nodes whose steps this tool skips
 
 
-def _at(m: Message, tick: int) -> Message:
+def relabelled(m: Message, tick: int) -> Message:
     """Message `m` again, labelled `tick` (its time with it)."""
     return type(m).make(tick, tick * DT, m.src, **{f: getattr(m, f) for f in m.ARRAYS})
 
@@ -66,7 +66,7 @@ def run(share: float, seconds: float, seed: int = 0, node: str = "arm") -> dict[
     def skipping(k: int, inputs: dict) -> list:
         if last and rng.random() < share:  # no step: the last outputs again, each as far ahead of k
             k_last, outs = last[0]
-            return [(stream, _at(m, k + m.tick - k_last)) for stream, m in outs.items()]
+            return [(stream, relabelled(m, k + m.tick - k_last)) for stream, m in outs.items()]
         out = node_step(k, inputs)
         steps[0] += 1
         last[:] = [(k, dict(out))]  # a first step's extra answers (tick 0's boundary): the later one kept

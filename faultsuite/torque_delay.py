@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from faultsuite.skipped_steps import _at, deviation, report
+from faultsuite.skipped_steps import deviation, relabelled, report
 from services import keys
 from services.inprocess import run_lockstep
 from services.messages import Message
@@ -51,7 +51,7 @@ def run(ticks: int, seconds: float) -> dict[str, Any]:
             sent_taus.append(np.array(m.tau))
             if len(sent) > ticks + 1:
                 sent.popleft()
-            inputs = {**inputs, keys.ARM_TORQUE: _at(sent[0], m.tick)}  # before `ticks` sent: the first
+            inputs = {**inputs, keys.ARM_TORQUE: relabelled(sent[0], m.tick)}  # before `ticks` sent: the first
             applied.append(np.array(sent[0].tau))
         return plant_step(k, inputs)
 

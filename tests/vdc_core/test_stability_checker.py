@@ -99,11 +99,12 @@ def test_required_accelerations_are_derivatives_of_required_velocities():
 def test_required_motor_velocity_is_derivative_of_required_motor_angle():
     """Noise-free: phi_r = q_r + LP(tau_td / k_f_hat) differences to dphi_r (decision 48). It
     failed with phi_r from the unfiltered tau_td (the 3 Hz filter's lag), and by 0.68 % of
-    max |dphi_r| (a tick of ddq_r) while q_r took dq_r a tick late."""
+    max |dphi_r| (a tick of ddq_r) while q_r took dq_r a tick late; it holds to 7e-11 now, so
+    the bound is round-off's, not FD_TOL (the feedforward accelerations' dt/2 lag)."""
     _, r = run("nominal", SHORT, trace=True, noise=False)
     x, y = np.array(r.required["phi_r"])[20:], np.array(r.required["dphi_r"])[20:]
     fd = (x[1:] - x[:-1]) / DT
-    assert np.abs(fd - y[1:]).max() / np.abs(y).max() < FD_TOL
+    assert np.abs(fd - y[1:]).max() / np.abs(y).max() < 1e-8
 
 
 @pytest.mark.slow
