@@ -39,11 +39,13 @@ chromium:
 # but the real-time ones in one pool of two workers (pytest-xdist, one per core; the long
 # in-process runs first, tests/conftest.py; the tests of an xdist group, or of a lockstep
 # file, on one worker), then the real-time ones (marker realtime: wall-clock rates and
-# latencies) one at a time.
+# latencies) one at a time. A real-time test that fails runs once more (pytest-rerunfailures;
+# the summary counts the reruns): on a shared host one wall-clock window in 32 tests can
+# fall short by chance, and a wrong law or node fails both runs.
 test: $(STAMP) chromium bytecode
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not realtime" -n 2 --dist loadgroup --no-loadscope-reorder --durations=15
-	$(PY) -m pytest -q -m realtime --durations=10
+	$(PY) -m pytest -q -m realtime --durations=10 --reruns 1
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check $(PACKAGES) tests

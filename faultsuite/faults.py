@@ -23,7 +23,8 @@ processes it started:
 - ``gains``: out-of-bounds, unknown, mis-shaped and malformed gain edits on every node:
   each refused with the reason named, the active set unchanged.
 - ``churn``: observers join and leave the running mesh (a session, a liveliness query, a
-  status query, close): no join may hang, and the loop's rate must not fall.
+  status query, close), in batches between quiet seconds: no join may hang, and the loop's
+  rate during the batches must keep CHURN_RATE_FLOOR of the quiet seconds' median.
 - ``soak`` (not in the default run; faultsuite.soak): the set runs for --soak-minutes; memory
   and loop latency must not grow.
 """
@@ -59,6 +60,7 @@ from services.messages import (
 from services.session import SessionConfig, live_nodes, open_session, wait_connected
 
 JOINT_ERROR_BOUND = 0.02  # [rad] the true joint error a held (drop, delay) case may reach
+CHURN_RATE_FLOOR = 0.6  # the loop's rate while observers join, over the quiet seconds' median
 RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5", "drop_20", "delay_1ms",
             "delay_5ms", "delay_50ms")
 
@@ -383,8 +385,13 @@ def _observe(rig: Rig, result: dict, done: threading.Event) -> None:
     done.set()
 
 
-def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
-    rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "1"])
+def case_churn(joins: int = 500, join_timeout: float = 10.0, batch: int = 10) -> Case:
+    """Observers join in batches of `batch`, with a quiet second before, between and after
+    them: the loop's rate during the batches is held against the median of the quiet
+    seconds around them, so a shared host's drift over the run (one CI run: 1068 Hz at the
+    start, 836 at the end, no observer) does not read as the churn's cost. Unpaced: at
+    --pace 1 a loop behind its slots catches up in the quiet seconds (1140 Hz measured)."""
+    rig = Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "lockstep", extra=["--pace", "0"])
     try:
         if (why := rig.started(500)) is not None:
             return Case(False, {"error": why})
@@ -394,26 +401,28 @@ def case_churn(joins: int = 500, join_timeout: float = 10.0) -> Case:
             time.sleep(seconds)
             return (rig.tick() - k0) / (time.monotonic() - t0)
 
-        before = sorted(rate(1.0) for _ in range(3))[1]  # median of three windows: a shared host is noisy
-        hangs, seen_all, short_links, t_start = 0, 0, 0, time.monotonic()
-        k0 = rig.tick()
-        for _ in range(joins):
-            done, result = threading.Event(), {}
-            threading.Thread(target=_observe, args=(rig, result, done), daemon=True).start()
-            if not done.wait(join_timeout):
-                hangs += 1
-                continue
-            seen_all += int({"plant", *CONTROLLER_NODES} <= set(result.get("live", [])))
-            short_links += int(result.get("peers", 0) < len(rig.endpoints))
-        during = (rig.tick() - k0) / (time.monotonic() - t_start)
-        after = rate(2.0)
+        quiet = [rate(1.0)]
+        hangs, seen_all, short_links, churn_ticks, churn_s = 0, 0, 0, 0, 0.0
+        for first in range(0, joins, batch):
+            k0, t0 = rig.tick(), time.monotonic()
+            for _ in range(min(batch, joins - first)):
+                done, result = threading.Event(), {}
+                threading.Thread(target=_observe, args=(rig, result, done), daemon=True).start()
+                if not done.wait(join_timeout):
+                    hangs += 1
+                    continue
+                seen_all += int({"plant", *CONTROLLER_NODES} <= set(result.get("live", [])))
+                short_links += int(result.get("peers", 0) < len(rig.endpoints))
+            churn_ticks, churn_s = churn_ticks + rig.tick() - k0, churn_s + time.monotonic() - t0
+            quiet.append(rate(1.0))
+        during, baseline = churn_ticks / churn_s, float(np.median(quiet))
         figures = {"joins": joins, "hangs": hangs, "saw_every_node": seen_all,
-                   "joins_short_of_a_link_after_1s": short_links, "rate_before_hz": round(before, 1),
-                   "rate_during_hz": round(during, 1), "rate_after_hz": round(after, 1)}
-        # The rate while observers come and go, against the median before: on a loaded 2-core
-        # host 2 s windows vary by ~20 % without any churn (one CI run: 803 before, 632 after
-        # it ended), so 'after' is reported, and a drop during the churn beyond 25 % fails.
-        return Case(hangs == 0 and seen_all == joins and during >= 0.75 * before, figures)
+                   "joins_short_of_a_link_after_1s": short_links, "rate_quiet_hz": [round(r, 1) for r in quiet],
+                   "rate_during_hz": round(during, 1), "during_over_quiet": round(during / baseline, 3)}
+        # A node that stalls on a join (a blocked callback, a slow status answer) costs the
+        # loop the stall every join, ~3 per second here; 40 % lost is a 130 ms stall per
+        # join. The observers' own sessions share the 2 cores: 0.94-1.00 measured on one.
+        return Case(hangs == 0 and seen_all == joins and during >= CHURN_RATE_FLOOR * baseline, figures)
     finally:
         rig.close()
 
