@@ -31,7 +31,7 @@ the wheels turn at 2 rad/s for a few hundred ms.
 Layout: this module keeps the sequence (`Check.run`, `_run`, `finish`), `summary` and
 `run_check`; `Check` composes the requirement groups, one module each: `lifecycle`
 (liveliness, status, version, start-up, stop), `probes` (kicks and wheel steps: applied
-tick, saturation), `safestop` (late commands, staleness, e-stop, pause) and `stream` (rate
+tick, saturation), `safestop` (late commands, staleness, latency, e-stop, pause) and `stream` (rate
 and jitter, consecutive ticks, schema). `standin` is the controllers' stand-in, `results`
 holds `Result` and `CheckConfig`, `params` the figures the groups share. Other code imports
 each name from its owning module; `__all__` is this module's own front (and `StandIn`,
@@ -125,6 +125,7 @@ class Check(LifecycleChecks, MotionProbes, SafeStopChecks, StreamChecks):
         self.saturation(si, rt)
         self.late(si, rt)
         self.stale(si, rt)
+        self.latency(si, rt)
         self.estop(si, rt)
         self.pause(si, rt)
         self.rate(si, rt)

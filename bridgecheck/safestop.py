@@ -1,5 +1,5 @@
 """The bridge check's safe-stop requirements (docs/bridge.md): late commands still applied,
-the staleness stop, the e-stop and its announcements, the blend back from the hold, and
+the staleness stop, the latency stop, the e-stop and its announcements, the blend back from the hold, and
 pause / resume."""
 
 from __future__ import annotations
@@ -9,12 +9,17 @@ import time
 
 import numpy as np
 
+from bridgecheck import bridge_contract
 from bridgecheck.params import STALL_MS, STEP_TRIES, WHEEL_PROBE
 from bridgecheck.results import Requirements, Result
 from bridgecheck.standin import StandIn, phi_of
 
 LATE_TICKS = 200  # real time: states answered a tick late (> the 50-tick staleness limit)
 LATE_STEP = 100  # ... the wheel step of the late phase starts this many ticks into it
+TIMING = bridge_contract.schema()["timing"]
+LATENCY_TICKS, LATENCY_RUN_TICKS = TIMING["arm_latency_ticks"], TIMING["arm_latency_run_ticks"]
+LAG_TICKS = 20  # real time: the latency probe's arm torques are this much older than their state's answer
+LAG_PHASE = LATENCY_TICKS + LATENCY_RUN_TICKS + 150  # ... for this many states (the latch due before the last 150)
 
 
 class SafeStopChecks(Requirements):
@@ -149,6 +154,52 @@ class SafeStopChecks(Requirements):
                             f"fresh commands"))
             k0 = self._reset(si, "the staleness stop", a)
         self._blend(si, k0, "resume after the safe stop without a jump")
+        self._wheels_to_rest(si, 150)
+
+    def latency(self, si: StandIn, rt: bool) -> None:
+        """Real time: for LAG_PHASE states the arm torque is LAG_TICKS older than the answer
+        (the wheels on time): never stale, but later than the arm law tolerates on every
+        tick. The bridge must latch the stop once the torque it holds was older than
+        LATENCY_TICKS on LATENCY_RUN_TICKS ticks in a row, announce it, and release it on a
+        reset with the blend. A phase whose states arrived STALL_MS apart is repeated (up to
+        STEP_TRIES in all). Lockstep: skipped (a lockstep bridge waits for each command)."""
+        name = (f"real time: an arm torque more than {LATENCY_TICKS} ticks late on {LATENCY_RUN_TICKS} ticks in "
+                f"a row latches the safe stop")
+        if not rt:
+            self.add(Result("lockstep: the latency stop", None, "not applicable: a lockstep bridge waits for the "
+                            "command of tick k"))
+            return
+        repeats = 0
+        while True:
+            if self._latched(si) == 1:  # a stop left by the requirement before: released first
+                si.run_control("reset")
+                si.wait_tick(si.last_tick + 100, self.cfg.timeout_s)
+            a = si.last_tick + 20
+            si.lag_ticks = (a, a + LAG_PHASE, LAG_TICKS)
+            si.wheel_at[a + LAG_PHASE - 20] = np.full(4, WHEEL_PROBE)  # for the blend after the reset
+            si.wait_tick(a + LAG_PHASE + 20, self.cfg.timeout_s)
+            on = si.announcement("estop", a, timeout=0.5)
+            latched = self._latched(si)
+            # the torque held goes over the limit at ~a + LATENCY_TICKS + 1 (the last timely one ageing)
+            due = a + LATENCY_TICKS + LATENCY_RUN_TICKS
+            ok = latched == 1 and on is not None and on.tick <= due + 30
+            # a stall of this host makes every stream late, and past 50 ticks stale: such a
+            # phase proves nothing either way
+            if si.max_gap_ms(a, a + LAG_PHASE) < STALL_MS or repeats == STEP_TRIES - 1:
+                break
+            repeats += 1
+        fig = (f"arm torque {LAG_TICKS} ticks late from tick {a} on: "
+               + (f"safe stop announced at tick {on.tick} ({on.arg or 'no reason'}), due by {due}" if on else
+                  "no safe stop announced")
+               + f"; status estop_latched={latched}"
+               + (f"; {repeats} phase(s) repeated after a stall" if repeats else ""))
+        self.add(Result(name, ok, fig, "" if ok else f"in real time a bridge must latch its safe stop when the arm "
+                        f"torque it holds is more than {LATENCY_TICKS} ticks old on {LATENCY_RUN_TICKS} ticks in a row "
+                        f"(docs/bridge.md, \"Latency\"): the arm law does not hold that latency, and the staleness "
+                        f"limit does not see it"))
+        if latched == 1:
+            k0 = self._reset(si, "the latency stop", a)
+            self._blend(si, k0, "resume after the latency stop without a jump")
         self._wheels_to_rest(si, 150)
 
     def estop(self, si: StandIn, rt: bool) -> None:

@@ -15,7 +15,7 @@ announcements, the status reply) is the contract, and `wmm bridge check` tests i
 
 For the test suite it can also break the contract on purpose (`--break`, never on a
 robot): no-token | bad-encoding | skip-ticks | late | drop-late | no-saturation |
-no-safe-stop | ignore-pause | wrong-src | no-announce. `late` steps tick k with the command
+no-safe-stop | no-latency-stop | ignore-pause | wrong-src | no-announce. `late` steps tick k with the command
 of tick k - 1; `drop-late` drops every command that arrives after its tick (real time: the
 contract applies it, the newest replacing the held one); `--version V` speaks contract
 version V (`v` of every message it sends and accepts); `--relatch-resets N` answers the
@@ -48,6 +48,8 @@ Q0 = [0.0, math.pi / 6, 0.0, math.pi / 2, 0.0, -math.pi / 6, 0.0]  # the `realis
 RESEND_DEPTH = 4  # states re-sent when the lockstep loop stalls ("Lockstep")
 RESUME_TICKS = 50  # the blend from the hold back to the commands after a reset
 STALE_TICKS = 50  # real time: a command stream older than this latches the safe stop
+ARM_LATENCY_TICKS = 6  # real time: the arm torque older than this ...
+ARM_LATENCY_RUN_TICKS = 500  # ... on this many ticks in a row latches it too ("Latency")
 
 # --- the stand-in robot: replace with your robot's driver ------------------------------
 B = np.array([0.4] * 4 + [0.22] * 3)  # rotor inertia [kg m^2]
@@ -287,7 +289,8 @@ class Bridge:
 
     def realtime(self) -> None:
         """Real time (a robot): step on this bridge's own 1 kHz clock with the newest command
-        of each stream (zero-order hold); a stale stream latches the safe stop."""
+        of each stream (zero-order hold); a stale stream latches the safe stop, and so does an
+        arm torque later than ARM_LATENCY_TICKS on ARM_LATENCY_RUN_TICKS ticks in a row."""
         while not self.stop.is_set():  # start-up: re-send state 0 until both streams answered
             with self.lock:
                 ok = 0 in self.cmds["tau"] and (1 if self.pipelined else 0) in self.cmds["w"]
@@ -296,7 +299,7 @@ class Bridge:
             self.stop.wait(0.02)
             self.publish()
         t0 = time.monotonic()
-        n = 0
+        n = late_run = 0
         while not self.stop.is_set():
             if self.paused:
                 self.stop.wait(0.001)
@@ -316,15 +319,18 @@ class Bridge:
                 tau = np.zeros(7) if tau is None else tau
                 w = np.zeros(4) if w is None else w
                 age = k - min(jt if jt is not None else -10**9, jw if jw is not None else k)
+                late_run = late_run + 1 if jt is not None and k - jt > ARM_LATENCY_TICKS else 0
                 stale = age > STALE_TICKS and self.brk != "no-safe-stop" and not self.latched
-                if stale:
+                late = (late_run >= ARM_LATENCY_RUN_TICKS and self.brk not in ("no-safe-stop", "no-latency-stop")
+                        and not self.latched and not stale)
+                if stale or late:
                     t = self.toy
                     self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
                     self.latched, self.ramp = True, 0
                 self.apply(k, tau, w)
                 self.tick += 1
-            if stale:
-                self.announce(True, "stale command stream", k)
+            if stale or late:
+                self.announce(True, "stale command stream" if stale else "late command stream: cmd/arm/torque", k)
             self.publish()
 
 

@@ -240,10 +240,11 @@ class Rig:
             return f.read(n).decode(errors="replace")
 
     def latch_reason(self) -> str:
-        """The plant's log line on the first latch: which stream went stale, how old."""
+        """The plant's log line on the first latch: which stream went stale or stayed late, how old."""
         self.log.flush()
         for line in Path(self.log.name).read_text(errors="replace").splitlines():
-            if '"stale command stream, safe stop"' in line or '"e-stop latched"' in line:
+            if any(f'"{m}' in line for m in ("stale command stream, safe stop", "late command stream, safe stop",
+                                               "e-stop latched")):
                 return line[-300:]
         return ""
 

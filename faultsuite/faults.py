@@ -14,9 +14,11 @@ processes it started:
 - ``drop_5`` / ``drop_20``: real time; every process drops that share of its outgoing
   control messages at random. Figures: true tracking error (against sim/truth), stale
   events, latched or not.
-- ``delay_1ms`` / ``delay_5ms`` / ``delay_50ms``: real time; the arm torque published late.
-  It must hold (zero-order hold) and track within JOINT_ERROR_BOUND in truth and, beyond
-  the 50-tick staleness limit, latch the stop.
+- ``delay_1ms`` / ``delay_5ms`` / ``delay_20ms`` / ``delay_50ms``: real time; the arm torque
+  published late. Within the arm law's latency limit (services.safe_stop.LATENCY_TICKS) it
+  must hold (zero-order hold) and track within JOINT_ERROR_BOUND in truth; 20 ms, past that
+  limit on every tick, must latch the stop as late, 50 ms, beyond the staleness limit, as
+  stale.
 - ``fuzz``: lockstep; malformed, wrong-type, non-finite, wrong-source, stale and future
   payloads on every control key. Every node stays alive and its refusal counters grow by
   exactly what was sent to it (plus at most 2 per state the stalled master re-sent).
@@ -57,12 +59,13 @@ from services.messages import (
     decode,
     encode,
 )
+from services.safe_stop import LATENCY_TICKS
 from services.session import SessionConfig, live_nodes, open_session, wait_connected
 
 JOINT_ERROR_BOUND = 0.02  # [rad] the true joint error a held (drop, delay) case may reach
 CHURN_RATE_FLOOR = 0.6  # the loop's rate while observers join, over the quiet seconds' median
 RT_CASES = ("kill_platform", "kill_arm", "kill_admittance", "wedge_arm", "drop_5", "drop_20", "delay_1ms",
-            "delay_5ms", "delay_50ms")
+            "delay_5ms", "delay_20ms", "delay_50ms")
 
 
 # ---------------------------------------------------------------------------- cases
@@ -174,7 +177,8 @@ def case_drop(p: float, seconds: float = 6.0, pace: float = 1.0) -> Case:
         st = rig.status("plant")
         tr = tracking(rig, t0 + 1.0)
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
-        figures = {"drop": p, "latched": bool(st.get("estop_latched")), "late": st.get("late"), **tr,
+        figures = {"drop": p, "latched": bool(st.get("estop_latched")), "late": st.get("late"),
+                   "late_run_max": st.get("late_run_max"), **tr,
                    "finite": finite, "bad_commands_on_wire": rig.bad_cmds}
         if figures["latched"]:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
@@ -194,17 +198,25 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
         rig.wait_tick(rig.tick() + int(seconds * 1000), timeout=seconds / pace * 3 + 10)
         st = rig.status("plant")
         latched = bool(st.get("estop_latched"))
-        expect_latch = delay_s * 1000 >= SAFE_STOP_TICKS  # a 50 ms old command is older than 50 ticks on arrival
+        # 50 ms old on arrival is older than the stale limit; far past the arm law's latency
+        # limit on every tick latches too (services.safe_stop; between the limit and twice
+        # it the host's own latency decides, and no case sits there)
+        expect_latch = delay_s * 1000 >= SAFE_STOP_TICKS or delay_s * 1000 > 2 * LATENCY_TICKS
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
         figures = {"delay_ms": delay_s * 1e3, "latched": latched, "expected_latch": expect_latch,
-                   "late": st.get("late"), "finite": finite,
+                   "late": st.get("late"), "late_run_max": st.get("late_run_max"), "finite": finite,
                    **tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
         if latched:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
+        # 50 ms late is past both limits: the latency run ends before the start-up window's
+        # stale limit does
+        why = ("late command stream", "stale command stream") if delay_s * 1000 >= SAFE_STOP_TICKS \
+            else ("late command stream",)
+        right_reason = not latched or any(w in figures["latched_by"] for w in why)
         # Held but not stopped, the robot must still track: a delay the law does not
         # tolerate is a failure, not a pass (NaN, nothing scored, fails too).
         tracks = expect_latch or figures["max_joint_error_rad"] < JOINT_ERROR_BOUND
-        return Case(latched == expect_latch and finite and tracks, figures)
+        return Case(latched == expect_latch and right_reason and finite and tracks, figures)
     finally:
         rig.close()
 
@@ -446,6 +458,7 @@ CASES: dict[str, Callable[[Options], Case]] = {
     "drop_20": lambda o: case_drop(0.20, 3.0 if o.quick else 6.0, pace=o.rt_pace),
     "delay_1ms": lambda o: case_delay(0.001, pace=o.rt_pace),
     "delay_5ms": lambda o: case_delay(0.005, pace=o.rt_pace),
+    "delay_20ms": lambda o: case_delay(0.020, pace=o.rt_pace),
     "delay_50ms": lambda o: case_delay(0.050, pace=o.rt_pace),
     "fuzz": lambda o: case_fuzz(500 if o.quick else 100_000 // len(keys.CONTROL_STREAMS)),
     "gains": lambda o: case_gains(),
@@ -549,8 +562,9 @@ def host_latch(case: Case) -> str | None:
     host could not keep the set at that pace), or None: in the start-up window (before
     STARTUP_TICKS, a command stream missing for STARTUP_STALE_TICKS: no case's fault comes
     there, the kill after 1500 ticks, the wedge after WEDGE_AFTER_TICKS, no drop loses that
-    many in a row, no tested delay comes near), or where the case itself says so in its
-    figures (`host_latch`: before the kill or the wedge, `Rig.restart_and_reset`: after it)."""
+    many in a row, no tested delay comes near but by its latency stop), or
+    where the case itself says so in its figures (`host_latch`: before the kill or the
+    wedge, `Rig.restart_and_reset`: after it)."""
     if case.passed:
         return None
     if 0 <= case.figures.get("latched_at", -1) < STARTUP_TICKS:

@@ -6,7 +6,8 @@
   with their last outputs).
 - Real time (`RealtimePlantClock` + `RealtimeMaster`): the plant steps on the wall clock
   with the newest command of tick <= k per stream (zero-order hold), counts on-time, late
-  and missed commands, and brings the robot to a safe stop when a stream goes stale.
+  and missed commands, and brings the robot to a safe stop when a stream goes stale or
+  the arm's torque stays later than the law tolerates.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from services import keys
 from services.host_api import ClockLinks, ClockPlant, HostSettings, RunState
 from services.messages import Message
 from services.nodes.base import DT, Node
-from services.safe_stop import RESUME_TICKS, STALE_TICKS
+from services.safe_stop import LATENCY_RUN_TICKS, LATENCY_TICKS, RESUME_TICKS, STALE_TICKS
 from services.samples import Samples
 from services.scheduler import REALTIME_WINDOW, RESEND_DEPTH, LockstepScheduler, newest_due
 
@@ -59,6 +60,8 @@ class StreamStats:
     missed: ticks whose command never arrived (computed at the end: stepped - on_time - late).
     latency_ns: arrival - publication of the state the command answers.
     hold_age: ticks between the tick stepped and the tick of the command used (ZOH age).
+    late_run: consecutive ticks, up to now, whose age exceeded the stream's latency limit;
+    late_run_max its longest; latency_events: the stops it latched so.
     """
 
     on_time: int = 0
@@ -67,6 +70,9 @@ class StreamStats:
     hold_age: Samples = field(default_factory=Samples)
     stale_events: int = 0
     too_early: int = 0
+    late_run: int = 0
+    late_run_max: int = 0
+    latency_events: int = 0
 
 
 class RealtimePlantClock:
@@ -90,17 +96,26 @@ class RealtimePlantClock:
             busy host) can take tens of milliseconds, which must not latch a stop that only
             an operator can release. Measured: a 51-tick gap at tick 70 on a loaded 2-CPU
             host, none after.
+        latency_ticks: stream -> its latency limit (default: the arm torque's, LATENCY_TICKS).
+            A stream whose age exceeded its limit on `latency_run_ticks` consecutive ticks
+            latches the stop as a stale one does: a steady latency below the stale limit that
+            the law does not tolerate. From the clock's start: exempt, the start-up window
+            let 20 ticks of latency swing the arm 0.79 rad before the stop.
     """
 
     def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = STALE_TICKS,
                  startup_ticks: int = STARTUP_TICKS, startup_stale_ticks: int = STARTUP_STALE_TICKS,
-                 resume_ticks: int = RESUME_TICKS) -> None:
+                 resume_ticks: int = RESUME_TICKS, latency_ticks: dict[str, int] | None = None,
+                 latency_run_ticks: int = LATENCY_RUN_TICKS) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
         self.stepping = False  # a step is under way or about to start (RealtimeMaster; status "paused")
         node.resume_ticks = max(1, int(resume_ticks))  # type: ignore[attr-defined]
         self.answers = answers
         self.stale_ticks = stale_ticks
         self.startup_ticks, self.startup_stale_ticks = startup_ticks, startup_stale_ticks
+        lat = {keys.ARM_TORQUE: LATENCY_TICKS} if latency_ticks is None else latency_ticks
+        self.latency_ticks = {s: n for s, n in lat.items() if s in answers}
+        self.latency_run_ticks = latency_run_ticks
         self.latest: dict[str, Message | None] = {s: None for s in answers}
         self.pending: dict[str, dict[int, Message]] = {s: {} for s in answers}
         self.stats = {s: StreamStats() for s in answers}
@@ -173,6 +188,10 @@ class RealtimePlantClock:
                 continue
             age = k - m.tick
             st.hold_age.append(age)
+            lat = self.latency_ticks.get(s)
+            if lat is not None:
+                st.late_run = st.late_run + 1 if age > lat else 0
+                st.late_run_max = max(st.late_run_max, st.late_run)
             if age > limit:
                 if not self.stale[s]:
                     st.stale_events += 1
@@ -184,15 +203,32 @@ class RealtimePlantClock:
                          extra={"fields": {"stream": s}})
                 self.stale[s] = False
             inputs[s] = m
-        if stale_any and not self.node.estop_latched:  # type: ignore[attr-defined]
-            stale = [s for s in self.stats if self.stale[s] or held[s] is None]
-            self.node.latch_estop(True, f"stale command stream: {', '.join(stale)}")  # type: ignore[attr-defined]
+        late = [s for s in self.latency_ticks if self.stats[s].late_run >= self.latency_run_ticks]
+        if (stale_any or late) and not self.node.estop_latched:  # type: ignore[attr-defined]
+            if stale_any:
+                stale = [s for s in self.stats if self.stale[s] or held[s] is None]
+                reason = f"stale command stream: {', '.join(stale)}"
+            else:  # like staleness, also at a reset's tick while the stream is still late
+                for s in late:
+                    self.stats[s].latency_events += 1
+                    log.warning("late command stream, safe stop",
+                                extra={"fields": {"stream": s, "age_ticks": k - held[s].tick,  # type: ignore[union-attr]
+                                                  "limit_ticks": self.latency_ticks[s],
+                                                  "run_ticks": self.stats[s].late_run}})
+                reason = (f"late command stream: {', '.join(late)} (more than "
+                          f"{', '.join(str(self.latency_ticks[s]) for s in late)} ticks late for "
+                          f"{self.latency_run_ticks} ticks)")
+            self.node.latch_estop(True, reason)  # type: ignore[attr-defined]
         return self.node.run(k, inputs)  # a latched plant holds (services.nodes.plant)
 
     def dropped(self) -> dict[str, int]:
-        """Counters of refused or late commands (status)."""
+        """Counters of refused or late commands (status): also the longest run of ticks a
+        stream with a latency limit was held past it, and the stops that latched."""
+        lat = [self.stats[s] for s in self.latency_ticks]
         return {"too_early": sum(st.too_early for st in self.stats.values()),
-                "late": sum(st.late for st in self.stats.values())}
+                "late": sum(st.late for st in self.stats.values()),
+                "late_run_max": max((st.late_run_max for st in lat), default=0),
+                "latency_stops": sum(st.latency_events for st in lat)}
 
     def summary(self) -> dict:
         ticks = max(self.stepped + 1, 0)
@@ -214,8 +250,11 @@ class RealtimePlantClock:
                     "p99": float(np.percentile(lat, 99)) if lat.size else None,
                     "max": float(lat.max()) if lat.size else None,
                 },
-                "hold_age_ticks": {"mean": float(ages.mean()), "max": int(ages.max())},
+                "hold_age_ticks": {"mean": float(ages.mean()), "p99": float(np.percentile(ages, 99)),
+                                   "max": int(ages.max())},
                 "stale_events": st.stale_events,
+                **({"latency_limit_ticks": self.latency_ticks[s], "late_run_max_ticks": st.late_run_max,
+                    "latency_events": st.latency_events} if s in self.latency_ticks else {}),
                 "too_early": st.too_early,
             }
         return out

@@ -76,9 +76,9 @@ class ArmGains:
     lp_cutoff_hz: float = 3.0
     # Ours, not the paper's: with them the command's content above 50 Hz is 1-3 % of each
     # joint's rating instead of 5-21 % (decisions 35, 36). The motor observer's 100 rad/s
-    # sets the arm's margin to torque latency: 300 held 1 extra tick, 100 holds 7 (fails
-    # at 10) with the tracking unchanged (decision 48, docs/reliability.md "The arm's
-    # delay margin").
+    # sets the arm's margin to torque latency: 300 held 1 extra tick, 100 holds 6 (7 grows
+    # to the torque limits within 10 s; beyond, the latency stop, services.safe_stop) with
+    # the tracking unchanged (decisions 48, 49, docs/reliability.md "The arm's delay margin").
     omega_motor: float = 100.0
     omega_link: float = 300.0
 

@@ -20,6 +20,7 @@ from tests.services.conftest import ROOT, toy_bridge_cmd, unique_robot
 
 pytestmark = pytest.mark.slow
 LATE = "real time: a command that arrives after its tick is still applied"
+LATENCY = "ticks in a row latches the safe stop"  # the latency probe (bridgecheck.safestop.latency)
 
 
 def _check(procs, bridge_cmd: list[str] | None, robot: str, port: int, *extra: str) -> tuple[int, str]:
@@ -60,6 +61,9 @@ def test_conforming_toy_bridge_passes(procs, mode):
     assert f"the check speaks {SCHEMA_VERSION} (services.messages.SCHEMA_VERSION)" in out
     late = [x for x in summary["results"] if x["name"].startswith(LATE)]
     assert (len(late), late[0]["ok"] if late else None) == ((1, True) if mode == "realtime" else (0, None)), late
+    latency = [x for x in summary["results"] if "latency stop" in x["name"] or x["name"].endswith(LATENCY)]
+    want = [True, True, True] if mode == "realtime" else [None]  # the latch; its announcement; the blend
+    assert [x["ok"] for x in latency] == want, latency
     rate = next(x for x in summary["results"]
                 if x["name"] in ("real time: 1 kHz with bounded jitter", "lockstep: rate (paced by the answers)"))
     assert "across the check's own pauses left out" in rate["figure"], rate
@@ -85,6 +89,7 @@ BROKEN = {
     "no-safe-stop": ("realtime", "staleness safe stop"),
     "no-announce": ("lockstep", "announces the e-stop and its release"),
     "drop-late": ("realtime", LATE),
+    "no-latency-stop": ("realtime", LATENCY),
 }
 
 

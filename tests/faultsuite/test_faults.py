@@ -11,6 +11,7 @@ import pytest
 from faultsuite.faultinject import Faults, FaultyPut
 from faultsuite.faults import run_suite
 from services import keys
+from services.safe_stop import LATENCY_RUN_TICKS, LATENCY_TICKS
 
 
 def test_fault_spec_parses_and_refuses_with_the_reason():
@@ -299,13 +300,19 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
 @pytest.mark.realtime
 def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     """drop_20: a fifth of every control stream lost at random, the loop stays stable (no
-    stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop.
-    Quick sizes at 0.5x, as the kill and wedge cases above (delay_1ms / delay_5ms, which must
-    hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
-    res = run_suite(["drop_20", "delay_50ms"], quick=True, rt_pace=0.5)
-    drop, late = res["cases"]["drop_20"], res["cases"]["delay_50ms"]
+    stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop
+    as stale; delay_20ms, below the stale limit but past the law's latency limit, latches it
+    as late, LATENCY_RUN_TICKS after its first late tick. Quick sizes at 0.5x, as the kill
+    and wedge cases above (delay_1ms / delay_5ms, which must hold, run in `wmm faults`: on a
+    loaded host a 100 ms stall of a process latches them)."""
+    res = run_suite(["drop_20", "delay_20ms", "delay_50ms"], quick=True, rt_pace=0.5)
+    drop, late, stale = (res["cases"][c] for c in ("drop_20", "delay_20ms", "delay_50ms"))
     assert drop["passed"] and not drop["latched"], json.dumps(drop)
+    assert stale["passed"] and stale["latched"] and stale["finite"], json.dumps(stale)
     assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
+    assert "late command stream" in late["latched_by"] and "cmd/arm/torque" in late["latched_by"], late
+    # late from the first answer on: the run starts LATENCY_TICKS + 1 ticks or so in
+    assert LATENCY_RUN_TICKS <= late["latched_at"] <= LATENCY_TICKS + LATENCY_RUN_TICKS + 40, late
 
 
 def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_path, monkeypatch, capsys):

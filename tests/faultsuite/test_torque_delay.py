@@ -34,7 +34,8 @@ def test_five_ticks_late_stays_on_the_undelayed_run():
     """6 s: the fault suite's delay_5ms in process. With the motor observer at 300 rad/s
     (decision 35 before decision 48) two ticks late grew after 3 s and five oscillated at
     the torque limits (0.95 rad); at 100 rad/s five ticks late stay at 6e-5 rad and 1-2 %
-    of each rating above 50 Hz, seven 1.6e-3 rad. The bounds sit between."""
+    of each rating above 50 Hz, seven 1.6e-3 rad (and 0.71 rad by 10 s: past the latency
+    stop's limit, services.safe_stop). The bounds sit between."""
     five = compare([5], 6.0)["delays"]["5"]
     assert max(five["max_true_joint_deviation_rad"]) < 3e-4
     assert max(five["tau_hf_share"]) < 0.05

@@ -1,4 +1,4 @@
-"""One owner per safety constant: the stop's stale limit and resume blend
+"""One owner per safety constant: the stop's stale limit, latency limit and resume blend
 (services.safe_stop), the wheel-rate limit and the arm's torque limits (vdc_core.robot_params).
 Every user reads them from there; no module defines its own copy."""
 
@@ -12,6 +12,7 @@ import numpy as np
 
 import faultsuite.fault_rig
 import services.safe_stop as owner
+from services import keys
 from services.clock import RealtimePlantClock
 from services.host import HostConfig
 from services.nodes import plant as plant_node
@@ -21,8 +22,10 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("services", "plant_sim", "vdc_core", "dashboard", "benchmarks", "experiments", "faultsuite", "bridgecheck",
             "record_replay")
 OWNED = {"RESUME_TICKS": "services/safe_stop.py", "STALE_TICKS": "services/safe_stop.py",
+         "LATENCY_TICKS": "services/safe_stop.py", "LATENCY_RUN_TICKS": "services/safe_stop.py",
          "WHEEL_RATE_LIMIT": "vdc_core/robot_params.py"}
-OWNED_PARAMETERS = ("stale_ticks", "resume_ticks")  # a default here must name the owner's constant
+# a default here must name the owner's constant
+OWNED_PARAMETERS = ("stale_ticks", "resume_ticks", "latency_run_ticks")
 
 
 def _numeric(node: ast.AST) -> bool:
@@ -58,6 +61,9 @@ def test_every_user_holds_the_owners_value():
     sig = inspect.signature(RealtimePlantClock.__init__).parameters
     assert sig["stale_ticks"].default == owner.STALE_TICKS
     assert sig["resume_ticks"].default == owner.RESUME_TICKS
+    assert sig["latency_run_ticks"].default == owner.LATENCY_RUN_TICKS
+    node = type("N", (), {"ports": ()})()
+    assert RealtimePlantClock(node, {keys.ARM_TORQUE: 0}).latency_ticks == {keys.ARM_TORQUE: owner.LATENCY_TICKS}
     assert HostConfig().stale_ticks == owner.STALE_TICKS
     assert plant_node.RESUME_TICKS is owner.RESUME_TICKS  # the lockstep plant node's blend
     assert faultsuite.fault_rig.WHEEL_RATE_LIMIT == robot_params.WHEEL_RATE_LIMIT

@@ -108,14 +108,14 @@ def test_schedules_apply_the_documented_command_ticks(schedule):
         np.testing.assert_array_equal(rec.tau[0], answers[0])  # tick 0: the boundary answer
 
 
-def _clock(answers=None, stale_ticks=5, resume_ticks=10, startup_ticks=0):
+def _clock(answers=None, stale_ticks=5, resume_ticks=10, startup_ticks=0, **latency):
     cfg = NodeConfig(duration=1.0)
     rec = _Recorder()
     node = PlantNode(cfg, plant=rec)
     node.start()
     return RealtimePlantClock(node, answers or {keys.ARM_TORQUE: 0, keys.WHEEL_VELOCITY: 1},
                               stale_ticks=stale_ticks, resume_ticks=resume_ticks, startup_ticks=startup_ticks,
-                              startup_stale_ticks=20), rec
+                              startup_stale_ticks=20, **latency), rec
 
 
 def test_realtime_clock_tolerates_a_slow_start_but_not_a_stall_after_it():
@@ -229,6 +229,58 @@ def test_realtime_clock_safe_stop_latches_until_reset_then_ramps():
     np.testing.assert_array_equal(rec.tau[-1], 20.0)  # ramp done: the command itself
     w = np.array(rec.omega[-15:])[:, 0]
     np.testing.assert_allclose(w[:11], [0.4 * i for i in range(1, 11)] + [4.0], atol=1e-12)
+
+
+def test_realtime_clock_latches_when_the_arm_torque_stays_later_than_its_limit():
+    """The arm torque `lag` ticks old on every tick, far below the stale limit: at the limit
+    it runs on; one tick over it latches exactly when the run of late ticks reaches
+    latency_run_ticks; a run broken by one timely command starts again; still late at the
+    reset, the stop latches again at the reset's own tick. The wheel stream, on time, has
+    no latency limit."""
+    def run(clock, lag: int, n: int, on_time_every: int = 0) -> list[bool]:
+        latched = []
+        for _ in range(n):
+            k = clock.node.tick
+            timely = on_time_every and (k + 1) % on_time_every == 0
+            clock.on_command(keys.ARM_TORQUE, _tau(k if timely else max(k - lag, 0), 0.5), 0)
+            clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
+            clock.step()
+            latched.append(clock.node.estop_latched)
+        return latched
+
+    clock, _ = _clock(stale_ticks=50, latency_ticks={keys.ARM_TORQUE: 3}, latency_run_ticks=10)
+    assert not any(run(clock, 3, 60))  # at the limit: runs on
+    assert clock.summary()[keys.ARM_TORQUE]["late_run_max_ticks"] == 0
+    assert not any(run(clock, 4, 60, on_time_every=10))  # 9 late ticks, then a timely one: never 10 in a row
+    assert clock.summary()[keys.ARM_TORQUE]["late_run_max_ticks"] == 9
+    latched = run(clock, 4, 20)
+    # the held timely command (the last phase's last tick) is 4 ticks old on the 4th tick,
+    # and stays the newest until then: the 10th late tick in a row is the 13th
+    assert latched.index(True) == 3 + 9, latched
+    assert clock.node.latched_by.startswith("late command stream: cmd/arm/torque"), clock.node.latched_by
+    summ = clock.summary()
+    assert summ[keys.ARM_TORQUE]["latency_events"] == 1 and summ[keys.ARM_TORQUE]["stale_events"] == 0
+    assert "latency_limit_ticks" not in summ[keys.WHEEL_VELOCITY]
+    clock.node.latch_estop(False, "test reset")
+    assert run(clock, 4, 1) == [True]  # still late: latched again at the reset's tick
+    clock.node.latch_estop(False, "test reset")
+    assert not any(run(clock, 0, 30))  # timely again: the run is broken, no latch
+
+
+def test_realtime_clock_counts_the_late_run_in_the_start_up_window_too():
+    """Late from the first tick, the run starts at tick 4 (the command of tick 0 held, 4
+    old): the stop latches on its 10th tick, 13, inside the start-up window (40 ticks,
+    whose stale limit, 20, is not reached)."""
+    clock, _ = _clock(stale_ticks=50, startup_ticks=40, latency_ticks={keys.ARM_TORQUE: 3}, latency_run_ticks=10)
+    for _ in range(80):
+        k = clock.node.tick
+        clock.on_command(keys.ARM_TORQUE, _tau(max(k - 5, 0), 0.5), 0)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
+        clock.step()
+        if clock.node.estop_latched:
+            break
+    assert clock.node.estop_latched and clock.node.latched_at == 13, clock.node.latched_at
+    assert clock.node.latched_by.startswith("late command stream"), clock.node.latched_by
 
 
 def test_realtime_trigger_uses_the_lagged_velocity_element_even_when_a_newer_one_is_there():
