@@ -20,7 +20,7 @@ QUOTED = re.compile(r"`((?:HostConfig\.[a-z_]+)|(?:[A-Z][A-Z0-9_]+))` = (\([-0-9
 def code_constants() -> dict[str, object]:
     """The constants the documents may quote, by the name they are quoted with."""
     from plant_sim.noise import MOTOR_TORQUE_CONSTANT  # the test may read the simulator
-    from services import clock, host, launch, scheduler
+    from services import clock, host, launch, safe_stop, scheduler
     from services.nodes import plant
     from vdc_core import robot_params
 
@@ -41,6 +41,8 @@ def code_constants() -> dict[str, object]:
         "HostConfig.start_delay_s": cfg.start_delay_s,
         "HostConfig.stale_ticks": cfg.stale_ticks,
         "HostConfig.stale_s": cfg.stale_s,
+        "LATENCY_TICKS": safe_stop.LATENCY_TICKS,
+        "LATENCY_RUN_TICKS": safe_stop.LATENCY_RUN_TICKS,
     }
 
 
