@@ -17,8 +17,8 @@ processes it started:
 - ``delay_1ms`` / ``delay_5ms`` / ``delay_20ms`` / ``delay_50ms``: real time; the arm torque
   published late. Within the arm law's latency limit (services.safe_stop.LATENCY_TICKS) it
   must hold (zero-order hold) and track within JOINT_ERROR_BOUND in truth; 20 ms, past that
-  limit on every tick, must latch the stop as late, 50 ms, beyond the staleness limit, as
-  stale.
+  limit on every tick, must latch the stop as late; 50 ms, beyond the staleness limit too,
+  as late or stale (the latency stop's run ends first, inside the start-up window).
 - ``fuzz``: lockstep; malformed, wrong-type, non-finite, wrong-source, stale and future
   payloads on every control key. Every node stays alive and its refusal counters grow by
   exactly what was sent to it (plus at most 2 per state the stalled master re-sent).

@@ -301,10 +301,10 @@ def test_a_wedged_session_exits_and_a_killed_platform_is_followed_again():
 def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     """drop_20: a fifth of every control stream lost at random, the loop stays stable (no
     stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop
-    as stale; delay_20ms, below the stale limit but past the law's latency limit, latches it
-    as late, LATENCY_RUN_TICKS after its first late tick. Quick sizes at 0.5x, as the kill
-    and wedge cases above (delay_1ms / delay_5ms, which must hold, run in `wmm faults`: on a
-    loaded host a 100 ms stall of a process latches them)."""
+    (late or stale, whichever comes first); delay_20ms, below the stale limit but past the
+    law's latency limit, latches it as late, LATENCY_RUN_TICKS after its first late tick.
+    Quick sizes at 0.5x, as the kill and wedge cases above (delay_1ms / delay_5ms, which must
+    hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
     res = run_suite(["drop_20", "delay_20ms", "delay_50ms"], quick=True, rt_pace=0.5)
     drop, late, stale = (res["cases"][c] for c in ("drop_20", "delay_20ms", "delay_50ms"))
     assert drop["passed"] and not drop["latched"], json.dumps(drop)
