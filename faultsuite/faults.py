@@ -208,6 +208,10 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
                    **tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
         if latched:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
+            if delay_s * 1000 <= LATENCY_TICKS and "stale command stream" in figures["latched_by"]:
+                # a command more than SAFE_STOP_TICKS old, of which a delay the arm holds made
+                # at most LATENCY_TICKS: a host stall made the rest (faults.host_latch)
+                figures["host_latch"] = "stale in a delay within the margin"
         # 50 ms late is past both limits: the latency run ends before the start-up window's
         # stale limit does
         why = ("late command stream", "stale command stream") if delay_s * 1000 >= SAFE_STOP_TICKS \
@@ -564,7 +568,8 @@ def host_latch(case: Case) -> str | None:
     there, the kill after 1500 ticks, the wedge after WEDGE_AFTER_TICKS, no drop loses that
     many in a row, no tested delay comes near but by its latency stop), or
     where the case itself says so in its figures (`host_latch`: before the kill or the
-    wedge, `Rig.restart_and_reset`: after it)."""
+    wedge, `Rig.restart_and_reset`: after it, `case_delay`: a stale stream in a delay the arm
+    holds, more than SAFE_STOP_TICKS old of which the delay made at most LATENCY_TICKS)."""
     if case.passed:
         return None
     if 0 <= case.figures.get("latched_at", -1) < STARTUP_TICKS:

@@ -337,6 +337,31 @@ def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_pat
     assert json.loads(out.strip().splitlines()[-1])["passed"] is False and "cannot keep the result" in err
 
 
+@pytest.mark.parametrize("delay_ms, line, host", [
+    (1, '"msg": "stale command stream, safe stop", "stream": "cmd/wheel/velocity", "age_ticks": 51', True),
+    (5, '"msg": "stale command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 51', True),
+    (5, '"msg": "late command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 9', False),
+    (20, '"msg": "stale command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 51', False)])
+def test_a_stale_stop_in_a_delay_the_arm_holds_is_tagged_for_the_host_retry(monkeypatch, delay_ms, line, host):
+    """A delay within the arm's margin makes at most LATENCY_TICKS of a command's age: a
+    stale latch (more than 50 ticks) there is a host stall, and the case runs again slower.
+    A latency-stop latch is not (the host adding a tick for 500 ms is what the law cannot
+    take), nor a stale one in a delay past the margin."""
+    from types import SimpleNamespace as NS
+
+    from faultsuite import faults
+
+    rig = NS(started=lambda n: None, tick=lambda: 3600, wait_tick=lambda *a, **k: True, states=[], close=lambda: None,
+             status=lambda n: {"estop_latched": 1, "latched_at": 3538, "late": 0, "late_run_max": 47},
+             latch_reason=lambda: "{" + line + "}")
+    monkeypatch.setattr(faults, "rig_rt", lambda env, pace: rig)
+    monkeypatch.setattr(faults, "tracking", lambda r, since: {"max_joint_error_rad": 0.0027})
+    case = faults.case_delay(delay_ms * 1e-3, seconds=1.0, pace=0.5)
+    assert not case.passed  # tagged or not, the try itself fails; the retry decides
+    assert (faults.host_latch(case) == "stale in a delay within the margin") is host
+    assert host or faults.host_latch(case) is None
+
+
 def test_a_stop_that_latches_again_after_the_reset_is_tagged_for_the_host_retry(monkeypatch):
     """Rig.restart_and_reset: the restarted set answered, was reset, and latched again: the
     figures say where (`host_latch`, read by faults.host_latch) and which tick."""
