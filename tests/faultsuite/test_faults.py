@@ -338,10 +338,10 @@ def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_pat
 
 
 @pytest.mark.parametrize("delay_ms, line, host", [
-    (1, '"msg": "stale command stream, safe stop", "stream": "cmd/wheel/velocity", "age_ticks": 51', True),
-    (5, '"msg": "stale command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 51', True),
-    (5, '"msg": "late command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 9', False),
-    (20, '"msg": "stale command stream, safe stop", "stream": "cmd/arm/torque", "age_ticks": 51', False)])
+    (1, f'"msg": "stale command stream, safe stop", "stream": "{keys.WHEEL_VELOCITY}", "age_ticks": 51', True),
+    (5, f'"msg": "stale command stream, safe stop", "stream": "{keys.ARM_TORQUE}", "age_ticks": 51', True),
+    (5, f'"msg": "late command stream, safe stop", "stream": "{keys.ARM_TORQUE}", "age_ticks": 9', False),
+    (20, f'"msg": "stale command stream, safe stop", "stream": "{keys.ARM_TORQUE}", "age_ticks": 51', False)])
 def test_a_stale_stop_in_a_delay_the_arm_holds_is_tagged_for_the_host_retry(monkeypatch, delay_ms, line, host):
     """A delay within the arm's margin makes at most LATENCY_TICKS of a command's age: a
     stale latch (more than 50 ticks) there is a host stall, and the case runs again slower.
