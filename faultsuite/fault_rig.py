@@ -282,15 +282,15 @@ def rig_rt(env: dict | None = None, pace: float = 1.0) -> Rig:
     return Rig([["plant"], ["platform"], ["arm"], ["admittance"]], "realtime", extra=["--pace", f"{pace:g}"], env=e)
 
 
-def tracking(rig: Rig, since: float) -> dict[str, float]:
-    """Max joint error [rad] and platform (x, y) error [m] after `since` [s], true: the
+def tracking(rig: Rig, since: float, until: float = math.inf) -> dict[str, float]:
+    """Max joint error [rad] and platform (x, y) error [m] from `since` to `until` [s], true: the
     desired values in the platform's telemetry against the plant's exact state of the same
     tick (sim/truth; both come every 20th tick). The errors the law sees (its estimates, in
     the same telemetry) are given beside them, as `..._measured`; NaN: no tick had both."""
     e_q, e_p, m_q, m_p = [], [], [], []
     truth = dict(rig.truth)
     for tick, t, a in list(rig.tel.get("platform", [])):
-        if t < since:
+        if not since <= t <= until:
             continue
         if "e_q" in a:
             m_q.append(np.abs(a["e_q"]).max())

@@ -208,6 +208,9 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
                    **tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
         if latched:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
+            # the swing the stop ended, beside the held phase's error above
+            figures["max_joint_error_before_latch_rad"] = tracking(
+                rig, 0.0, figures["latched_at"] * 1e-3)["max_joint_error_rad"]
             if delay_s * 1000 <= LATENCY_TICKS and "stale command stream" in figures["latched_by"]:
                 # a command more than SAFE_STOP_TICKS old, of which a delay the arm holds made
                 # at most LATENCY_TICKS: a host stall made the rest (faults.host_latch)

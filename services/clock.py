@@ -178,6 +178,7 @@ class RealtimePlantClock:
             held = self._take(k)
         inputs: dict[str, Message | None] = {}
         stale_any = False
+        late: list[str] = []  # streams held past their latency limit for latency_run_ticks
         limit = self.startup_stale_ticks if k < self.startup_ticks else self.stale_ticks
         for s, st in self.stats.items():
             m = held[s]
@@ -192,6 +193,8 @@ class RealtimePlantClock:
             if lat is not None:
                 st.late_run = st.late_run + 1 if age > lat else 0
                 st.late_run_max = max(st.late_run_max, st.late_run)
+                if st.late_run >= self.latency_run_ticks:
+                    late.append(s)
             if age > limit:
                 if not self.stale[s]:
                     st.stale_events += 1
@@ -203,7 +206,6 @@ class RealtimePlantClock:
                          extra={"fields": {"stream": s}})
                 self.stale[s] = False
             inputs[s] = m
-        late = [s for s in self.latency_ticks if self.stats[s].late_run >= self.latency_run_ticks]
         if (stale_any or late) and not self.node.estop_latched:  # type: ignore[attr-defined]
             if stale_any:
                 stale = [s for s in self.stats if self.stale[s] or held[s] is None]

@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from faultsuite.faultinject import Faults, FaultyPut
@@ -313,6 +314,26 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     assert "late command stream" in late["latched_by"] and "cmd/arm/torque" in late["latched_by"], late
     # late from the first answer on: the run starts LATENCY_TICKS + 1 ticks or so in
     assert LATENCY_RUN_TICKS <= late["latched_at"] <= LATENCY_TICKS + LATENCY_RUN_TICKS + 40, late
+    assert np.isfinite(late["max_joint_error_before_latch_rad"]), late  # the swing the stop ended is scored
+
+
+def test_tracking_scores_the_true_state_within_its_window():
+    """`tracking` takes the desired joints of the platform's telemetry against sim/truth of
+    the same tick, only between `since` and `until`: the delay cases score the swing before
+    their latch apart from the held phase after it."""
+    from types import SimpleNamespace as NS
+
+    from faultsuite.fault_rig import tracking
+
+    q_d = np.zeros(7)
+    tel = [(k, k * 1e-3, {"q_d": q_d, "pose_d": np.zeros(3), "e_q": np.full(7, 1e-6)}) for k in (100, 500, 900)]
+    truth = {100: (np.full(7, 0.01), np.zeros(3)), 500: (np.full(7, 0.3), np.zeros(3)),
+             900: (np.full(7, 0.05), np.zeros(3))}
+    rig = NS(tel={"platform": tel}, truth=truth)
+    assert tracking(rig, 0.0, 0.2)["max_joint_error_rad"] == pytest.approx(0.01)
+    assert tracking(rig, 0.0)["max_joint_error_rad"] == pytest.approx(0.3)
+    assert tracking(rig, 0.6)["max_joint_error_rad"] == pytest.approx(0.05)
+    assert tracking(rig, 0.0, 0.2)["max_joint_error_measured_rad"] == pytest.approx(1e-6)  # the estimate, apart
 
 
 def test_wmm_faults_keeps_its_json_and_an_unwritable_folder_is_not_fatal(tmp_path, monkeypatch, capsys):
@@ -355,7 +376,7 @@ def test_a_stale_stop_in_a_delay_the_arm_holds_is_tagged_for_the_host_retry(monk
              status=lambda n: {"estop_latched": 1, "latched_at": 3538, "late": 0, "late_run_max": 47},
              latch_reason=lambda: "{" + line + "}")
     monkeypatch.setattr(faults, "rig_rt", lambda env, pace: rig)
-    monkeypatch.setattr(faults, "tracking", lambda r, since: {"max_joint_error_rad": 0.0027})
+    monkeypatch.setattr(faults, "tracking", lambda r, since, until=None: {"max_joint_error_rad": 0.0027})
     case = faults.case_delay(delay_ms * 1e-3, seconds=1.0, pace=0.5)
     assert not case.passed  # tagged or not, the try itself fails; the retry decides
     assert (faults.host_latch(case) == "stale in a delay within the margin") is host
