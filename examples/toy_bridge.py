@@ -44,6 +44,7 @@ WHEEL_LIMIT = 20.0  # wheel rate command limit [rad/s] ("Limits")
 KP = np.array([400.0, 400.0, 400.0, 400.0, 150.0, 150.0, 150.0])  # hold law stiffness [N m/rad] ("The safe stop")
 KD = np.array([20.0, 20.0, 20.0, 20.0, 8.0, 8.0, 8.0])  # hold law damping [N m s/rad]
 K_F = np.array([16000.0] * 4 + [7100.0] * 3)  # joint spring stiffness [N m/rad] (the hold law's k_f)
+HOLD_WINDOW_TICKS = 100  # the hold's set point: the mean of the newest 100 states ("The safe stop")
 Q0 = [0.0, math.pi / 6, 0.0, math.pi / 2, 0.0, -math.pi / 6, 0.0]  # the `realistic` scenario's start [rad]
 RESEND_DEPTH = 4  # states re-sent when the lockstep loop stalls ("Lockstep")
 RESUME_TICKS = 50  # the blend from the hold back to the commands after a reset
@@ -110,6 +111,8 @@ class Bridge:
         self.latched = False
         self.ramp = RESUME_TICKS  # ticks since the last reset (RESUME_TICKS: not blending)
         self.hold = None
+        self.window = collections.deque(maxlen=HOLD_WINDOW_TICKS)  # the newest (phi, tau_t)
+        self.remember()
         self.pipelined = args.schedule != "serial"
         conf = zenoh.Config()
         conf.insert_json5("mode", '"peer"')
@@ -205,19 +208,27 @@ class Bridge:
             changed = on != self.latched
             relatch = changed and not on and self.relatch_left > 0
             if on and not self.latched:
-                t = self.toy
-                self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
+                self.hold = self.hold_point()
             self.latched = on or relatch
             self.ramp = 0
             k = self.tick
             if relatch:
                 self.relatch_left -= 1
-                t = self.toy
-                self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
+                self.hold = self.hold_point()
         if changed:
             self.announce(on, reason if on else "", k)
         if relatch:
             self.announce(True, "stale command stream (at the reset tick)", k)
+
+    def remember(self) -> None:
+        """Keep the toy's motor side and spring torque for the hold's set point."""
+        t = self.toy
+        self.window.append((t.phi.copy(), K_F * (t.phi - t.q)))
+
+    def hold_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """phi0, tau0 of a hold that starts now: the means over the window ("The safe stop")."""
+        return (np.mean([phi for phi, _ in self.window], axis=0),
+                np.mean([tau for _, tau in self.window], axis=0))
 
     def hold_tau(self) -> np.ndarray:
         t = self.toy
@@ -241,6 +252,7 @@ class Bridge:
             tau = np.clip(tau, -TAU_LIMIT, TAU_LIMIT)
             w = np.clip(w, -WHEEL_LIMIT, WHEEL_LIMIT)
         self.toy.step(tau, w)
+        self.remember()
 
     def wait_controllers(self) -> bool:
         need = {"platform", "arm", "admittance"}
@@ -324,8 +336,7 @@ class Bridge:
                 late = (late_run >= ARM_LATENCY_RUN_TICKS and self.brk not in ("no-safe-stop", "no-latency-stop")
                         and not self.latched and not stale)
                 if stale or late:
-                    t = self.toy
-                    self.hold = (t.phi.copy(), K_F * (t.phi - t.q))
+                    self.hold = self.hold_point()
                     self.latched, self.ramp = True, 0
                 self.apply(k, tau, w)
                 self.tick += 1

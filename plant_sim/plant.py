@@ -52,6 +52,7 @@ def yaw_of_quat(quat: np.ndarray) -> float:
 
 
 _EXACT_SL, _MEAS_SL = dict(_field_slices(TRUE_STATE_ARRAYS)), dict(_field_slices(ROBOT_STATE_ARRAYS))
+TRUTH_FIELD_SLICES = dict(_EXACT_SL)  # TrueState field -> its slice of `Plant.truth_flat`
 _EXACT_AT = np.array([sl.start for sl in _EXACT_SL.values()], dtype=np.intp)  # TrueState order
 _EE_QUAT = slice(_EXACT_SL["ee_pose"].start + 3, _EXACT_SL["ee_pose"].stop)
 _SENSE_AT = np.array([_MEAS_SL[n].start for n in ("motor_current", "ft_pp", "tau_t", "theta", "dtheta", "wheel_angle",

@@ -13,17 +13,18 @@ from typing import Any
 import numpy as np
 
 import scenarios
-from plant_sim.plant import Plant, PlantCommand
+from plant_sim.plant import TRUTH_FIELD_SLICES, Plant, PlantCommand
 from plant_sim.scenario import load_scenario
 from services import keys
 from services.messages import Message, PlantState, PlantTruth
 from services.nodes.base import DEFAULT_CONFIG, DT, Node, NodeConfig, Port
 from services.safe_stop import RESUME_TICKS
-from vdc_core.hold import HoldController
+from vdc_core.hold import HoldController, HoldWindow
 
 log = logging.getLogger("wmm.plant")
 TRUTH_EVERY = 20  # sim/truth on the wire every 20 ticks (50 Hz at 1x) unless the run is recorded
 TRUTH_PERIOD_S = 0.02  # ... and at least every 20 ms of wall time when the loop runs slower than 1x
+_PHI, _TAU_T = TRUTH_FIELD_SLICES["phi"], TRUTH_FIELD_SLICES["tau_t"]  # the hold window's fields
 
 
 def state_msg(s: Any, src: str = "plant") -> PlantState:
@@ -81,6 +82,7 @@ class PlantNode(Node):
         self.latched_at = -1  # the tick it latched at
         self.resume_ticks = RESUME_TICKS
         self._hold: HoldController | None = None  # the hold law of the current e-stop
+        self._window = HoldWindow()  # the newest motor sides: the hold's set point (vdc_core.hold)
         self._ramp = 0  # ticks since the e-stop was reset (blend from the hold)
 
     def latch_estop(self, latched: bool, src: str = "") -> None:
@@ -94,7 +96,7 @@ class PlantNode(Node):
         if latched:
             self.latched_at = self.tick
         if latched:
-            self._hold = HoldController.at(self._hold_state()) if self.last_state is not None else None
+            self._hold = self._window.hold()
         self._ramp = 0
         log.warning("e-stop latched" if latched else "e-stop reset", extra={"fields": {"from": src, "tick": self.tick}})
 
@@ -105,9 +107,12 @@ class PlantNode(Node):
         if s is None:
             m = PlantState.from_flat(plant.tick, plant.tick * DT, "plant", plant.state_flat)  # t as Plant's records
             truth, truth_flat = None, plant.truth_flat
+            self._window.push(truth_flat[_PHI], truth_flat[_TAU_T])
         else:
             m = state_msg(s)
             truth, truth_flat = getattr(plant, "truth", None), None  # the simulator's exact state (a bridge has none)
+            h = truth if truth is not None else m  # what the hold law reads (`_hold_state`)
+            self._window.push(h.phi, h.tau_t)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
@@ -129,6 +134,7 @@ class PlantNode(Node):
         return out
 
     def start(self) -> list[tuple[str, Message]]:
+        self._window.clear()
         s = self.plant.reset(self.scenario) if self.scenario is not None else self.plant.reset()
         return self._publish(s)
 

@@ -50,6 +50,7 @@ def test_schema_numbers_equal_the_code():
     assert SCH["limits"]["wheel_rate_limit_rad_s"] == WHEEL_RATE_LIMIT
     assert SCH["hold"]["kp_Nm_per_rad"] == list(hold.HOLD_KP)
     assert SCH["hold"]["kd_Nms_per_rad"] == list(hold.HOLD_KD)
+    assert SCH["hold"]["window_ticks"] == hold.HOLD_WINDOW_TICKS
     t = SCH["timing"]
     assert t["dt_s"] == CONTROL_DT and t["startup_resend_s"] == RESEND_S
     assert t["stale_ticks"] == HostConfig().stale_ticks and t["resume_ticks"] == RESUME_TICKS

@@ -42,8 +42,23 @@ def test_five_ticks_late_stays_on_the_undelayed_run():
     assert max(five["saturated_share"]) == 0.0
 
 
+def test_the_hold_stops_an_oscillating_arm_where_it_swings():
+    """20 ticks late for 1.2 s: the arm oscillates at its torque limits (0.11 rad off its
+    path) when the stop latches. A hold set from the latch instant's spring torque (tens of
+    N m off the posture's gravity) carried joint 1 on to 0.58 rad; the window's means
+    (vdc_core.hold.HoldWindow) hold it within the swing: 0.11 rad, and 0.07 rad at rest a
+    second later. The bounds sit between."""
+    r = compare([20], 3.5, latch_at=1200)["delays"]["20"]
+    swing = max(r["max_true_joint_deviation_before_latch_rad"])
+    assert swing > 0.05  # the oscillation this test is about
+    assert max(r["max_true_joint_deviation_held_rad"]) < 1.25 * swing
+    assert max(r["max_true_joint_deviation_held_after_1s_rad"]) < swing
+
+
 def test_bad_arguments_are_refused(capsys):
     assert main(["--ticks", "0"]) == 2
     assert "delays must be >= 1" in capsys.readouterr().err
+    assert main(["--ticks", "20", "--seconds", "1", "--latch-at", "1000"]) == 2
+    assert "--latch-at must be a tick within the run" in capsys.readouterr().err
     with pytest.raises(ValueError, match="ticks must be >= 0"):
         run(-1, 0.1)
