@@ -17,9 +17,12 @@ from bridgecheck.standin import StandIn, phi_of
 LATE_TICKS = 200  # real time: states answered a tick late (> the 50-tick staleness limit)
 LATE_STEP = 100  # ... the wheel step of the late phase starts this many ticks into it
 TIMING = bridge_contract.schema()["timing"]
-LATENCY_TICKS, LATENCY_RUN_TICKS = TIMING["arm_latency_ticks"], TIMING["arm_latency_run_ticks"]
+# the contract's figures, read from its schema (tests/bridgecheck/test_bridge_contract.py holds them to the code)
+LATENCY_TICKS, LATENCY_WINDOW_TICKS, LATENCY_LATE_TICKS = (
+    TIMING["arm_latency_ticks"], TIMING["arm_latency_window_ticks"], TIMING["arm_latency_late_ticks"])
 LAG_TICKS = 20  # real time: the latency probe's arm torques are this much older than their state's answer
-LAG_PHASE = LATENCY_TICKS + LATENCY_RUN_TICKS + 150  # ... for this many states (the latch due before the last 150)
+LAG_PHASE = LATENCY_TICKS + LATENCY_WINDOW_TICKS + 150  # ... for this many states (the latch due before the last 150)
+LAG_TIMELY_EVERY = 100  # ... but every 100th answered on time: a run of late ticks in a row never reaches the count
 
 
 class SafeStopChecks(Requirements):
@@ -158,13 +161,14 @@ class SafeStopChecks(Requirements):
 
     def latency(self, si: StandIn, rt: bool) -> None:
         """Real time: for LAG_PHASE states the arm torque is LAG_TICKS older than the answer
-        (the wheels on time): never stale, but later than the arm law tolerates on every
-        tick. The bridge must latch the stop once the torque it holds was older than
-        LATENCY_TICKS on LATENCY_RUN_TICKS ticks in a row, announce it, and release it on a
-        reset with the blend. A phase whose states arrived STALL_MS apart is repeated (up to
+        (the wheels on time), but for every LAG_TIMELY_EVERY-th state: never stale, later
+        than the arm law tolerates on nearly every tick, and never late for LATENCY_LATE_TICKS
+        ticks in a row. The bridge must latch the stop once the torque it holds was older than
+        LATENCY_TICKS on LATENCY_LATE_TICKS of its newest LATENCY_WINDOW_TICKS ticks, announce
+        it, and release it on a reset with the blend. A phase whose states arrived STALL_MS apart is repeated (up to
         STEP_TRIES in all). Lockstep: skipped (a lockstep bridge waits for each command)."""
-        name = (f"real time: an arm torque more than {LATENCY_TICKS} ticks late on {LATENCY_RUN_TICKS} ticks in "
-                f"a row latches the safe stop")
+        name = (f"real time: an arm torque more than {LATENCY_TICKS} ticks late on {LATENCY_LATE_TICKS} of "
+                f"{LATENCY_WINDOW_TICKS} ticks latches the safe stop")
         if not rt:
             self.add(Result("lockstep: the latency stop", None, "not applicable: a lockstep bridge waits for the "
                             "command of tick k"))
@@ -175,13 +179,15 @@ class SafeStopChecks(Requirements):
                 si.run_control("reset")
                 si.wait_tick(si.last_tick + 100, self.cfg.timeout_s)
             a = si.last_tick + 20
-            si.lag_ticks = (a, a + LAG_PHASE, LAG_TICKS)
+            si.lag_ticks = (a, a + LAG_PHASE, LAG_TICKS, LAG_TIMELY_EVERY)
             si.wheel_at[a + LAG_PHASE - 20] = np.full(4, WHEEL_PROBE)  # for the blend after the reset
             si.wait_tick(a + LAG_PHASE + 20, self.cfg.timeout_s)
             on = si.announcement("estop", a, timeout=0.5)
             latched = self._latched(si)
-            # the torque held goes over the limit at ~a + LATENCY_TICKS + 1 (the last timely one ageing)
-            due = a + LATENCY_TICKS + LATENCY_RUN_TICKS
+            # the torque held goes over the limit at ~a + LATENCY_TICKS + 1 (the last timely one ageing);
+            # each timely answer is the newest for up to LATENCY_TICKS + 2 ticks (not late)
+            timely = (LATENCY_LATE_TICKS + LATENCY_TICKS) // LAG_TIMELY_EVERY + 1
+            due = a + LATENCY_TICKS + LATENCY_LATE_TICKS + timely * (LATENCY_TICKS + 2)
             ok = latched == 1 and on is not None and on.tick <= due + 30
             # a stall of this host makes every stream late, and past 50 ticks stale: such a
             # phase proves nothing either way
@@ -194,7 +200,8 @@ class SafeStopChecks(Requirements):
                + f"; status estop_latched={latched}"
                + (f"; {repeats} phase(s) repeated after a stall" if repeats else ""))
         self.add(Result(name, ok, fig, "" if ok else f"in real time a bridge must latch its safe stop when the arm "
-                        f"torque it holds is more than {LATENCY_TICKS} ticks old on {LATENCY_RUN_TICKS} ticks in a row "
+                        f"torque it holds is more than {LATENCY_TICKS} ticks old on {LATENCY_LATE_TICKS} of its newest "
+                        f"{LATENCY_WINDOW_TICKS} ticks "
                         f"(docs/bridge.md, \"Latency\"): the arm law does not hold that latency, and the staleness "
                         f"limit does not see it"))
         if latched == 1:

@@ -67,7 +67,8 @@ class StandIn:
         self.hold_delay_until = 0.0  # monotonic time before which state 0 is not answered
         self.silent_ticks: tuple[int, int] = (0, -1)  # ticks [a, b) not answered
         self.late_ticks: tuple[int, int] = (0, -1)  # states [a, b) answered with tick k - 1 (late)
-        self.lag_ticks: tuple[int, int, int] = (0, -1, 0)  # states [a, b): the arm torque `lag` ticks older
+        # states [a, b): the arm torque `lag` ticks older, but on time for every `every`-th state from a
+        self.lag_ticks: tuple[int, int, int, int] = (0, -1, 0, 0)
         self.own: list[tuple[int, int]] = []  # the check's own pauses: wall ns (start, end), `own_pause`
         self.bridge_version: object = None  # `v` of the first plant_state received (raw msgpack)
         self.kicks: dict[int, tuple[int, float]] = {}  # tick -> (joint, total torque)
@@ -155,7 +156,9 @@ class StandIn:
             self.phi0, self.tau0 = phi_of(st), np.array(st.tau_t)
         tau = self.tau0 + HOLD_KP * (self.phi0 - phi_of(st)) - HOLD_KD * np.asarray(st.dtheta)
         ticks = [0, 1] if k == 0 else [k - 1] if self.late_ticks[0] <= k < self.late_ticks[1] else [k + 1]
-        lag = self.lag_ticks[2] if self.lag_ticks[0] <= k < self.lag_ticks[1] else 0
+        a, b, lag, every = self.lag_ticks
+        if not a <= k < b or (every and (k - a) % every == 0):
+            lag = 0
         for j in ticks:
             t = tau.copy()
             if j in self.kicks:

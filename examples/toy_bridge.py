@@ -15,12 +15,14 @@ announcements, the status reply) is the contract, and `wmm bridge check` tests i
 
 For the test suite it can also break the contract on purpose (`--break`, never on a
 robot): no-token | bad-encoding | skip-ticks | late | drop-late | no-saturation |
-no-safe-stop | no-latency-stop | ignore-pause | wrong-src | no-announce. `late` steps tick k with the command
-of tick k - 1; `drop-late` drops every command that arrives after its tick (real time: the
-contract applies it, the newest replacing the held one); `--version V` speaks contract
-version V (`v` of every message it sends and accepts); `--relatch-resets N` answers the
-first N resets by latching again at the reset's own tick (as a bridge whose command stream
-is still stale at the reset does), announcing both.
+no-safe-stop | no-latency-stop | latency-in-a-row | ignore-pause | wrong-src | no-announce.
+`late` steps tick k with the command of tick k - 1; `latency-in-a-row` latches the latency
+stop only on ARM_LATENCY_LATE_TICKS late ticks in a row (one timely tick restarts it);
+`drop-late` drops every command that arrives after its tick (real time: the contract
+applies it, the newest replacing the held one); `--version V` speaks contract version V
+(`v` of every message it sends and accepts); `--relatch-resets N` answers the first N
+resets by latching again at the reset's own tick (as a bridge whose command stream is still
+stale at the reset does), announcing both.
 """
 
 from __future__ import annotations
@@ -50,7 +52,8 @@ RESEND_DEPTH = 4  # states re-sent when the lockstep loop stalls ("Lockstep")
 RESUME_TICKS = 50  # the blend from the hold back to the commands after a reset
 STALE_TICKS = 50  # real time: a command stream older than this latches the safe stop
 ARM_LATENCY_TICKS = 6  # real time: the arm torque older than this ...
-ARM_LATENCY_RUN_TICKS = 500  # ... on this many ticks in a row latches it too ("Latency")
+ARM_LATENCY_WINDOW_TICKS = 500  # ... on ARM_LATENCY_LATE_TICKS of the newest this many ticks
+ARM_LATENCY_LATE_TICKS = 450  # ... latches it too ("Latency")
 
 # --- the stand-in robot: replace with your robot's driver ------------------------------
 B = np.array([0.4] * 4 + [0.22] * 3)  # rotor inertia [kg m^2]
@@ -302,7 +305,8 @@ class Bridge:
     def realtime(self) -> None:
         """Real time (a robot): step on this bridge's own 1 kHz clock with the newest command
         of each stream (zero-order hold); a stale stream latches the safe stop, and so does an
-        arm torque later than ARM_LATENCY_TICKS on ARM_LATENCY_RUN_TICKS ticks in a row."""
+        arm torque later than ARM_LATENCY_TICKS on ARM_LATENCY_LATE_TICKS of the newest
+        ARM_LATENCY_WINDOW_TICKS ticks."""
         while not self.stop.is_set():  # start-up: re-send state 0 until both streams answered
             with self.lock:
                 ok = 0 in self.cmds["tau"] and (1 if self.pipelined else 0) in self.cmds["w"]
@@ -311,7 +315,8 @@ class Bridge:
             self.stop.wait(0.02)
             self.publish()
         t0 = time.monotonic()
-        n = late_run = 0
+        n = run = 0
+        recent = collections.deque(maxlen=ARM_LATENCY_WINDOW_TICKS)  # released ticks: was the arm torque late
         while not self.stop.is_set():
             if self.paused:
                 self.stop.wait(0.001)
@@ -331,9 +336,15 @@ class Bridge:
                 tau = np.zeros(7) if tau is None else tau
                 w = np.zeros(4) if w is None else w
                 age = k - min(jt if jt is not None else -10**9, jw if jw is not None else k)
-                late_run = late_run + 1 if jt is not None and k - jt > ARM_LATENCY_TICKS else 0
+                over = jt is not None and k - jt > ARM_LATENCY_TICKS
+                if self.latched:  # a latch empties the count: held, the commands are not applied
+                    recent.clear()
+                else:
+                    recent.append(over)
+                run = run + 1 if over else 0
+                counted = run if self.brk == "latency-in-a-row" else sum(recent)
                 stale = age > STALE_TICKS and self.brk != "no-safe-stop" and not self.latched
-                late = (late_run >= ARM_LATENCY_RUN_TICKS and self.brk not in ("no-safe-stop", "no-latency-stop")
+                late = (counted >= ARM_LATENCY_LATE_TICKS and self.brk not in ("no-safe-stop", "no-latency-stop")
                         and not self.latched and not stale)
                 if stale or late:
                     self.hold = self.hold_point()

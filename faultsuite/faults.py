@@ -178,7 +178,8 @@ def case_drop(p: float, seconds: float = 6.0, pace: float = 1.0) -> Case:
         tr = tracking(rig, t0 + 1.0)
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
         figures = {"drop": p, "latched": bool(st.get("estop_latched")), "late": st.get("late"),
-                   "late_run_max": st.get("late_run_max"), **tr,
+                   "late_run_max": st.get("late_run_max"),
+                   "late_in_window_max": st.get("late_in_window_max"), **tr,
                    "finite": finite, "bad_commands_on_wire": rig.bad_cmds}
         if figures["latched"]:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()
@@ -204,7 +205,8 @@ def case_delay(delay_s: float, seconds: float = 3.0, pace: float = 1.0) -> Case:
         expect_latch = delay_s * 1000 >= SAFE_STOP_TICKS or delay_s * 1000 > 2 * LATENCY_TICKS
         finite = all(np.isfinite(s[2]).all() for s in list(rig.states))
         figures = {"delay_ms": delay_s * 1e3, "latched": latched, "expected_latch": expect_latch,
-                   "late": st.get("late"), "late_run_max": st.get("late_run_max"), "finite": finite,
+                   "late": st.get("late"), "late_run_max": st.get("late_run_max"),
+                   "late_in_window_max": st.get("late_in_window_max"), "finite": finite,
                    **tracking(rig, rig.tick() * 1e-3 - seconds + 1.0)}
         if latched:
             figures["latched_at"], figures["latched_by"] = int(st.get("latched_at", -1)), rig.latch_reason()

@@ -23,7 +23,7 @@ from services import keys
 from services.host_api import ClockLinks, ClockPlant, HostSettings, RunState
 from services.messages import Message
 from services.nodes.base import DT, Node
-from services.safe_stop import LATENCY_RUN_TICKS, LATENCY_TICKS, RESUME_TICKS, STALE_TICKS
+from services.safe_stop import LATENCY_LATE_TICKS, LATENCY_TICKS, LATENCY_WINDOW_TICKS, RESUME_TICKS, STALE_TICKS
 from services.samples import Samples
 from services.scheduler import REALTIME_WINDOW, RESEND_DEPTH, LockstepScheduler, newest_due
 
@@ -60,8 +60,11 @@ class StreamStats:
     missed: ticks whose command never arrived (computed at the end: stepped - on_time - late).
     latency_ns: arrival - publication of the state the command answers.
     hold_age: ticks between the tick stepped and the tick of the command used (ZOH age).
-    late_run: consecutive ticks, up to now, whose age exceeded the stream's latency limit;
-    late_run_max its longest; latency_events: the stops it latched so.
+    Of the ticks stepped with the stop released, since the last latch (which empties both
+    counts): late_run, consecutive ticks up to now whose age exceeded the stream's latency
+    limit, late_run_max its longest; late_in_window, those of the newest latency_window_ticks
+    ticks (`late_ring` says which), late_in_window_max its largest; latency_events: the stops
+    it latched so.
     """
 
     on_time: int = 0
@@ -72,6 +75,10 @@ class StreamStats:
     too_early: int = 0
     late_run: int = 0
     late_run_max: int = 0
+    late_ring: bytearray = field(default_factory=bytearray)  # 1: late, per tick of the window
+    late_at: int = 0  # the ring's slot of the next tick
+    late_in_window: int = 0
+    late_in_window_max: int = 0
     latency_events: int = 0
 
 
@@ -97,16 +104,18 @@ class RealtimePlantClock:
             an operator can release. Measured: a 51-tick gap at tick 70 on a loaded 2-CPU
             host, none after.
         latency_ticks: stream -> its latency limit (default: the arm torque's, LATENCY_TICKS).
-            A stream whose age exceeded its limit on `latency_run_ticks` consecutive ticks
-            latches the stop as a stale one does: a steady latency below the stale limit that
-            the law does not tolerate. From the clock's start: exempt, the start-up window
-            let 20 ticks of latency swing the arm 0.79 rad before the stop.
+            A stream whose age exceeded its limit on `latency_late_ticks` of the newest
+            `latency_window_ticks` ticks latches the stop as a stale one does: a steady
+            latency below the stale limit that the law does not tolerate. From the clock's
+            start: exempt, the start-up window let 20 ticks of latency swing the arm 0.79 rad
+            before the stop.
     """
 
     def __init__(self, node: Node, answers: dict[str, int], stale_ticks: int = STALE_TICKS,
                  startup_ticks: int = STARTUP_TICKS, startup_stale_ticks: int = STARTUP_STALE_TICKS,
                  resume_ticks: int = RESUME_TICKS, latency_ticks: dict[str, int] | None = None,
-                 latency_run_ticks: int = LATENCY_RUN_TICKS) -> None:
+                 latency_window_ticks: int = LATENCY_WINDOW_TICKS,
+                 latency_late_ticks: int = LATENCY_LATE_TICKS) -> None:
         self.node = node  # the Consumer protocol: commands are offered to the clock, not the node
         self.stepping = False  # a step is under way or about to start (RealtimeMaster; status "paused")
         node.resume_ticks = max(1, int(resume_ticks))  # type: ignore[attr-defined]
@@ -115,14 +124,20 @@ class RealtimePlantClock:
         self.startup_ticks, self.startup_stale_ticks = startup_ticks, startup_stale_ticks
         lat = {keys.ARM_TORQUE: LATENCY_TICKS} if latency_ticks is None else latency_ticks
         self.latency_ticks = {s: n for s, n in lat.items() if s in answers}
-        self.latency_run_ticks = latency_run_ticks
+        if not 0 < latency_late_ticks <= latency_window_ticks:
+            raise ValueError(f"the latency stop needs 0 < late ticks <= window ticks, got {latency_late_ticks} "
+                             f"of {latency_window_ticks}")
+        self.latency_window_ticks, self.latency_late_ticks = latency_window_ticks, latency_late_ticks
         self.latest: dict[str, Message | None] = {s: None for s in answers}
         self.pending: dict[str, dict[int, Message]] = {s: {} for s in answers}
         self.stats = {s: StreamStats() for s in answers}
+        for s in self.latency_ticks:
+            self.stats[s].late_ring = bytearray(latency_window_ticks)
         self.pub_ns: dict[int, int] = {}  # tick -> wall ns the state was published
         self.stepped = -1  # highest tick stepped
         self.stale: dict[str, bool] = {s: False for s in answers}
         self.first_tick = {p.stream: p.first for p in node.ports}
+        self._was_latched = False  # the stop was latched at the last step (a latch empties the latency count)
         self.lock = threading.Lock()  # commands arrive on zenoh threads; never held during a step
 
     def on_command(self, stream: str, msg: Message, now_ns: int) -> None:
@@ -178,8 +193,12 @@ class RealtimePlantClock:
             held = self._take(k)
         inputs: dict[str, Message | None] = {}
         stale_any = False
-        late: list[str] = []  # streams held past their latency limit for latency_run_ticks
+        late: list[str] = []  # streams held past their latency limit on latency_late_ticks of the window
         limit = self.startup_stale_ticks if k < self.startup_ticks else self.stale_ticks
+        latched = self.node.estop_latched  # type: ignore[attr-defined]
+        if latched and not self._was_latched:
+            self._empty_latency_counts()
+        self._was_latched = latched
         for s, st in self.stats.items():
             m = held[s]
             if m is None:
@@ -190,10 +209,17 @@ class RealtimePlantClock:
             age = k - m.tick
             st.hold_age.append(age)
             lat = self.latency_ticks.get(s)
-            if lat is not None:
-                st.late_run = st.late_run + 1 if age > lat else 0
+            if lat is not None and not latched:  # held, the commands are not applied
+                over = age > lat
+                st.late_run = st.late_run + 1 if over else 0
                 st.late_run_max = max(st.late_run_max, st.late_run)
-                if st.late_run >= self.latency_run_ticks:
+                ring, i = st.late_ring, st.late_at
+                st.late_in_window += over - ring[i]
+                ring[i] = over
+                st.late_at = i + 1 if i + 1 < len(ring) else 0
+                if st.late_in_window > st.late_in_window_max:
+                    st.late_in_window_max = st.late_in_window
+                if st.late_in_window >= self.latency_late_ticks:
                     late.append(s)
             if age > limit:
                 if not self.stale[s]:
@@ -216,12 +242,23 @@ class RealtimePlantClock:
                     log.warning("late command stream, safe stop",
                                 extra={"fields": {"stream": s, "age_ticks": k - held[s].tick,  # type: ignore[union-attr]
                                                   "limit_ticks": self.latency_ticks[s],
+                                                  "late_in_window": self.stats[s].late_in_window,
+                                                  "window_ticks": self.latency_window_ticks,
                                                   "run_ticks": self.stats[s].late_run}})
                 reason = (f"late command stream: {', '.join(late)} (more than "
-                          f"{', '.join(str(self.latency_ticks[s]) for s in late)} ticks late for "
-                          f"{self.latency_run_ticks} ticks)")
+                          f"{', '.join(str(self.latency_ticks[s]) for s in late)} ticks late on "
+                          f"{self.latency_late_ticks} of {self.latency_window_ticks} ticks)")
             self.node.latch_estop(True, reason)  # type: ignore[attr-defined]
-        return self.node.run(k, inputs)  # a latched plant holds (services.nodes.plant)
+        return self.node.run(k, inputs)
+
+    def _empty_latency_counts(self) -> None:
+        """A latch, of any cause, starts the latency count anew: held, the robot does not apply
+        the commands, and after the reset their lateness counts again from zero, as from the
+        clock's start (a killed node's outage would otherwise re-latch the reset)."""
+        for s in self.latency_ticks:
+            st = self.stats[s]
+            st.late_ring[:] = bytes(len(st.late_ring))
+            st.late_at = st.late_in_window = st.late_run = 0  # a latched plant holds (services.nodes.plant)
 
     def dropped(self) -> dict[str, int]:
         """Counters of refused or late commands (status): also the longest run of ticks a
@@ -230,6 +267,7 @@ class RealtimePlantClock:
         return {"too_early": sum(st.too_early for st in self.stats.values()),
                 "late": sum(st.late for st in self.stats.values()),
                 "late_run_max": max((st.late_run_max for st in lat), default=0),
+                "late_in_window_max": max((st.late_in_window_max for st in lat), default=0),
                 "latency_stops": sum(st.latency_events for st in lat)}
 
     def summary(self) -> dict:
@@ -256,6 +294,7 @@ class RealtimePlantClock:
                                    "max": int(ages.max())},
                 "stale_events": st.stale_events,
                 **({"latency_limit_ticks": self.latency_ticks[s], "late_run_max_ticks": st.late_run_max,
+                    "late_in_window_max_ticks": st.late_in_window_max,
                     "latency_events": st.latency_events} if s in self.latency_ticks else {}),
                 "too_early": st.too_early,
             }

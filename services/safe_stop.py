@@ -22,15 +22,19 @@ PLANT = "plant"  # the clock master's node name (the plant or a robot bridge), i
 # The safe stop's two timings, defined here only (tests/services/test_safety_constants.py):
 STALE_TICKS = 50  # real time: a command stream older than this latches the stop (50 ms at 1 kHz)
 RESUME_TICKS = 50  # after a reset, the applied commands blend from the hold over 50 ms (no jump)
-# Real time: the arm torque held older than LATENCY_TICKS on LATENCY_RUN_TICKS consecutive
-# ticks latches the stop too, from the clock's start. The arm law holds 6 ticks of torque latency and not 7 (in
-# process, `python -m faultsuite.torque_delay`: 6 ticks 9e-5 rad off the undelayed run after
-# 20 s; 7 ticks 0.0016 rad after 6 s and 0.71 rad at the torque limits after 10 s); below
-# the stale limit that went uncaught. 500 ticks: a loaded host's own lateness at 1 kHz ran
-# 44-93 ticks in a row over the limit (and past 100 once) with the arm on track; held for
-# 500 ticks, 20 / 30 / 49 ticks late the arm is 21 / 35 / 65 mrad off (in process, from rest).
+# Real time: the arm torque held older than LATENCY_TICKS on LATENCY_LATE_TICKS of the newest
+# LATENCY_WINDOW_TICKS ticks latches the stop too, from the clock's start. The arm law holds 6
+# ticks of torque latency and not 7 (in process, `python -m faultsuite.torque_delay`: 6 ticks
+# 9e-5 rad off the undelayed run after 20 s; 7 ticks 0.0016 rad after 6 s and 0.71 rad at the
+# torque limits after 10 s); below the stale limit that went uncaught. 500 ticks: a loaded
+# host's own lateness at 1 kHz ran 44-93 ticks in a row over the limit (and past 100 once) with
+# the arm on track; held for 500 ticks, 20 / 30 / 49 ticks late the arm is 21 / 35 / 65 mrad
+# off (in process, from rest). 450 of them, not all: a stall of the host running the clock
+# lets the commands catch up, and the few timely ticks after it restarted a run of 500 in a
+# row (latched at ticks 613, 826 and 970 instead of 507; docs/decisions.md 51).
 LATENCY_TICKS = 6
-LATENCY_RUN_TICKS = 500
+LATENCY_WINDOW_TICKS = 500
+LATENCY_LATE_TICKS = 450
 
 
 @dataclass

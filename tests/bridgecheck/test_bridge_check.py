@@ -20,7 +20,7 @@ from tests.services.conftest import ROOT, toy_bridge_cmd, unique_robot
 
 pytestmark = pytest.mark.slow
 LATE = "real time: a command that arrives after its tick is still applied"
-LATENCY = "ticks in a row latches the safe stop"  # the latency probe (bridgecheck.safestop.latency)
+LATENCY = "ticks latches the safe stop"  # the latency probe (bridgecheck.safestop.latency)
 
 
 def _check(procs, bridge_cmd: list[str] | None, robot: str, port: int, *extra: str) -> tuple[int, str]:
@@ -90,6 +90,7 @@ BROKEN = {
     "no-announce": ("lockstep", "announces the e-stop and its release"),
     "drop-late": ("realtime", LATE),
     "no-latency-stop": ("realtime", LATENCY),
+    "latency-in-a-row": ("realtime", LATENCY),  # the rule before docs/decisions.md 51: a timely tick restarts it
 }
 
 

@@ -42,7 +42,7 @@ def test_schema_keys_and_src_equal_streams():
 def test_schema_numbers_equal_the_code():
     from services.clock import RESEND_S, STARTUP_STALE_TICKS, STARTUP_TICKS
     from services.host import HostConfig
-    from services.safe_stop import LATENCY_RUN_TICKS, LATENCY_TICKS, RESUME_TICKS
+    from services.safe_stop import LATENCY_LATE_TICKS, LATENCY_TICKS, LATENCY_WINDOW_TICKS, RESUME_TICKS
     from services.scheduler import REALTIME_WINDOW, RESEND_DEPTH
     from vdc_core.robot_params import WHEEL_RATE_LIMIT  # the one definition (the plant clips to it)
 
@@ -56,7 +56,8 @@ def test_schema_numbers_equal_the_code():
     assert t["stale_ticks"] == HostConfig().stale_ticks and t["resume_ticks"] == RESUME_TICKS
     assert t["start_delay_s"] == HostConfig().start_delay_s
     assert (t["startup_ticks"], t["startup_stale_ticks"]) == (STARTUP_TICKS, STARTUP_STALE_TICKS)
-    assert (t["arm_latency_ticks"], t["arm_latency_run_ticks"]) == (LATENCY_TICKS, LATENCY_RUN_TICKS)
+    assert (t["arm_latency_ticks"], t["arm_latency_window_ticks"], t["arm_latency_late_ticks"]) == \
+        (LATENCY_TICKS, LATENCY_WINDOW_TICKS, LATENCY_LATE_TICKS)
     assert t["lockstep_stall_resend_s"] == HostConfig().stale_s and t["lockstep_resend_states"] == RESEND_DEPTH
     assert t["realtime_window_ticks"] == REALTIME_WINDOW and t["estop_reset_blend_ticks"] == RESUME_TICKS
     import scenarios

@@ -12,7 +12,7 @@ import pytest
 from faultsuite.faultinject import Faults, FaultyPut
 from faultsuite.faults import run_suite
 from services import keys
-from services.safe_stop import LATENCY_RUN_TICKS, LATENCY_TICKS
+from services.safe_stop import LATENCY_LATE_TICKS, LATENCY_TICKS
 
 
 def test_fault_spec_parses_and_refuses_with_the_reason():
@@ -303,7 +303,7 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     """drop_20: a fifth of every control stream lost at random, the loop stays stable (no
     stop, joint error < 0.02 rad); delay_50ms: arm torques 50 ticks late latch the safe stop
     (late or stale, whichever comes first); delay_20ms, below the stale limit but past the
-    law's latency limit, latches it as late, LATENCY_RUN_TICKS after its first late tick.
+    law's latency limit, latches it as late, LATENCY_LATE_TICKS after its first late tick.
     Quick sizes at 0.5x, as the kill and wedge cases above (delay_1ms / delay_5ms, which must
     hold, run in `wmm faults`: on a loaded host a 100 ms stall of a process latches them)."""
     res = run_suite(["drop_20", "delay_20ms", "delay_50ms"], quick=True, rt_pace=0.5)
@@ -313,7 +313,7 @@ def test_lost_messages_keep_the_loop_stable_and_a_late_stream_stops_the_robot():
     assert late["passed"] and late["latched"] and late["finite"], json.dumps(late)
     assert "late command stream" in late["latched_by"] and "cmd/arm/torque" in late["latched_by"], late
     # late from the first answer on: the run starts LATENCY_TICKS + 1 ticks or so in
-    assert LATENCY_RUN_TICKS <= late["latched_at"] <= LATENCY_TICKS + LATENCY_RUN_TICKS + 40, late
+    assert LATENCY_LATE_TICKS <= late["latched_at"] <= LATENCY_TICKS + LATENCY_LATE_TICKS + 40, late
     assert np.isfinite(late["max_joint_error_before_latch_rad"]), late  # the swing the stop ended is scored
 
 

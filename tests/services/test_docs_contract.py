@@ -42,7 +42,8 @@ def code_constants() -> dict[str, object]:
         "HostConfig.stale_ticks": cfg.stale_ticks,
         "HostConfig.stale_s": cfg.stale_s,
         "LATENCY_TICKS": safe_stop.LATENCY_TICKS,
-        "LATENCY_RUN_TICKS": safe_stop.LATENCY_RUN_TICKS,
+        "LATENCY_WINDOW_TICKS": safe_stop.LATENCY_WINDOW_TICKS,
+        "LATENCY_LATE_TICKS": safe_stop.LATENCY_LATE_TICKS,
     }
 
 

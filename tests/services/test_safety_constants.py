@@ -22,10 +22,11 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("services", "plant_sim", "vdc_core", "dashboard", "benchmarks", "experiments", "faultsuite", "bridgecheck",
             "record_replay")
 OWNED = {"RESUME_TICKS": "services/safe_stop.py", "STALE_TICKS": "services/safe_stop.py",
-         "LATENCY_TICKS": "services/safe_stop.py", "LATENCY_RUN_TICKS": "services/safe_stop.py",
+         "LATENCY_TICKS": "services/safe_stop.py", "LATENCY_WINDOW_TICKS": "services/safe_stop.py",
+         "LATENCY_LATE_TICKS": "services/safe_stop.py",
          "WHEEL_RATE_LIMIT": "vdc_core/robot_params.py"}
 # a default here must name the owner's constant
-OWNED_PARAMETERS = ("stale_ticks", "resume_ticks", "latency_run_ticks")
+OWNED_PARAMETERS = ("stale_ticks", "resume_ticks", "latency_window_ticks", "latency_late_ticks")
 
 
 def _numeric(node: ast.AST) -> bool:
@@ -61,7 +62,8 @@ def test_every_user_holds_the_owners_value():
     sig = inspect.signature(RealtimePlantClock.__init__).parameters
     assert sig["stale_ticks"].default == owner.STALE_TICKS
     assert sig["resume_ticks"].default == owner.RESUME_TICKS
-    assert sig["latency_run_ticks"].default == owner.LATENCY_RUN_TICKS
+    assert sig["latency_window_ticks"].default == owner.LATENCY_WINDOW_TICKS
+    assert sig["latency_late_ticks"].default == owner.LATENCY_LATE_TICKS
     node = type("N", (), {"ports": ()})()
     assert RealtimePlantClock(node, {keys.ARM_TORQUE: 0}).latency_ticks == {keys.ARM_TORQUE: owner.LATENCY_TICKS}
     assert HostConfig().stale_ticks == owner.STALE_TICKS

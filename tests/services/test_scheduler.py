@@ -231,47 +231,90 @@ def test_realtime_clock_safe_stop_latches_until_reset_then_ramps():
     np.testing.assert_allclose(w[:11], [0.4 * i for i in range(1, 11)] + [4.0], atol=1e-12)
 
 
+def _feed(clock, lag: int, n: int, timely_at=()) -> list[bool]:
+    """n ticks: the arm torque of tick k - lag each tick (that of k itself on ticks in
+    `timely_at`), the wheels on time. Returns whether the stop was latched after each step."""
+    latched = []
+    for _ in range(n):
+        k = clock.node.tick
+        clock.on_command(keys.ARM_TORQUE, _tau(k if k in timely_at else max(k - lag, 0), 0.5), 0)
+        clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
+        clock.step()
+        latched.append(clock.node.estop_latched)
+    return latched
+
+
+def _first_latch(lag: int, n: int, timely_at, limit: int, window: int, late: int) -> int | None:
+    """The oracle: the tick at which `late` of the newest `window` ticks held a torque older
+    than `limit`, from the ticks fed as `_feed` feeds them (the newest tick <= k is held)."""
+    newest, over = -1, []
+    for k in range(n):
+        newest = max(newest, k if k in timely_at else max(k - lag, 0))
+        over.append(k - newest > limit)
+        if sum(over[-window:]) >= late:
+            return k
+    return None
+
+
 def test_realtime_clock_latches_when_the_arm_torque_stays_later_than_its_limit():
     """The arm torque `lag` ticks old on every tick, far below the stale limit: at the limit
-    it runs on; one tick over it latches exactly when the run of late ticks reaches
-    latency_run_ticks; a run broken by one timely command starts again; still late at the
-    reset, the stop latches again at the reset's own tick. The wheel stream, on time, has
+    it runs on; over it the stop latches on the tick where `late` of the newest `window`
+    ticks held a torque over the limit, as counted independently; a timely command now and
+    then (one covers 4 ticks: it stays the newest until the lagged ones pass it) breaks
+    every run short of the window, and the stop still latches (the run of late ticks in a
+    row would have restarted at each). A latch empties the count: still late after the
+    reset, the stop latches again on the `late`-th late tick. The wheel stream, on time, has
     no latency limit."""
-    def run(clock, lag: int, n: int, on_time_every: int = 0) -> list[bool]:
-        latched = []
-        for _ in range(n):
-            k = clock.node.tick
-            timely = on_time_every and (k + 1) % on_time_every == 0
-            clock.on_command(keys.ARM_TORQUE, _tau(k if timely else max(k - lag, 0), 0.5), 0)
-            clock.on_command(keys.WHEEL_VELOCITY, _omega(k + 1, 1.0), 0)
-            clock.step()
-            latched.append(clock.node.estop_latched)
-        return latched
+    lim, window, late = 3, 20, 16
+    clock, _ = _clock(stale_ticks=50, latency_ticks={keys.ARM_TORQUE: lim}, latency_window_ticks=window,
+                      latency_late_ticks=late)
+    assert not any(_feed(clock, lim, 60))  # at the limit: runs on
+    summ = clock.summary()[keys.ARM_TORQUE]
+    assert summ["late_run_max_ticks"] == summ["late_in_window_max_ticks"] == 0
 
-    clock, _ = _clock(stale_ticks=50, latency_ticks={keys.ARM_TORQUE: 3}, latency_run_ticks=10)
-    assert not any(run(clock, 3, 60))  # at the limit: runs on
-    assert clock.summary()[keys.ARM_TORQUE]["late_run_max_ticks"] == 0
-    assert not any(run(clock, 4, 60, on_time_every=10))  # 9 late ticks, then a timely one: never 10 in a row
-    assert clock.summary()[keys.ARM_TORQUE]["late_run_max_ticks"] == 9
-    latched = run(clock, 4, 20)
-    # the held timely command (the last phase's last tick) is 4 ticks old on the 4th tick,
-    # and stays the newest until then: the 10th late tick in a row is the 13th
-    assert latched.index(True) == 3 + 9, latched
+    clock, _ = _clock(stale_ticks=50, latency_ticks={keys.ARM_TORQUE: lim}, latency_window_ticks=window,
+                      latency_late_ticks=late)
+    timely = set(range(0, 200, 15))  # 4 ticks within the limit of every 15: 11 late in a row at most
+    latched = _feed(clock, 8, 200, timely)
+    due = _first_latch(8, 200, timely, lim, window, late)
+    assert due is not None and latched.index(True) == due, (latched.index(True) if any(latched) else None, due)
     assert clock.node.latched_by.startswith("late command stream: cmd/arm/torque"), clock.node.latched_by
     summ = clock.summary()
+    assert summ[keys.ARM_TORQUE]["late_run_max_ticks"] == 11 < window  # never a run of the window
+    assert summ[keys.ARM_TORQUE]["late_in_window_max_ticks"] >= late
     assert summ[keys.ARM_TORQUE]["latency_events"] == 1 and summ[keys.ARM_TORQUE]["stale_events"] == 0
     assert "latency_limit_ticks" not in summ[keys.WHEEL_VELOCITY]
+    _feed(clock, 8, window)  # held: late on every tick, not counted
     clock.node.latch_estop(False, "test reset")
-    assert run(clock, 4, 1) == [True]  # still late: latched again at the reset's tick
+    latched = _feed(clock, 8, 2 * window)  # still late: counted from the reset
+    assert latched.index(True) == late - 1, latched
+    assert clock.summary()[keys.ARM_TORQUE]["latency_events"] == 2
     clock.node.latch_estop(False, "test reset")
-    assert not any(run(clock, 0, 30))  # timely again: the run is broken, no latch
+    assert not any(_feed(clock, 0, 3 * window))  # timely again: no latch
 
 
-def test_realtime_clock_counts_the_late_run_in_the_start_up_window_too():
-    """Late from the first tick, the run starts at tick 4 (the command of tick 0 held, 4
-    old): the stop latches on its 10th tick, 13, inside the start-up window (40 ticks,
+def test_realtime_clock_runs_on_while_the_late_ticks_stay_below_the_count():
+    """A timely command every 10 ticks keeps 4 of every 10 within the limit: 12 of any 20
+    late, short of 16, for good."""
+    clock, _ = _clock(stale_ticks=50, latency_ticks={keys.ARM_TORQUE: 3}, latency_window_ticks=20,
+                      latency_late_ticks=16)
+    assert not any(_feed(clock, 8, 300, set(range(0, 300, 10))))
+    summ = clock.summary()[keys.ARM_TORQUE]
+    assert summ["late_run_max_ticks"] == 6 and summ["late_in_window_max_ticks"] == 12, summ
+
+
+def test_the_latency_count_must_fit_its_window():
+    node = type("N", (), {"ports": ()})()
+    with pytest.raises(ValueError, match="late ticks <= window ticks"):
+        RealtimePlantClock(node, {keys.ARM_TORQUE: 0}, latency_window_ticks=10, latency_late_ticks=11)
+
+
+def test_realtime_clock_counts_the_late_ticks_in_the_start_up_window_too():
+    """Late from the first tick, the count starts at tick 4 (the command of tick 0 held, 4
+    old): the stop latches on its 10th late tick, 13, inside the start-up window (40 ticks,
     whose stale limit, 20, is not reached)."""
-    clock, _ = _clock(stale_ticks=50, startup_ticks=40, latency_ticks={keys.ARM_TORQUE: 3}, latency_run_ticks=10)
+    clock, _ = _clock(stale_ticks=50, startup_ticks=40, latency_ticks={keys.ARM_TORQUE: 3}, latency_window_ticks=10,
+                      latency_late_ticks=10)
     for _ in range(80):
         k = clock.node.tick
         clock.on_command(keys.ARM_TORQUE, _tau(max(k - 5, 0), 0.5), 0)
