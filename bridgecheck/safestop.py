@@ -165,8 +165,9 @@ class SafeStopChecks(Requirements):
         than the arm law tolerates on nearly every tick, and never late for LATENCY_LATE_TICKS
         ticks in a row. The bridge must latch the stop once the torque it holds was older than
         LATENCY_TICKS on LATENCY_LATE_TICKS of its newest LATENCY_WINDOW_TICKS ticks, announce
-        it, and release it on a reset with the blend. A phase whose states arrived STALL_MS apart is repeated (up to
-        STEP_TRIES in all). Lockstep: skipped (a lockstep bridge waits for each command)."""
+        it, and release it on a reset with the blend. A phase whose states arrived STALL_MS
+        apart is repeated (up to STEP_TRIES in all). Lockstep: skipped (a lockstep bridge
+        waits for each command)."""
         name = (f"real time: an arm torque more than {LATENCY_TICKS} ticks late on {LATENCY_LATE_TICKS} of "
                 f"{LATENCY_WINDOW_TICKS} ticks latches the safe stop")
         if not rt:

@@ -249,7 +249,7 @@ class RealtimePlantClock:
                           f"{', '.join(str(self.latency_ticks[s]) for s in late)} ticks late on "
                           f"{self.latency_late_ticks} of {self.latency_window_ticks} ticks)")
             self.node.latch_estop(True, reason)  # type: ignore[attr-defined]
-        return self.node.run(k, inputs)
+        return self.node.run(k, inputs)  # a latched plant holds (services.nodes.plant)
 
     def _empty_latency_counts(self) -> None:
         """A latch, of any cause, starts the latency count anew: held, the robot does not apply
@@ -258,7 +258,7 @@ class RealtimePlantClock:
         for s in self.latency_ticks:
             st = self.stats[s]
             st.late_ring[:] = bytes(len(st.late_ring))
-            st.late_at = st.late_in_window = st.late_run = 0  # a latched plant holds (services.nodes.plant)
+            st.late_at = st.late_in_window = st.late_run = 0
 
     def dropped(self) -> dict[str, int]:
         """Counters of refused or late commands (status): also the longest run of ticks a
