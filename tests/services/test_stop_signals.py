@@ -208,9 +208,11 @@ def test_a_settled_process_keeps_its_status_through_repeated_signals():
     """After the stop, `settle_all` (services.cli, once the command returned) ignores further
     stop signals: CPython puts SIG_DFL back for its
     Python-level handlers while it finalizes, so a SIGINT landing then would end a process
-    that had stopped cleanly with -2 (the 2xINT burst of a node, seen once in a CI run)."""
-    assert _hail(settle=False) == -signal.SIGINT  # the window is real: the hail reaches it
-    assert _hail(settle=True) == 0
+    that had stopped cleanly with -2 (the 2xINT burst of a node, seen once in a CI run).
+    The hail hits that window most times, not every time (a loaded CI host once missed it):
+    up to 5 tries to show the window is real, then 3 settled runs that must all exit 0."""
+    assert any(_hail(settle=False) == -signal.SIGINT for _ in range(5))  # the window is real
+    assert [_hail(settle=True) for _ in range(3)] == [0, 0, 0]
 
 
 # ------------------------------------------------------------------ real processes, slow
