@@ -40,12 +40,12 @@ chromium:
 # in-process runs first, tests/conftest.py; the tests of an xdist group, or of a lockstep
 # file, on one worker), then the real-time ones (marker realtime: wall-clock rates and
 # latencies) one at a time. A real-time test that fails runs once more (pytest-rerunfailures;
-# the summary counts the reruns): on a shared host one wall-clock window in 32 tests can
-# fall short by chance, and a wrong law or node fails both runs.
+# the summary counts the reruns and names them, -raR): on a shared host one wall-clock window in 32
+# tests can fall short by chance, and a wrong law or node fails both runs.
 test: $(STAMP) chromium bytecode
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not realtime" -n 2 --dist loadgroup --no-loadscope-reorder --durations=15
-	$(PY) -m pytest -q -m realtime --durations=10 --reruns 1
+	$(PY) -m pytest -q -m realtime --durations=10 --reruns 1 -raR
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check $(PACKAGES) tests

@@ -165,3 +165,20 @@ def test_document_names_the_sections_the_code_points_to():
     for title in ("Contract versions", "The safe stop", "Running the controllers against your bridge",
                   "Field notes", "Checking a bridge"):
         _section(title)
+
+
+def test_the_example_bridge_holds_the_contracts_numbers():
+    """examples/toy_bridge.py is what a bridge author copies: its constants are the schema's."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("toy_bridge", ROOT / "examples" / "toy_bridge.py")
+    toy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(toy)
+    t, lim, h = SCH["timing"], SCH["limits"], SCH["hold"]
+    assert toy.DT == t["dt_s"] and toy.RESUME_TICKS == t["resume_ticks"] and toy.STALE_TICKS == t["stale_ticks"]
+    assert toy.RESEND_DEPTH == t["lockstep_resend_states"]
+    assert (toy.ARM_LATENCY_TICKS, toy.ARM_LATENCY_WINDOW_TICKS, toy.ARM_LATENCY_LATE_TICKS) == \
+        (t["arm_latency_ticks"], t["arm_latency_window_ticks"], t["arm_latency_late_ticks"])
+    assert list(toy.TAU_LIMIT) == lim["arm_tau_limit_Nm"] and toy.WHEEL_LIMIT == lim["wheel_rate_limit_rad_s"]
+    assert list(toy.KP) == h["kp_Nm_per_rad"] and list(toy.KD) == h["kd_Nms_per_rad"]
+    assert toy.HOLD_WINDOW_TICKS == h["window_ticks"]
