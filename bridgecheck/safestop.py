@@ -22,7 +22,7 @@ LATENCY_TICKS, LATENCY_WINDOW_TICKS, LATENCY_LATE_TICKS = (
     TIMING["arm_latency_ticks"], TIMING["arm_latency_window_ticks"], TIMING["arm_latency_late_ticks"])
 LAG_TICKS = 20  # real time: the latency probe's arm torques are this much older than their state's answer
 LAG_PHASE = LATENCY_TICKS + LATENCY_WINDOW_TICKS + 150  # ... for this many states (the latch due before the last 150)
-LAG_TIMELY_EVERY = 100  # ... but every 100th answered on time: a run of late ticks in a row never reaches the count
+LAG_TIMELY_EVERY = 300  # ... but every 300th answered on time: a run of late ticks in a row never reaches the count
 
 
 class SafeStopChecks(Requirements):

@@ -53,7 +53,7 @@ RESUME_TICKS = 50  # the blend from the hold back to the commands after a reset
 STALE_TICKS = 50  # real time: a command stream older than this latches the safe stop
 ARM_LATENCY_TICKS = 6  # real time: the arm torque older than this ...
 ARM_LATENCY_WINDOW_TICKS = 500  # ... on ARM_LATENCY_LATE_TICKS of the newest this many ticks
-ARM_LATENCY_LATE_TICKS = 450  # ... latches it too ("Latency")
+ARM_LATENCY_LATE_TICKS = 490  # ... latches it too ("Latency")
 
 # --- the stand-in robot: replace with your robot's driver ------------------------------
 B = np.array([0.4] * 4 + [0.22] * 3)  # rotor inertia [kg m^2]

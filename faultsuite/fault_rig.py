@@ -34,6 +34,8 @@ from vdc_core.robot_params import ARM_JOINTS, WHEEL_RATE_LIMIT
 TAU_LIMIT = np.array([j.tau_limit for j in ARM_JOINTS])  # [N m], Gen3 (robot_params)
 SAFE_STOP_TICKS = STALE_TICKS  # the plant latches after a command stream is this many ticks old
 TRUTH_KEPT = 5000  # exact states the observer keeps (sim/truth at 50 Hz: 100 s)
+FRESH_TICKS = 10  # a restarted set's commands count as flowing within this many ticks of the newest state ...
+FRESH_S = 0.2  # ... for this long in a row (commands_flowing)
 # Real time with the plant (and the light admittance) on CPU 0 and the two VDC controllers on
 # CPU 1: the commands cross processes (where the faults are injected) and neither CPU is
 # saturated (measured: the admittance starved behind the controllers on one CPU).
@@ -88,6 +90,7 @@ class Rig:
         self.truth: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # tick -> exact (q, pose), sim/truth
         self.bad_cmds = 0  # non-finite or beyond-limit commands seen on the wire
         self.last_cmd: dict[str, float] = {}  # producer -> wall time of its last command seen
+        self.last_cmd_tick: dict[str, int] = {}  # producer -> the tick of its last command seen
         self.lost: dict[str, float] = {}  # node -> wall time its liveliness was lost
         self._subs = [
             self.session.declare_subscriber(keys.key(self.robot, keys.STATE), self._on_state),
@@ -132,7 +135,10 @@ class Rig:
             return
         if a.shape != (7 if "tau" in raw else 4,):
             return  # a mis-shaped payload: the plant refuses it
-        self.last_cmd["arm" if "tau" in raw else "admittance"] = time.monotonic()
+        producer = "arm" if "tau" in raw else "admittance"
+        self.last_cmd[producer] = time.monotonic()
+        if isinstance(raw.get("tick"), int):
+            self.last_cmd_tick[producer] = raw["tick"]
         lim = TAU_LIMIT if "tau" in raw else WHEEL_RATE_LIMIT
         if not np.isfinite(a).all() or (raw.get("type") == "arm_torque" and np.any(np.abs(a) > 10 * lim)):
             self.bad_cmds += 1  # the plant saturates anything finite; a 10x excess means a broken law
@@ -154,11 +160,19 @@ class Rig:
         return False
 
     def commands_flowing(self, since: float, timeout: float = 30.0) -> bool:
-        """Both command streams seen again after `since` (a restarted node answers): a reset
-        sent before that would re-latch the stop 50 ticks later on a slow host."""
+        """Both command streams seen again after `since` (a restarted node answers) and fresh,
+        their newest command within FRESH_TICKS of the newest state, for FRESH_S in a row: a
+        reset sent before that would re-latch the stop on a stream still stale, the restarted
+        node's first answers catching up (measured: 4 of 12 `kill_admittance` runs at 1x
+        re-latched at the reset on the wheel stream, with its first command seen only)."""
         deadline = time.monotonic() + timeout
+        fresh_from = None
         while time.monotonic() < deadline:
-            if all(self.last_cmd.get(p, 0.0) > since for p in ("arm", "admittance")):
+            k, now = self.tick(), time.monotonic()
+            fresh = all(self.last_cmd.get(p, 0.0) > since and self.last_cmd_tick.get(p, -10**9) >= k - FRESH_TICKS
+                        for p in ("arm", "admittance"))
+            fresh_from = (fresh_from or now) if fresh else None
+            if fresh_from is not None and now - fresh_from >= FRESH_S:
                 return True
             time.sleep(0.02)
         return False

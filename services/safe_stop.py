@@ -29,12 +29,14 @@ RESUME_TICKS = 50  # after a reset, the applied commands blend from the hold ove
 # torque limits after 10 s); below the stale limit that went uncaught. 500 ticks: a loaded
 # host's own lateness at 1 kHz ran 44-93 ticks in a row over the limit (and past 100 once) with
 # the arm on track; held for 500 ticks, 20 / 30 / 49 ticks late the arm is 21 / 35 / 65 mrad
-# off (in process, from rest). 450 of them, not all: a stall of the host running the clock
-# lets the commands catch up, and the few timely ticks after it restarted a run of 500 in a
-# row (latched at ticks 613, 826 and 970 instead of 507; docs/decisions.md 51).
+# off (in process, from rest). 490 of them, not all: a stall of the host running the clock
+# lets the commands catch up, and the few timely ticks after it (about LATENCY_TICKS + 1 per
+# timely command) restarted a run of 500 in a row (latched at ticks 613, 826 and 970 instead
+# of 507). Not fewer: fault-free sets at 1x on a slow 2-core VM held the torque late on up
+# to 450 of 500 ticks, and 450 latched one in 8 (docs/decisions.md 51).
 LATENCY_TICKS = 6
 LATENCY_WINDOW_TICKS = 500
-LATENCY_LATE_TICKS = 450
+LATENCY_LATE_TICKS = 490
 
 
 @dataclass
