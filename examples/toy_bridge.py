@@ -315,7 +315,7 @@ class Bridge:
             self.stop.wait(0.02)
             self.publish()
         t0 = time.monotonic()
-        n = run = 0
+        n = run = late_count = 0
         recent = collections.deque(maxlen=ARM_LATENCY_WINDOW_TICKS)  # released ticks: was the arm torque late
         while not self.stop.is_set():
             if self.paused:
@@ -339,10 +339,12 @@ class Bridge:
                 over = jt is not None and k - jt > ARM_LATENCY_TICKS
                 if self.latched:  # a latch empties the count: held, the commands are not applied
                     recent.clear()
+                    late_count = 0
                 else:
+                    late_count += over - (recent[0] if len(recent) == recent.maxlen else 0)
                     recent.append(over)
                 run = run + 1 if over else 0
-                counted = run if self.brk == "latency-in-a-row" else sum(recent)
+                counted = run if self.brk == "latency-in-a-row" else late_count
                 stale = age > STALE_TICKS and self.brk != "no-safe-stop" and not self.latched
                 late = (counted >= ARM_LATENCY_LATE_TICKS and self.brk not in ("no-safe-stop", "no-latency-stop")
                         and not self.latched and not stale)

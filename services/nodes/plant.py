@@ -111,8 +111,6 @@ class PlantNode(Node):
         else:
             m = state_msg(s)
             truth, truth_flat = getattr(plant, "truth", None), None  # the simulator's exact state (a bridge has none)
-            h = truth if truth is not None else m  # what the hold law reads (`_hold_state`)
-            self._window.push(h.phi, h.tau_t)
         out: list[tuple[str, Message]] = [(keys.STATE, m)]
         # every tick when recording (scoring), else decimated: observers need no 1 kHz truth,
         # and the plant is on the loop's critical path. Below 1x (a paced or a slow lockstep
@@ -131,6 +129,9 @@ class PlantNode(Node):
             self.states.append(m)
         self.last_state = m
         self.tick = m.tick
+        if s is not None:  # the flat path pushed its vectors above (no TrueState record built)
+            h = self._hold_state()
+            self._window.push(h.phi, h.tau_t)
         return out
 
     def start(self) -> list[tuple[str, Message]]:

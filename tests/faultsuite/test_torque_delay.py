@@ -47,12 +47,12 @@ def test_the_hold_stops_an_oscillating_arm_where_it_swings():
     path) when the stop latches. A hold set from the latch instant's spring torque (tens of
     N m off the posture's gravity) carried joint 1 on to 0.58 rad; the window's means
     (vdc_core.hold.HoldWindow) hold it within the swing: 0.11 rad, and 0.07 rad at rest a
-    second later. The bounds sit between."""
+    second later (0.63 of the swing). The bounds sit between."""
     r = compare([20], 3.5, latch_at=1200)["delays"]["20"]
     swing = max(r["max_true_joint_deviation_before_latch_rad"])
     assert swing > 0.05  # the oscillation this test is about
     assert max(r["max_true_joint_deviation_held_rad"]) < 1.25 * swing
-    assert max(r["max_true_joint_deviation_held_after_1s_rad"]) < swing
+    assert max(r["max_true_joint_deviation_held_after_1s_rad"]) < 0.8 * swing
 
 
 def test_bad_arguments_are_refused(capsys):
