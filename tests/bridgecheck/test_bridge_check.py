@@ -94,7 +94,14 @@ BROKEN = {
 }
 
 
-@pytest.mark.parametrize("brk", list(BROKEN))
+# The in-a-row bridge fails only if the probe's one timely answer in the lag phase lands
+# within the latency limit: a wall-clock verdict, so it runs with the real-time tests (one at
+# a time). A loaded CI pool once delivered it late, and that bridge passed the probe.
+TIMING_BOUND = {"latency-in-a-row"}
+
+
+@pytest.mark.parametrize("brk", [pytest.param(b, marks=pytest.mark.realtime) if b in TIMING_BOUND else b
+                                 for b in BROKEN])
 def test_broken_bridge_fails_with_a_clear_message(procs, brk):
     """--timeout 4 (the conforming runs: 8): a broken bridge's wait for what never comes
     (skip-ticks: the tick it stuck short of; bad-encoding: a valid state 0) runs out the
